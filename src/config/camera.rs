@@ -1,0 +1,65 @@
+//! `[camera]`: what the camera delivers and where it sits on the robot.
+
+use serde::{Deserialize, Deserializer};
+
+use super::Validator;
+use crate::hal::PixelFormat;
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub width: u32,
+    pub height: u32,
+    pub fps: u32,
+    #[serde(deserialize_with = "pixel_format")]
+    pub pixel_format: PixelFormat,
+    pub mount_height_m: f64,
+    pub pitch_deg: f64,
+    pub forward_offset_m: f64,
+    pub vertical_fov_deg: f64,
+    pub distortion_k1: f64,
+    pub distortion_k2: f64,
+}
+
+fn pixel_format<'de, D: Deserializer<'de>>(d: D) -> Result<PixelFormat, D::Error> {
+    let name = String::deserialize(d)?;
+    PixelFormat::from_config_name(&name).ok_or_else(|| {
+        let allowed: Vec<&str> = PixelFormat::ALL.iter().map(|f| f.config_name()).collect();
+        serde::de::Error::custom(format!(
+            "unknown pixel format {name:?}; allowed: {}",
+            allowed.join(", ")
+        ))
+    })
+}
+
+impl CameraConfig {
+    pub(super) fn validate(&self, v: &mut Validator) {
+        v.range("width", self.width, 16, 4096);
+        v.range("height", self.height, 16, 4096);
+        v.range("fps", self.fps, 1, 120);
+        let (even_w, even_h) = self.pixel_format.needs_even();
+        v.require(
+            &["width", "pixel_format"],
+            !even_w || self.width.is_multiple_of(2),
+            self.width,
+            "this pixel format needs an even width",
+        );
+        v.require(
+            &["height", "pixel_format"],
+            !even_h || self.height.is_multiple_of(2),
+            self.height,
+            "this pixel format needs an even height",
+        );
+        v.range("mount_height_m", self.mount_height_m, 0.02, 0.5);
+        v.range("pitch_deg", self.pitch_deg, 0.0, 60.0);
+        v.range("forward_offset_m", self.forward_offset_m, -0.2, 0.3);
+        v.range("vertical_fov_deg", self.vertical_fov_deg, 20.0, 170.0);
+        v.range("distortion_k1", self.distortion_k1, -1.0, 1.0);
+        v.range("distortion_k2", self.distortion_k2, -1.0, 1.0);
+    }
+
+    /// Focal length in pixels from the vertical field of view (square pixels).
+    pub fn focal_px(&self) -> f64 {
+        (self.height as f64 / 2.0) / (self.vertical_fov_deg.to_radians() / 2.0).tan()
+    }
+}

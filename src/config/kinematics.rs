@@ -1,0 +1,31 @@
+//! `[kinematics]`: Duckietown's inverse kinematics constants (dt-car-interface).
+
+use serde::Deserialize;
+
+use super::Validator;
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KinematicsConfig {
+    pub gain: f64,
+    pub trim: f64,
+    pub k: f64,
+    pub radius_m: f64,
+    pub baseline_m: f64,
+    pub limit: f64,
+    pub v_max_mps: f64,
+    pub omega_max_radps: f64,
+}
+
+impl KinematicsConfig {
+    pub(super) fn validate(&self, v: &mut Validator) {
+        v.range("gain", self.gain, 0.1, 5.0);
+        v.range("trim", self.trim, -1.0, 1.0);
+        v.range("k", self.k, 1.0, 100.0);
+        v.range("radius_m", self.radius_m, 0.01, 0.1);
+        v.range("baseline_m", self.baseline_m, 0.05, 0.3);
+        v.range("limit", self.limit, 0.0, 1.0);
+        v.range("v_max_mps", self.v_max_mps, 0.0, 2.0);
+        v.range("omega_max_radps", self.omega_max_radps, 0.0, 20.0);
+    }
+}

@@ -1,0 +1,79 @@
+//! `[vision]`: the image-processing half of the paper.
+
+use serde::Deserialize;
+
+use super::Validator;
+
+/// Which colour masks find the markings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaskMode {
+    /// The paper: greyscale, then a threshold, restricted to where the line can be.
+    Grey,
+    /// HSV bands for yellow and white (dt-core's presets).
+    Hsv,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionConfig {
+    pub roi_top_fraction: f64,
+    pub decimation: u32,
+    pub mask: MaskMode,
+    pub grey_threshold: u8,
+    pub yellow_hsv_low: [u8; 3],
+    pub yellow_hsv_high: [u8; 3],
+    pub white_hsv_low: [u8; 3],
+    pub white_hsv_high: [u8; 3],
+    pub canny_low: u16,
+    pub canny_high: u16,
+    pub hough_rho_px: f64,
+    pub hough_theta_deg: f64,
+    pub hough_threshold: u32,
+    pub hough_min_line_length_px: u32,
+    pub hough_max_line_gap_px: u32,
+    pub max_segments: usize,
+    pub lookahead_m: f64,
+}
+
+impl VisionConfig {
+    pub(super) fn validate(&self, v: &mut Validator) {
+        v.range("roi_top_fraction", self.roi_top_fraction, 0.0, 0.9);
+        v.range("decimation", self.decimation, 1, 8);
+        for (name, low, high) in [
+            ("yellow_hsv", self.yellow_hsv_low, self.yellow_hsv_high),
+            ("white_hsv", self.white_hsv_low, self.white_hsv_high),
+        ] {
+            v.range(&format!("{name}_low[0]"), low[0], 0, 180);
+            v.range(&format!("{name}_high[0]"), high[0], 0, 180);
+            for i in 0..3 {
+                v.require(
+                    &[&format!("{name}_high[{i}]"), &format!("{name}_low[{i}]")],
+                    low[i] <= high[i],
+                    high[i],
+                    &format!("each high bound must be >= its low bound ({})", low[i]),
+                );
+            }
+        }
+        v.range("canny_low", self.canny_low, 0, 2040);
+        v.range("canny_high", self.canny_high, 0, 2040);
+        v.require(
+            &["canny_high", "canny_low"],
+            self.canny_low <= self.canny_high,
+            self.canny_high,
+            &format!("canny_high must be >= canny_low ({})", self.canny_low),
+        );
+        v.range("hough_rho_px", self.hough_rho_px, 0.1, 10.0);
+        v.range("hough_theta_deg", self.hough_theta_deg, 0.1, 10.0);
+        v.range("hough_threshold", self.hough_threshold, 1, 1000);
+        v.range(
+            "hough_min_line_length_px",
+            self.hough_min_line_length_px,
+            0,
+            1000,
+        );
+        v.range("hough_max_line_gap_px", self.hough_max_line_gap_px, 0, 1000);
+        v.range("max_segments", self.max_segments, 1, 1024);
+        v.range("lookahead_m", self.lookahead_m, 0.05, 1.0);
+    }
+}

@@ -1,0 +1,20 @@
+//! # ducklane
+//!
+//! A lane-following autopilot for the Duckietown DB21M that runs as one static binary on the
+//! robot, with no ROS and no Docker. It implements Gupta & Easwaran, *A Low-Cost Lane-Following
+//! Algorithm for Cyber-Physical Robots* (NTU, arXiv:2208.10765), faithfully as the `paper` mode,
+//! and improves on it in the `fused` mode (both lane markings, latency compensation).
+//!
+//! The library is what the binary, the integration tests and the tools share:
+//! * [`config`]: the one typed configuration, validated with messages that name file, line,
+//!   column, key, value and what is allowed.
+//! * [`exit`]: the process exit codes, documented in one place.
+//! * [`logging`]: the `tracing` subscriber set-up.
+//!
+//! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
+
+pub mod config;
+pub mod exit;
+pub mod logging;
+
+pub use ducklane_hal as hal;

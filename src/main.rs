@@ -1,0 +1,73 @@
+//! The `ducklane` command line. Parsing arguments, loading the configuration, building the chosen
+//! world and running it; everything else lives in the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use ducklane::config::{Config, DEFAULT_TOML};
+use ducklane::exit;
+use ducklane::logging::{self, LogFormat};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "ducklane",
+    version,
+    about = "Lane-following autopilot for the Duckietown DB21M"
+)]
+struct Cli {
+    /// Log line format.
+    #[arg(long, value_enum, default_value = "pretty", global = true)]
+    log_format: LogFormat,
+    /// Log filter in RUST_LOG syntax (default: the RUST_LOG variable, else "info").
+    #[arg(long, global = true)]
+    log: Option<String>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Check or print configuration files.
+    #[command(subcommand)]
+    Config(ConfigCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum ConfigCommand {
+    /// Validate FILE (laid over the defaults); exit 0 if good, 2 with every problem if not.
+    Check { file: PathBuf },
+    /// Print the complete default configuration, with units and ranges as comments.
+    Default,
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { exit::USAGE as u8 } else { 0 });
+        }
+    };
+    if let Err(e) = logging::init(cli.log_format, cli.log.as_deref()) {
+        eprintln!("ducklane: {e:#}");
+        return ExitCode::from(exit::USAGE as u8);
+    }
+    let code = match cli.command {
+        Command::Config(ConfigCommand::Default) => {
+            print!("{DEFAULT_TOML}");
+            exit::OK
+        }
+        Command::Config(ConfigCommand::Check { file }) => match Config::load(&file) {
+            Ok(_) => {
+                println!("{}: ok", file.display());
+                exit::OK
+            }
+            Err(e) => {
+                eprintln!("{e}");
+                exit::USAGE
+            }
+        },
+    };
+    ExitCode::from(code as u8)
+}

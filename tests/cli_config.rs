@@ -1,0 +1,63 @@
+//! The `ducklane config` commands as a user runs them: exit codes and messages.
+
+use std::process::Command;
+
+fn ducklane(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_ducklane"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run ducklane");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn check_accepts_the_shipped_configs() {
+    for file in ["config/default.toml", "config/db21m.toml"] {
+        let (code, out, err) = ducklane(&["config", "check", file]);
+        assert_eq!(code, 0, "{file}: {err}");
+        assert_eq!(out.trim(), format!("{file}: ok"));
+    }
+}
+
+#[test]
+fn check_rejects_a_bad_file_with_exit_2_and_a_located_message() {
+    let path = std::env::temp_dir().join(format!("ducklane-cli-bad-{}.toml", std::process::id()));
+    std::fs::write(&path, "[executor]\nrate_hz = 0.5\n").unwrap();
+    let (code, _, err) = ducklane(&["config", "check", path.to_str().unwrap()]);
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(code, 2);
+    assert_eq!(
+        err.trim(),
+        format!(
+            "{}:2:11: executor.rate_hz: 0.5 is out of range; allowed 1..=200",
+            path.display()
+        )
+    );
+}
+
+#[test]
+fn check_of_a_missing_file_exits_2() {
+    let (code, _, err) = ducklane(&["config", "check", "no/such/file.toml"]);
+    assert_eq!(code, 2);
+    assert_eq!(err.trim(), "no/such/file.toml: no such file");
+}
+
+#[test]
+fn default_prints_the_commented_defaults_which_check_accepts() {
+    let (code, out, _) = ducklane(&["config", "default"]);
+    assert_eq!(code, 0);
+    assert_eq!(out, include_str!("../config/default.toml"));
+    assert!(out.contains("# Control loop rate [Hz]; 1..=200."));
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let (code, _, err) = ducklane(&["no-such-command"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unrecognized subcommand"), "{err}");
+}
