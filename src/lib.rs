@@ -9,12 +9,14 @@
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
 //! * [`exit`]: the process exit codes, documented in one place.
+//! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
 pub mod config;
 pub mod exit;
+pub mod lane;
 pub mod logging;
 
 pub use ducklane_hal as hal;

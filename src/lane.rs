@@ -1,0 +1,56 @@
+//! What perception tells control: [`LaneEstimate`], and the one sign convention of the project.
+//!
+//! ## Sign convention (the only place it is defined)
+//! The robot frame follows ROS REP-103: x forward, y to the **left**, angles counter-clockwise
+//! positive (a left turn is a positive yaw rate ω).
+//! * `offset_m`: where the robot's axle centre is relative to the centre of its (right-hand)
+//!   lane, measured along y: **positive = the robot is left of the lane centre** (towards the
+//!   yellow line), negative = towards the white edge.
+//! * `heading_rad`: the robot's heading minus the lane's direction at the robot:
+//!   **positive = the robot points to the left of the lane direction**.
+//! * `paper_angle_rad`: the paper's deviation angle, the direction of the centre (yellow) line
+//!   relative to straight ahead: **positive = the line heads off to the left**, so the robot
+//!   should turn left (positive ω).
+//! * `curvature_per_m`: of the lane ahead, **positive = the lane bends left**.
+//!
+//! A controller that drives the robot back to the lane centre therefore commands
+//! ω ≈ −k_y·offset − k_θ·heading (plus a curvature feed-forward v·κ).
+
+/// Which markings perception found in this frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinesFound {
+    /// The dashed yellow centre line.
+    pub yellow: bool,
+    /// The solid white right edge line.
+    pub white: bool,
+}
+
+impl LinesFound {
+    pub fn any(&self) -> bool {
+        self.yellow || self.white
+    }
+}
+
+/// The lane as seen in one frame. `Copy`, fixed-size: handed from perception to control (and to
+/// the recorder) without allocation.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LaneEstimate {
+    /// Robot heading relative to the lane [rad]; see the module doc for the sign.
+    pub heading_rad: f32,
+    /// Lateral offset of the robot from its lane centre [m]; positive = left of centre.
+    pub offset_m: f32,
+    /// Curvature of the lane ahead [1/m], positive = bends left; `None` if not estimated.
+    pub curvature_per_m: Option<f32>,
+    /// The paper's deviation angle of the centre line [rad], positive = line heads left;
+    /// `None` when the yellow line was not found.
+    pub paper_angle_rad: Option<f32>,
+    /// How much to trust this estimate, 0 (nothing found) ..= 1.
+    pub confidence: f32,
+    pub found: LinesFound,
+    /// Sequence number of the frame this came from.
+    pub frame_seq: u64,
+    /// Capture timestamp of that frame [ns, loop clock].
+    pub frame_timestamp_ns: u64,
+    /// now − capture timestamp when perception finished [ns].
+    pub frame_age_ns: u64,
+}
