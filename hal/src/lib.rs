@@ -21,11 +21,13 @@
 //! watchdog thread, a signal handler thread or the panic hook can use to stop the wheels without
 //! going through the loop (which may be the thing that is stuck).
 
+pub mod camera_model;
 pub mod clock;
 pub mod mock;
 
 use core::fmt;
 
+pub use camera_model::CameraModel;
 pub use clock::{ManualClock, MonotonicClock};
 
 /// How the bytes of a [`Frame`] encode pixels. The names follow V4L2's fourcc codes.

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Deserializer};
 
 use super::Validator;
-use crate::hal::PixelFormat;
+use crate::hal::{CameraModel, PixelFormat};
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -58,8 +58,23 @@ impl CameraConfig {
         v.range("distortion_k2", self.distortion_k2, -1.0, 1.0);
     }
 
-    /// Focal length in pixels from the vertical field of view (square pixels).
-    pub fn focal_px(&self) -> f64 {
-        (self.height as f64 / 2.0) / (self.vertical_fov_deg.to_radians() / 2.0).tan()
+    /// The camera's geometry at the configured frame size (see `CameraModel`).
+    pub fn model(&self) -> CameraModel {
+        self.model_for_size(self.width, self.height)
+    }
+
+    /// The same camera delivering `width`×`height` frames (e.g. a pipe bridge with another size):
+    /// the field of view is kept, so the focal length scales with the height.
+    pub fn model_for_size(&self, width: u32, height: u32) -> CameraModel {
+        CameraModel::from_fov(
+            width,
+            height,
+            self.vertical_fov_deg.to_radians(),
+            self.distortion_k1,
+            self.distortion_k2,
+            self.mount_height_m,
+            self.forward_offset_m,
+            self.pitch_deg.to_radians(),
+        )
     }
 }
