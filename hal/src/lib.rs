@@ -24,6 +24,7 @@
 pub mod camera_model;
 pub mod clock;
 pub mod mock;
+pub mod scene;
 
 use core::fmt;
 
