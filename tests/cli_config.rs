@@ -1,9 +1,9 @@
 //! The `ducklane config` commands as a user runs them: exit codes and messages.
 
-use std::process::Command;
+mod common;
 
 fn ducklane(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ducklane"))
+    let out = common::ducklane()
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()

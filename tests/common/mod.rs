@@ -1,0 +1,20 @@
+//! Helpers shared by the integration tests.
+
+use std::process::Command;
+
+/// A `Command` for the `ducklane` binary under test. When the test suite itself runs under
+/// qemu-user (CI's aarch64 pass), the binary is foreign to the host kernel, so it is started
+/// through the runner named by `DUCKLANE_TEST_RUNNER` (e.g.
+/// `qemu-aarch64-static -L /usr/aarch64-linux-gnu`).
+pub fn ducklane() -> Command {
+    let bin = env!("CARGO_BIN_EXE_ducklane");
+    match std::env::var("DUCKLANE_TEST_RUNNER") {
+        Ok(runner) if !runner.trim().is_empty() => {
+            let mut parts = runner.split_whitespace();
+            let mut cmd = Command::new(parts.next().expect("non-empty"));
+            cmd.args(parts).arg(bin);
+            cmd
+        }
+        _ => Command::new(bin),
+    }
+}
