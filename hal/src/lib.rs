@@ -360,6 +360,15 @@ pub trait Camera {
     fn stats(&self) -> CaptureStats;
 }
 
+/// Counters a drive keeps about the bus, for the executor's monitor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DriveStats {
+    /// Failed bus transactions, including those that a retry then fixed.
+    pub io_errors: u64,
+    /// Retries made inside `set`/`stop` after a failed transaction.
+    pub retries: u64,
+}
+
 /// The wheels.
 pub trait Drive {
     /// Command both wheels. Must not allocate; may retry a bounded number of times internally.
@@ -373,6 +382,12 @@ pub trait Drive {
     /// A handle that stops the wheels from another thread, bypassing the loop.
     /// Called once at start-up (it may allocate).
     fn emergency_stop(&self) -> std::sync::Arc<dyn EmergencyStop>;
+
+    /// Counters about failed and retried commands. Cheap, non-blocking; drives without a bus
+    /// report zeros.
+    fn stats(&self) -> DriveStats {
+        DriveStats::default()
+    }
 }
 
 /// Stops the wheels from any thread: the watchdog, the signal thread, the panic hook.

@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex};
 
 use crate::{
-    CaptureStats, Clock, Drive, EmergencyStop, FaultKind, Frame, HalError, ManualClock,
+    CaptureStats, Clock, Drive, DriveStats, EmergencyStop, FaultKind, Frame, HalError, ManualClock,
     PixelFormat, WheelDuty,
 };
 
@@ -191,6 +191,7 @@ pub struct RecordingDrive {
     /// `set` fails with this fault once this many commands have succeeded.
     fail_after: Option<(usize, FaultKind)>,
     accepted: usize,
+    failed: u64,
 }
 
 impl RecordingDrive {
@@ -203,6 +204,7 @@ impl RecordingDrive {
             })),
             fail_after: None,
             accepted: 0,
+            failed: 0,
         }
     }
 
@@ -229,6 +231,7 @@ impl Drive for RecordingDrive {
         if let Some((n, kind)) = self.fail_after
             && self.accepted >= n
         {
+            self.failed += 1;
             return Err(HalError::new(kind, "recording drive", "injected fault"));
         }
         self.accepted += 1;
@@ -243,6 +246,14 @@ impl Drive for RecordingDrive {
 
     fn emergency_stop(&self) -> Arc<dyn EmergencyStop> {
         Arc::new(RecordingStop(Arc::clone(&self.log)))
+    }
+
+    /// Injected faults count as I/O errors; the mock never retries.
+    fn stats(&self) -> DriveStats {
+        DriveStats {
+            io_errors: self.failed,
+            retries: 0,
+        }
     }
 }
 
@@ -362,6 +373,7 @@ mod tests {
         assert!(drive.set(WheelDuty::STOP).is_ok());
         assert_eq!(drive.set(WheelDuty::STOP).unwrap_err().kind, FaultKind::Io);
         assert!(drive.stop().is_ok(), "stop always gets through");
+        assert_eq!(drive.stats().io_errors, 1);
     }
 
     #[test]

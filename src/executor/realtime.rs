@@ -1,0 +1,185 @@
+//! Real-time tuning of the loop thread on the robot: CPU affinity, `SCHED_FIFO` priority and
+//! `mlockall`, each optional (from `[executor]`). None of them is required for correctness, so a
+//! refusal (no `CAP_SYS_NICE`, a low `RLIMIT_MEMLOCK`, a core that does not exist) is a clear
+//! warning saying what to change, and the loop carries on without it.
+
+use crate::config::ExecutorConfig;
+
+/// What was asked and what was applied.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RealtimeStatus {
+    /// The loop thread runs under `SCHED_FIFO` at this priority.
+    pub fifo_priority: Option<u8>,
+    /// All current and future pages are locked in RAM.
+    pub memory_locked: bool,
+    /// The loop thread is pinned to this core.
+    pub cpu_core: Option<u32>,
+    /// One message per setting that was asked for and refused.
+    pub warnings: Vec<String>,
+}
+
+fn errno_text() -> (std::io::Error, Option<i32>) {
+    let e = std::io::Error::last_os_error();
+    let code = e.raw_os_error();
+    (e, code)
+}
+
+/// Apply the configured settings to the *calling* thread (affinity, scheduler) and the process
+/// (memory lock). Runs once at start-up, before the loop; logs a warning per refusal.
+pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
+    let mut status = RealtimeStatus::default();
+    if cfg.cpu_core >= 0 {
+        let core = cfg.cpu_core as u32;
+        match pin_to_core(core) {
+            Ok(()) => status.cpu_core = Some(core),
+            Err(e) => status.warnings.push(format!(
+                "executor.cpu_core = {core} not applied: {e}; this machine has {} CPUs \
+                 (0..={}). The loop runs unpinned; set cpu_core to an existing core or -1.",
+                online_cpus(),
+                online_cpus().saturating_sub(1)
+            )),
+        }
+    }
+    if cfg.realtime_priority > 0 {
+        let prio = cfg.realtime_priority;
+        match set_fifo(prio) {
+            Ok(()) => status.fifo_priority = Some(prio),
+            Err(e) => status.warnings.push(format!(
+                "executor.realtime_priority = {prio} (SCHED_FIFO) not applied: {e}. The loop runs \
+                 under the normal scheduler. Grant CAP_SYS_NICE (`setcap cap_sys_nice+ep \
+                 ducklane`), raise RLIMIT_RTPRIO (`ulimit -r 99`, systemd LimitRTPRIO=99) or set \
+                 realtime_priority = 0."
+            )),
+        }
+    }
+    if cfg.lock_memory {
+        // SAFETY: mlockall takes only flags and touches no Rust-visible memory.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            status.memory_locked = true;
+        } else {
+            let (e, _) = errno_text();
+            status.warnings.push(format!(
+                "executor.lock_memory = true not applied: mlockall failed: {e}. Pages may be \
+                 swapped out or faulted in during the loop. Grant CAP_IPC_LOCK, raise \
+                 RLIMIT_MEMLOCK (`ulimit -l unlimited`, systemd LimitMEMLOCK=infinity) or set \
+                 lock_memory = false."
+            ));
+        }
+    }
+    for w in &status.warnings {
+        tracing::warn!("{w}");
+    }
+    status
+}
+
+fn online_cpus() -> u32 {
+    // SAFETY: sysconf has no memory-safety preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    if n < 1 { 1 } else { n as u32 }
+}
+
+fn pin_to_core(core: u32) -> std::io::Result<()> {
+    if core as usize >= libc::CPU_SETSIZE as usize {
+        return Err(std::io::Error::from_raw_os_error(libc::EINVAL));
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes within it (bounds checked
+    // above); sched_setaffinity(0, ..) applies to the calling thread and reads only `set`.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(core as usize, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return Err(errno_text().0);
+        }
+    }
+    Ok(())
+}
+
+fn set_fifo(priority: u8) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: pthread_self is always valid for the calling thread; `param` is a valid struct.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        return Err(std::io::Error::from_raw_os_error(rc));
+    }
+    Ok(())
+}
+
+/// The CPU the calling thread may run on, if it is pinned to exactly one (for tests and reports).
+pub fn pinned_core() -> Option<u32> {
+    // SAFETY: sched_getaffinity writes at most size_of::<cpu_set_t>() bytes into `set`.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        let cpus: Vec<u32> = (0..libc::CPU_SETSIZE as u32)
+            .filter(|&c| libc::CPU_ISSET(c as usize, &set))
+            .collect();
+        (cpus.len() == 1).then(|| cpus[0])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn cfg(edit: impl FnOnce(&mut ExecutorConfig)) -> ExecutorConfig {
+        let mut c = Config::default().executor;
+        edit(&mut c);
+        c
+    }
+
+    #[test]
+    fn defaults_change_nothing() {
+        assert_eq!(apply(&Config::default().executor), RealtimeStatus::default());
+    }
+
+    #[test]
+    fn pinning_to_an_existing_core_is_applied_and_a_missing_core_is_a_warning() {
+        // In a fresh thread so the test runner's threads keep their affinity.
+        std::thread::spawn(|| {
+            let s = apply(&cfg(|c| c.cpu_core = 0));
+            assert_eq!(s.cpu_core, Some(0));
+            assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+            assert_eq!(pinned_core(), Some(0));
+
+            let s = apply(&cfg(|c| c.cpu_core = 255));
+            assert_eq!(s.cpu_core, None);
+            assert_eq!(s.warnings.len(), 1);
+            assert!(
+                s.warnings[0].starts_with("executor.cpu_core = 255 not applied:"),
+                "{}",
+                s.warnings[0]
+            );
+            assert_eq!(pinned_core(), Some(0), "a refused setting leaves the thread as it was");
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn fifo_priority_is_applied_or_explained() {
+        std::thread::spawn(|| {
+            let s = apply(&cfg(|c| c.realtime_priority = 10));
+            match s.fifo_priority {
+                Some(p) => {
+                    assert_eq!(p, 10);
+                    // SAFETY: plain query of the calling thread's policy.
+                    let mut policy = 0;
+                    let mut param = libc::sched_param { sched_priority: 0 };
+                    unsafe {
+                        libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param)
+                    };
+                    assert_eq!((policy, param.sched_priority), (libc::SCHED_FIFO, 10));
+                }
+                None => assert!(s.warnings[0].contains("CAP_SYS_NICE"), "{:?}", s.warnings),
+            }
+        })
+        .join()
+        .unwrap();
+    }
+}
