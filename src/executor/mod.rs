@@ -58,6 +58,8 @@ pub mod realtime;
 mod report;
 pub mod safety;
 pub mod schedule;
+#[cfg(test)]
+mod tests;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -342,6 +344,12 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer> Executo
         self
     }
 
+    /// Use `stop` as the stop flag (e.g. one shared with other threads of the process).
+    pub fn with_stop_flag(mut self, stop: Arc<AtomicBool>) -> Self {
+        self.stop = stop;
+        self
+    }
+
     /// The flag that ends the run at the start of the next cycle when set.
     pub fn stop_flag(&self) -> Arc<AtomicBool> {
         Arc::clone(&self.stop)
@@ -373,6 +381,11 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer> Executo
     /// What the loop measured so far.
     pub fn monitor(&self) -> &Monitor {
         &self.monitor
+    }
+
+    /// The observer (e.g. to take the recorder's state after a run).
+    pub fn observer(&self) -> &O {
+        &self.observer
     }
 
     pub fn camera(&self) -> &C {
@@ -503,7 +516,6 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer> Executo
             return StopReason::EndOfStream;
         }
         self.stop_motors();
-        self.monitor.counters.io_errors += 1;
         let reason = StopReason::Fault { stage, error };
         tracing::error!("{reason}; motors stopped");
         reason

@@ -41,7 +41,7 @@ pub struct Counters {
     pub cycles_without_frame: u64,
     /// Processed frames in which perception found no lane marking.
     pub cycles_without_line: u64,
-    /// I/O errors: the drive's own count plus faults that ended the run.
+    /// I/O errors counted by the drive (a fault that ends the run is the report's stop reason).
     pub io_errors: u64,
     /// Retries the drive made internally.
     pub retries: u64,
