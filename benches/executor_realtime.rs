@@ -21,8 +21,7 @@ use ducklane::config::Config;
 use ducklane::executor::{ControlInput, Executor, RunLimits, RunReport};
 use ducklane::hal::mock::RecordingDrive;
 use ducklane::hal::{
-    Camera, CaptureStats, Clock, FaultKind, Frame, HalError, MonotonicClock, PixelFormat,
-    WheelDuty,
+    Camera, CaptureStats, Clock, FaultKind, Frame, HalError, MonotonicClock, PixelFormat, WheelDuty,
 };
 use ducklane::lane::{LaneEstimate, LinesFound};
 
@@ -165,7 +164,9 @@ fn run(label: &str, realtime: bool, seconds: u64) -> (RunReport, f64, f64) {
     let period_ns = config.executor.period_ns();
     let start_ns = MonotonicClock.now_ns();
     let camera = ClockedCamera {
-        image: (0..(width * height * 3) as usize).map(|i| (i % 251) as u8).collect(),
+        image: (0..(width * height * 3) as usize)
+            .map(|i| (i % 251) as u8)
+            .collect(),
         width,
         height,
         // Frames complete 5 ms before each release, so each cycle finds exactly one.
@@ -176,7 +177,14 @@ fn run(label: &str, realtime: bool, seconds: u64) -> (RunReport, f64, f64) {
         stats: CaptureStats::default(),
     };
     let drive = RecordingDrive::new(0); // counts, stores nothing
-    let mut ex = Executor::new(&config, camera, drive, MonotonicClock, perceive, controller());
+    let mut ex = Executor::new(
+        &config,
+        camera,
+        drive,
+        MonotonicClock,
+        perceive,
+        controller(),
+    );
     let before = rusage();
     let wall_start = MonotonicClock.now_ns();
     let report = ex.run(RunLimits::until_ns(start_ns + seconds * 1_000_000_000));
@@ -202,7 +210,10 @@ fn main() {
     std::thread::sleep(Duration::from_millis(200));
     let results = [
         ("normal scheduler", run("normal scheduler", false, seconds)),
-        ("SCHED_FIFO 50 + mlockall", run("SCHED_FIFO 50 + mlockall", true, seconds)),
+        (
+            "SCHED_FIFO 50 + mlockall",
+            run("SCHED_FIFO 50 + mlockall", true, seconds),
+        ),
     ];
     let _ = child.kill();
     let _ = child.wait();
@@ -221,7 +232,11 @@ fn main() {
             j.max_ns as f64 / 1e6,
             cpu_per_s * 100.0,
             rss_mb,
-            if report.realtime.warnings.is_empty() { "" } else { "  (real-time settings refused, see warnings)" }
+            if report.realtime.warnings.is_empty() {
+                ""
+            } else {
+                "  (real-time settings refused, see warnings)"
+            }
         );
     }
 }

@@ -146,10 +146,16 @@ fn world(cycles: u64) -> (ScriptedCamera, RecordingDrive, ManualClock) {
             continue;
         }
         let t = k * P + P / 3;
-        camera = camera.at(t, ducklane::hal::mock::CameraEvent::Frame { index: index % 4 });
+        camera = camera.at(
+            t,
+            ducklane::hal::mock::CameraEvent::Frame { index: index % 4 },
+        );
         index += 1;
         if k % 7 == 3 {
-            camera = camera.at(t + 1, ducklane::hal::mock::CameraEvent::Frame { index: index % 4 });
+            camera = camera.at(
+                t + 1,
+                ducklane::hal::mock::CameraEvent::Frame { index: index % 4 },
+            );
             index += 1;
         }
     }
@@ -164,16 +170,26 @@ fn ten_thousand_cycles_allocate_nothing_after_warm_up() {
     // 1. Loop thread only, helper threads running.
     let total = WARMUP + CYCLES + 1;
     let (camera, drive, clock) = world(total);
-    let mut ex = Executor::new(&config, camera, drive, clock, MeanBrightness, Proportional::default())
-        .with_watchdog(WatchdogMode::Wall {
-            limit: Duration::from_secs(30),
-        })
-        .with_observer(Window::default());
+    let mut ex = Executor::new(
+        &config,
+        camera,
+        drive,
+        clock,
+        MeanBrightness,
+        Proportional::default(),
+    )
+    .with_watchdog(WatchdogMode::Wall {
+        limit: Duration::from_secs(30),
+    })
+    .with_observer(Window::default());
     let report = ex.run(RunLimits::cycles(total));
     assert_eq!(report.reason, StopReason::CycleLimit);
     assert_eq!(ex.observer().cycles_seen, total);
     let c = report.monitor.counters;
-    assert!(c.frames_dropped > 1000 && c.cycles_without_frame > 800, "{c:?}");
+    assert!(
+        c.frames_dropped > 1000 && c.cycles_without_frame > 800,
+        "{c:?}"
+    );
     assert_eq!(
         (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst)),
         (0, 0),
@@ -183,8 +199,15 @@ fn ten_thousand_cycles_allocate_nothing_after_warm_up() {
     // 2. Every thread, a whole run after a warm-up run, helpers off.
     config.executor.report_interval_s = 0.0;
     let (camera, drive, clock) = world(WARMUP + CYCLES);
-    let mut ex = Executor::new(&config, camera, drive, clock, MeanBrightness, Proportional::default())
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config,
+        camera,
+        drive,
+        clock,
+        MeanBrightness,
+        Proportional::default(),
+    )
+    .with_watchdog(WatchdogMode::Off);
     let warm = ex.run(RunLimits::cycles(WARMUP));
     assert_eq!(warm.reason, StopReason::CycleLimit);
     drop(warm);

@@ -5,8 +5,8 @@
 //! hook is process-wide.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicI32, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicI32, Ordering};
 use std::time::Duration;
 
 use ducklane::config::Config;
@@ -45,8 +45,17 @@ fn a_panic_in_the_loop_stops_the_motors_first_and_exits_with_the_panic_code() {
     assert_eq!(exit_code.load(Ordering::SeqCst), ducklane::exit::PANIC);
     {
         let log = log.lock().unwrap();
-        assert_eq!(log.events.len(), 10, "9 commands, then the emergency stop: {:?}", log.events);
-        assert!(log.events[..9].iter().all(|e| matches!(e, DriveEvent::Set(_))));
+        assert_eq!(
+            log.events.len(),
+            10,
+            "9 commands, then the emergency stop: {:?}",
+            log.events
+        );
+        assert!(
+            log.events[..9]
+                .iter()
+                .all(|e| matches!(e, DriveEvent::Set(_)))
+        );
         assert_eq!(log.events.last(), Some(&DriveEvent::EmergencyStop));
     }
 

@@ -3,8 +3,8 @@
 //! (Without the handler the signal would kill the test process, so the test cannot pass by
 //! accident.) In its own file because signal dispositions are process-wide.
 
-use std::sync::atomic::{AtomicI32, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicI32, Ordering};
 use std::time::Duration;
 
 use ducklane::config::Config;
@@ -30,7 +30,9 @@ fn sigterm_mid_run_stops_the_motors_and_ends_with_exit_0() {
     let seen = Arc::clone(&exit_code);
     let mut ex = Executor::new(&config, camera, drive, MonotonicClock, perceive, decide)
         .with_exit_action(Arc::new(move |code| seen.store(code, Ordering::SeqCst)));
-    let guard = ex.install_process_handlers().expect("install the signal handlers");
+    let guard = ex
+        .install_process_handlers()
+        .expect("install the signal handlers");
 
     let snapshot = ex.snapshot();
     let killer = std::thread::spawn(move || {
@@ -50,10 +52,22 @@ fn sigterm_mid_run_stops_the_motors_and_ends_with_exit_0() {
     assert_eq!(report.reason, StopReason::Stopped);
     assert_eq!(report.exit_code, ducklane::exit::OK);
     assert!(report.monitor.counters.cycles >= 20);
-    assert_eq!(exit_code.load(Ordering::SeqCst), -1, "neither watchdog nor panic fired");
+    assert_eq!(
+        exit_code.load(Ordering::SeqCst),
+        -1,
+        "neither watchdog nor panic fired"
+    );
     let log = log.lock().unwrap();
     assert_eq!(log.overflow, 0);
-    let sets = log.events.iter().filter(|e| matches!(e, DriveEvent::Set(_))).count();
+    let sets = log
+        .events
+        .iter()
+        .filter(|e| matches!(e, DriveEvent::Set(_)))
+        .count();
     assert!(sets >= 20, "the loop was driving: {sets} commands");
-    assert_eq!(log.events.last(), Some(&DriveEvent::Stop), "the last command is stop");
+    assert_eq!(
+        log.events.last(),
+        Some(&DriveEvent::Stop),
+        "the last command is stop"
+    );
 }

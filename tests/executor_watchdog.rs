@@ -30,7 +30,8 @@ impl Camera for StallingCamera {
     fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
         self.calls += 1;
         if self.calls == self.stall_at {
-            self.stalled_at_ns.store(MonotonicClock.now_ns(), Ordering::SeqCst);
+            self.stalled_at_ns
+                .store(MonotonicClock.now_ns(), Ordering::SeqCst);
             let _ = self.release.recv();
         }
         self.inner.latest()
@@ -69,10 +70,14 @@ fn a_stalled_camera_trips_the_watchdog_which_stops_the_motors() {
     let (fired_tx, fired_rx) = mpsc::channel();
     let fired_tx = Mutex::new(fired_tx);
     let exit = Arc::new(move |code: i32| {
-        let _ = fired_tx.lock().unwrap().send((code, MonotonicClock.now_ns()));
+        let _ = fired_tx
+            .lock()
+            .unwrap()
+            .send((code, MonotonicClock.now_ns()));
     });
     // The watchdog limit comes from the configuration (the default mode).
-    let mut ex = Executor::new(&config, camera, drive, clock, perceive, decide).with_exit_action(exit);
+    let mut ex =
+        Executor::new(&config, camera, drive, clock, perceive, decide).with_exit_action(exit);
     let runner = std::thread::spawn(move || ex.run(RunLimits::forever()));
 
     let (code, fired_ns) = fired_rx
@@ -80,7 +85,10 @@ fn a_stalled_camera_trips_the_watchdog_which_stops_the_motors() {
         .expect("the watchdog fired");
     assert_eq!(code, ducklane::exit::WATCHDOG);
     let stalled_ns = stalled_at_ns.load(Ordering::SeqCst);
-    assert!(stalled_ns > 0, "the watchdog fired before the camera stalled");
+    assert!(
+        stalled_ns > 0,
+        "the watchdog fired before the camera stalled"
+    );
     let latency_ns = fired_ns - stalled_ns;
     println!(
         "watchdog fired {:.1} ms after the stall (limit {:.1} ms)",

@@ -168,7 +168,11 @@ mod tests {
         assert_eq!(s.min_ns, 1_000);
         assert_eq!(s.max_ns, 10_000_000);
         assert_eq!(s.mean_ns, 5_000_500);
-        for (got, want) in [(s.p50_ns, 5_000_000u64), (s.p90_ns, 9_000_000), (s.p99_ns, 9_900_000)] {
+        for (got, want) in [
+            (s.p50_ns, 5_000_000u64),
+            (s.p90_ns, 9_000_000),
+            (s.p99_ns, 9_900_000),
+        ] {
             assert!(got >= want, "{got} below the true quantile {want}");
             assert!(
                 (got - want) as f64 <= want as f64 / 32.0,

@@ -131,6 +131,8 @@ pub struct CycleRecord<'a> {
     pub input: &'a ControlInput,
     /// What was sent to the wheels.
     pub duty: WheelDuty,
+    /// `Drive::set` succeeded (if not, the run ends with a fault after this record).
+    pub actuated: bool,
     pub times: StageTimes,
     /// Counters after this cycle (the camera's drop counts as of the previous cycle).
     pub counters: &'a Counters,
@@ -307,7 +309,9 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide> Executor<C, D, K, P,
     }
 }
 
-impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer> Executor<C, D, K, P, Q, O> {
+impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
+    Executor<C, D, K, P, Q, O>
+{
     /// The same executor with `observer` called after every cycle.
     pub fn with_observer<O2: Observer>(self, observer: O2) -> Executor<C, D, K, P, Q, O2> {
         Executor {
@@ -479,6 +483,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer> Executo
             frame: frame.as_ref(),
             input: &input,
             duty,
+            actuated: actuated.is_ok(),
             times,
             counters: c,
         });
@@ -539,6 +544,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer> Executo
     /// the watchdog and reporter threads for the duration of the run.
     pub fn run(&mut self, limits: RunLimits) -> RunReport {
         let realtime = realtime::apply(&self.cfg);
+        self.heartbeat.restart();
         let start_ns = self.clock.now_ns();
         let _watchdog: Option<Helper> = match self.watchdog {
             WatchdogMode::Off => None,

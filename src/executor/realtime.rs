@@ -135,7 +135,10 @@ mod tests {
 
     #[test]
     fn defaults_change_nothing() {
-        assert_eq!(apply(&Config::default().executor), RealtimeStatus::default());
+        assert_eq!(
+            apply(&Config::default().executor),
+            RealtimeStatus::default()
+        );
     }
 
     #[test]
@@ -155,7 +158,11 @@ mod tests {
                 "{}",
                 s.warnings[0]
             );
-            assert_eq!(pinned_core(), Some(0), "a refused setting leaves the thread as it was");
+            assert_eq!(
+                pinned_core(),
+                Some(0),
+                "a refused setting leaves the thread as it was"
+            );
         })
         .join()
         .unwrap();

@@ -66,6 +66,11 @@ impl Heartbeat {
         self.tripped.load(Ordering::Acquire)
     }
 
+    /// A new run begins: helper threads may run again (a tripped watchdog stays tripped).
+    pub(crate) fn restart(&self) {
+        self.done.store(false, Ordering::Release);
+    }
+
     pub(crate) fn finish(&self) {
         self.done.store(true, Ordering::Release);
     }
@@ -139,7 +144,8 @@ pub(crate) fn spawn_watchdog(
     }
 }
 
-/// Start the reporter: one `tracing` line from the snapshot every `interval` of wall time.
+/// Start the reporter: one `tracing` line from the snapshot every `interval` of wall time (also
+/// in simulation: the summary is for the person watching, who lives in wall time).
 pub(crate) fn spawn_reporter(
     heartbeat: Arc<Heartbeat>,
     interval: Duration,

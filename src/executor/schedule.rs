@@ -101,6 +101,9 @@ mod tests {
         );
         // Cycle 3 ends 1 ns after its deadline: period 4 (400) has begun, release 500.
         let c = s.complete(401);
-        assert_eq!((c.missed, c.skipped_periods, c.next_release_ns), (true, 1, 500));
+        assert_eq!(
+            (c.missed, c.skipped_periods, c.next_release_ns),
+            (true, 1, 500)
+        );
     }
 }

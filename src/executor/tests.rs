@@ -4,7 +4,9 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-use ducklane_hal::mock::{CameraEvent, DriveEvent, DriveLog, OwnedImage, RecordingDrive, ScriptedCamera};
+use ducklane_hal::mock::{
+    CameraEvent, DriveEvent, DriveLog, OwnedImage, RecordingDrive, ScriptedCamera,
+};
 use ducklane_hal::{FaultKind, Frame, ManualClock, PixelFormat, WheelDuty};
 
 use super::*;
@@ -67,10 +69,21 @@ fn a_burst_of_three_frames_processes_only_the_newest_and_counts_two_dropped() {
         .at(12, CameraEvent::Frame { index: 2 });
     let seen = Arc::new(Mutex::new(Vec::new()));
     let drive = RecordingDrive::new(16);
-    let mut ex = Executor::new(&config(), camera, drive, clock, seeing(seen.clone()), forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        drive,
+        clock,
+        seeing(seen.clone()),
+        forward,
+    )
+    .with_watchdog(WatchdogMode::Off);
     let report = ex.run(RunLimits::cycles(3));
-    assert_eq!(*seen.lock().unwrap(), [2], "only the newest image is perceived, once");
+    assert_eq!(
+        *seen.lock().unwrap(),
+        [2],
+        "only the newest image is perceived, once"
+    );
     let c = report.monitor.counters;
     assert_eq!(c.frames_processed, 1);
     assert_eq!(c.frames_dropped, 2);
@@ -82,7 +95,8 @@ fn a_burst_of_three_frames_processes_only_the_newest_and_counts_two_dropped() {
 #[test]
 fn without_a_new_frame_the_controller_is_asked_anyway_with_the_growing_frame_age() {
     let clock = ManualClock::new(0);
-    let camera = ScriptedCamera::new(images(), clock.clone()).at(0, CameraEvent::Frame { index: 1 });
+    let camera =
+        ScriptedCamera::new(images(), clock.clone()).at(0, CameraEvent::Frame { index: 1 });
     let inputs = Arc::new(Mutex::new(Vec::new()));
     let log_inputs = inputs.clone();
     let decide = move |i: &ControlInput| {
@@ -90,8 +104,15 @@ fn without_a_new_frame_the_controller_is_asked_anyway_with_the_growing_frame_age
         WheelDuty::STOP
     };
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, RecordingDrive::new(8), clock, seeing(seen), decide)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        RecordingDrive::new(8),
+        clock,
+        seeing(seen),
+        decide,
+    )
+    .with_watchdog(WatchdogMode::Off);
     let report = ex.run(RunLimits::cycles(3));
     let inputs = inputs.lock().unwrap();
     let got: Vec<(bool, Option<u64>, u64)> = inputs
@@ -100,7 +121,11 @@ fn without_a_new_frame_the_controller_is_asked_anyway_with_the_growing_frame_age
         .collect();
     assert_eq!(
         got,
-        [(true, Some(0), 0), (false, Some(P), P), (false, Some(2 * P), 2 * P)]
+        [
+            (true, Some(0), 0),
+            (false, Some(P), P),
+            (false, Some(2 * P), 2 * P)
+        ]
     );
     assert!(inputs.iter().all(|i| i.period_ns == P));
     assert_eq!(report.monitor.counters.cycles_without_frame, 2);
@@ -122,9 +147,16 @@ fn an_overrunning_stage_is_one_miss_and_the_schedule_skips_instead_of_bursting()
         WheelDuty::STOP
     };
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, RecordingDrive::new(8), clock, seeing(seen), decide)
-        .with_watchdog(WatchdogMode::Off)
-        .with_observer(Releases::default());
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        RecordingDrive::new(8),
+        clock,
+        seeing(seen),
+        decide,
+    )
+    .with_watchdog(WatchdogMode::Off)
+    .with_observer(Releases::default());
     let report = ex.run(RunLimits::cycles(5));
     let origin = 1_000;
     // Cycle 2 (released at 2P) ends at 4.5P: 3P and 4P are skipped, the next release is 5P.
@@ -132,8 +164,15 @@ fn an_overrunning_stage_is_one_miss_and_the_schedule_skips_instead_of_bursting()
     assert_eq!(ex.observer().0, want);
     let c = report.monitor.counters;
     assert_eq!((c.deadline_misses, c.skipped_periods), (1, 2));
-    assert_eq!(c.budget_overruns, 1, "2.5 periods is over the 20 ms budget too");
-    assert_eq!(report.monitor.stages.jitter.max_ns(), 0, "every cycle started on its release");
+    assert_eq!(
+        c.budget_overruns, 1,
+        "2.5 periods is over the 20 ms budget too"
+    );
+    assert_eq!(
+        report.monitor.stages.jitter.max_ns(),
+        0,
+        "every cycle started on its release"
+    );
 }
 
 #[test]
@@ -149,8 +188,15 @@ fn over_budget_but_on_time_is_counted_as_budget_overrun_not_as_a_miss() {
             ..LaneEstimate::default()
         }
     };
-    let mut ex = Executor::new(&config(), camera, RecordingDrive::new(8), clock, perceive, forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        RecordingDrive::new(8),
+        clock,
+        perceive,
+        forward,
+    )
+    .with_watchdog(WatchdogMode::Off);
     let report = ex.run(RunLimits::cycles(4));
     let c = report.monitor.counters;
     assert_eq!((c.budget_overruns, c.deadline_misses), (4, 0));
@@ -179,8 +225,16 @@ fn a_camera_fault_stops_the_motors_and_ends_the_run_as_a_hardware_fault() {
     }
     assert_eq!(report.exit_code, crate::exit::HARDWARE);
     let ev = events(&log);
-    assert_eq!(ev.len(), 4, "two cycles, the fault's stop, the final stop: {ev:?}");
-    assert_eq!(ev[2], DriveEvent::Stop, "stopped at the fault, before the report");
+    assert_eq!(
+        ev.len(),
+        4,
+        "two cycles, the fault's stop, the final stop: {ev:?}"
+    );
+    assert_eq!(
+        ev[2],
+        DriveEvent::Stop,
+        "stopped at the fault, before the report"
+    );
     assert_eq!(log.lock().unwrap().last_duty(), Some(WheelDuty::STOP));
     assert!(report.to_text().contains("hardware fault in capture"));
 }
@@ -204,7 +258,10 @@ fn a_drive_fault_stops_the_motors_counts_the_io_error_and_ends_as_a_hardware_fau
     ));
     assert_eq!(report.exit_code, crate::exit::HARDWARE);
     assert_eq!(report.monitor.counters.io_errors, 1);
-    assert_eq!(report.monitor.counters.cycles, 2, "the failed cycle did not complete");
+    assert_eq!(
+        report.monitor.counters.cycles, 2,
+        "the failed cycle did not complete"
+    );
     assert_eq!(log.lock().unwrap().last_duty(), Some(WheelDuty::STOP));
 }
 
@@ -217,8 +274,15 @@ fn the_end_of_a_replayed_stream_is_a_normal_end_with_the_motors_stopped() {
     let drive = RecordingDrive::new(8);
     let log = drive.log();
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, drive, clock, seeing(seen.clone()), forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        drive,
+        clock,
+        seeing(seen.clone()),
+        forward,
+    )
+    .with_watchdog(WatchdogMode::Off);
     let report = ex.run(RunLimits::forever());
     assert_eq!(report.reason, StopReason::EndOfStream);
     assert_eq!(report.exit_code, crate::exit::OK);
@@ -249,9 +313,17 @@ fn the_stop_flag_ends_the_run_at_the_next_cycle_with_a_stop_command() {
     let report = ex.run(RunLimits::forever());
     assert_eq!(report.reason, StopReason::Stopped);
     assert_eq!(report.exit_code, crate::exit::OK);
-    assert_eq!(report.monitor.counters.cycles, 4, "the cycle that saw the flag completed, no more");
+    assert_eq!(
+        report.monitor.counters.cycles, 4,
+        "the cycle that saw the flag completed, no more"
+    );
     let ev = events(&log);
-    assert_eq!(ev.iter().filter(|e| matches!(e, DriveEvent::Set(_))).count(), 4);
+    assert_eq!(
+        ev.iter()
+            .filter(|e| matches!(e, DriveEvent::Set(_)))
+            .count(),
+        4
+    );
     assert_eq!(ev.last(), Some(&DriveEvent::Stop));
 }
 
@@ -260,8 +332,15 @@ fn a_virtual_time_limit_ends_the_run_before_the_first_release_at_or_after_it() {
     let clock = ManualClock::new(0);
     let camera = ScriptedCamera::new(images(), clock.clone()).periodic(0, P, 100);
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, RecordingDrive::new(32), clock, seeing(seen), forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        RecordingDrive::new(32),
+        clock,
+        seeing(seen),
+        forward,
+    )
+    .with_watchdog(WatchdogMode::Off);
     let report = ex.run(RunLimits::until_ns(10 * P));
     assert_eq!(report.reason, StopReason::TimeLimit);
     assert_eq!(report.monitor.counters.cycles, 10);
@@ -275,8 +354,15 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
         .at(1, CameraEvent::Frame { index: 0 })
         .at(2, CameraEvent::Frame { index: 1 });
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, RecordingDrive::new(8), clock, seeing(seen), forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        RecordingDrive::new(8),
+        clock,
+        seeing(seen),
+        forward,
+    )
+    .with_watchdog(WatchdogMode::Off);
     let report = ex.run(RunLimits::cycles(2));
     let path = std::env::temp_dir().join(format!("ducklane-report-{}.json", std::process::id()));
     write_json_report(&report, &path).unwrap();
@@ -292,7 +378,12 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
     assert_eq!(v["stages"]["vision"]["count"], 1);
     assert!(v["fault"].is_null());
     let text = report.to_text();
-    for needle in ["cycle limit reached", "dropped (latest wins) 1", "compute", "jitter"] {
+    for needle in [
+        "cycle limit reached",
+        "dropped (latest wins) 1",
+        "compute",
+        "jitter",
+    ] {
         assert!(text.contains(needle), "{needle:?} missing from:\n{text}");
     }
 }
