@@ -23,7 +23,14 @@
 
 pub mod camera_model;
 pub mod clock;
+pub mod encoders;
+pub mod gpio;
+pub mod hut;
+pub mod i2c;
+pub mod leds;
 pub mod mock;
+pub mod recording;
+pub mod v4l2;
 
 use core::fmt;
 
@@ -358,6 +365,17 @@ pub trait Camera {
 
     /// Counters about frames the loop did not get.
     fn stats(&self) -> CaptureStats;
+
+    /// Try to bring the camera back after `latest` failed. The loop calls this only after it
+    /// has stopped the motors. `Ok(())`: frames will come again; `Err`: the fault is final (the
+    /// hardware-fault exit). The default cannot recover.
+    fn recover(&mut self) -> Result<(), HalError> {
+        Err(HalError::new(
+            FaultKind::Disconnected,
+            "camera",
+            "this camera cannot be reopened",
+        ))
+    }
 }
 
 /// The wheels.

@@ -1,0 +1,192 @@
+//! The HUT's RGB LEDs: a second emulated PCA9685 at I2C address 0x40 (db21m-hardware.md §5).
+//!
+//! Duckietown's `rgb_led.py` (daffy, since June 2023) lights logical LED `L` colour `c`
+//! (R 0, G 1, B 2) by `setPWM(3·p + c, b << 4, 4095)` with physical index
+//! `p = {0:0, 1:3, 2:1, 3:4, 4:2}[L]`; the firmware turns that register pair back into `b`.
+//! Logical LEDs: 0 front-left, 1 rear-left, 2 top (not on a DB21M), 3 rear-right, 4 front-right.
+//! The physical order is an open question (§ open questions 3): `ducklane hw leds` lights each
+//! physical index in turn so it can be checked on the robot.
+//!
+//! A status change costs 15 block writes (≈ 9 ms at 100 kHz), so [`HutLeds::show`] writes only
+//! when the status differs from what is shown: calling it every cycle is cheap.
+
+use std::io;
+
+use crate::i2c::{I2cBus, channel_register, on_off_bytes};
+use crate::{FaultKind, HalError};
+
+/// The LED board's I2C address.
+pub const LED_ADDRESS: u16 = 0x40;
+/// Logical LED → physical index (Duckietown daffy mapping).
+pub const LOGICAL_TO_PHYSICAL: [u8; 5] = [0, 3, 1, 4, 2];
+/// How many LED positions the firmware drives.
+pub const LED_COUNT: usize = 5;
+
+const DEVICE: &str = "HUT LEDs";
+
+/// What the robot is doing, as the LEDs show it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Off,
+    /// Following the lane: green.
+    Driving,
+    /// No line in sight, searching: amber.
+    Searching,
+    /// A fault stopped the robot: red.
+    Fault,
+}
+
+impl Status {
+    pub const ALL: [Status; 4] = [
+        Status::Off,
+        Status::Driving,
+        Status::Searching,
+        Status::Fault,
+    ];
+
+    /// The colour (R, G, B; 0..=255) of every LED for this status.
+    pub const fn rgb(self) -> [u8; 3] {
+        match self {
+            Status::Off => [0, 0, 0],
+            Status::Driving => [0, 160, 0],
+            Status::Searching => [160, 90, 0],
+            Status::Fault => [255, 0, 0],
+        }
+    }
+}
+
+/// The register bytes that make the firmware send brightness `b`: ON = 16·b, OFF = 4095.
+pub const fn brightness_bytes(b: u8) -> [u8; 4] {
+    on_off_bytes((b as u16) << 4, 4095)
+}
+
+/// Something that can show a [`Status`].
+pub trait StatusLights {
+    /// Show `status`. Writes only when it changes; no allocation.
+    fn show(&mut self, status: Status) -> Result<(), HalError>;
+}
+
+/// The HUT's LEDs.
+pub struct HutLeds<B: I2cBus> {
+    bus: B,
+    shown: Option<Status>,
+}
+
+impl<B: I2cBus> HutLeds<B> {
+    pub fn new(bus: B) -> Self {
+        HutLeds { bus, shown: None }
+    }
+
+    /// Set physical LED `p` (0..5) to `rgb`, bypassing the logical mapping (for `hw leds`).
+    pub fn set_physical(&mut self, p: u8, rgb: [u8; 3]) -> Result<(), HalError> {
+        self.shown = None;
+        self.write_physical(p, rgb)
+            .map_err(|e| HalError::from_io(DEVICE, "LED write failed", &e))
+    }
+
+    fn write_physical(&mut self, p: u8, rgb: [u8; 3]) -> io::Result<()> {
+        for (c, b) in rgb.into_iter().enumerate() {
+            self.bus
+                .write_block(channel_register(3 * p + c as u8), &brightness_bytes(b))?;
+        }
+        Ok(())
+    }
+
+    /// Set logical LED `led` (0..5) to `rgb`.
+    pub fn set_logical(&mut self, led: usize, rgb: [u8; 3]) -> Result<(), HalError> {
+        let p = *LOGICAL_TO_PHYSICAL.get(led).ok_or(HalError::new(
+            FaultKind::BadData,
+            DEVICE,
+            "no such logical LED",
+        ))?;
+        self.set_physical(p, rgb)
+    }
+}
+
+impl<B: I2cBus> StatusLights for HutLeds<B> {
+    fn show(&mut self, status: Status) -> Result<(), HalError> {
+        if self.shown == Some(status) {
+            return Ok(());
+        }
+        for led in 0..LED_COUNT {
+            self.write_physical(LOGICAL_TO_PHYSICAL[led], status.rgb())
+                .map_err(|e| HalError::from_io(DEVICE, "LED write failed", &e))?;
+        }
+        self.shown = Some(status);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::{RecordingBus, Tx, TxLog};
+
+    #[test]
+    fn logical_led_goes_to_its_physical_channels() {
+        let log = TxLog::default();
+        let mut leds = HutLeds::new(RecordingBus::new(LED_ADDRESS, &log));
+        // Logical 1 (rear-left) is physical 3: channels 9, 10, 11 → registers 0x2A, 0x2E, 0x32.
+        leds.set_logical(1, [255, 16, 0]).unwrap();
+        assert_eq!(
+            log.take(),
+            vec![
+                Tx::I2c {
+                    addr: 0x40,
+                    reg: 0x2A,
+                    data: [0xF0, 0x0F, 0xFF, 0x0F]
+                },
+                Tx::I2c {
+                    addr: 0x40,
+                    reg: 0x2E,
+                    data: [0x00, 0x01, 0xFF, 0x0F]
+                },
+                Tx::I2c {
+                    addr: 0x40,
+                    reg: 0x32,
+                    data: [0x00, 0x00, 0xFF, 0x0F]
+                },
+            ]
+        );
+        assert!(leds.set_logical(5, [1, 1, 1]).is_err());
+    }
+
+    #[test]
+    fn status_writes_all_fifteen_channels_once_per_change() {
+        let log = TxLog::default();
+        let mut leds = HutLeds::new(RecordingBus::new(LED_ADDRESS, &log));
+        leds.show(Status::Fault).unwrap();
+        let txs = log.take();
+        assert_eq!(txs.len(), 15);
+        let mut regs: Vec<u8> = txs
+            .iter()
+            .map(|t| match t {
+                Tx::I2c { reg, data, .. } => {
+                    let red = (reg - 6) / 4 % 3 == 0;
+                    assert_eq!(*data, brightness_bytes(if red { 255 } else { 0 }));
+                    *reg
+                }
+                other => panic!("unexpected {other:?}"),
+            })
+            .collect();
+        regs.sort();
+        assert_eq!(regs, (0..15).map(channel_register).collect::<Vec<_>>());
+        // Same status again: nothing written. A new one: written.
+        leds.show(Status::Fault).unwrap();
+        assert!(log.take().is_empty());
+        leds.show(Status::Driving).unwrap();
+        assert_eq!(log.take().len(), 15);
+    }
+
+    #[test]
+    fn a_failed_write_is_an_error_and_is_retried_by_the_next_show() {
+        let log = TxLog::default();
+        let bus = RecordingBus::new(LED_ADDRESS, &log);
+        let mut leds = HutLeds::new(bus.clone());
+        bus.fail_next(1);
+        assert!(leds.show(Status::Searching).is_err());
+        log.take();
+        leds.show(Status::Searching).unwrap();
+        assert_eq!(log.take().len(), 15);
+    }
+}

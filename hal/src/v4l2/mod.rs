@@ -1,0 +1,608 @@
+//! The V4L2 camera: the IMX219 of the DB21M over raw V4L2 (RG10 Bayer, no ISP), or any V4L2
+//! capture device delivering RG10, RGGB8, YUYV, GREY or RGB24 (a UVC webcam, v4l2loopback in the
+//! hardware-in-the-loop VM).
+//!
+//! ## Design
+//! * Opening, format, frame rate and controls go through the `v4l` crate (the setup path may
+//!   allocate). What the driver granted is checked against the configuration ([`format`]) and
+//!   reported in [`CameraInfo`].
+//! * Streaming is our own mmap code ([`stream`]) with 3–4 buffers, drained at each
+//!   [`Camera::latest`] to the newest complete frame ([`queue`]): latest frame wins, older ones
+//!   are requeued at once and counted. No capture thread: the loop drains at its own tick, which
+//!   is deterministic and needs no synchronisation. The fd is non-blocking; [`V4l2Camera::wait_frame`]
+//!   polls with a timeout for callers that want to wait.
+//! * Timestamps are the driver's when it flags them `TIMESTAMP_MONOTONIC` (the same clock as
+//!   [`crate::MonotonicClock`]), else the dequeue time.
+//! * Raw Bayer has no ISP: [`exposure`] runs a bounded, rate-limited auto-exposure on the region
+//!   of interest, writing the exposure control with one `VIDIOC_S_CTRL` (no allocation).
+//! * Faults: a failed DQBUF/QBUF (ENODEV when the device goes away, EIO) or no frame for
+//!   `timeout_ms` closes the stream and returns a [`HalError`]. The loop stops the motors first,
+//!   then calls [`Camera::recover`], which reopens up to `reopen_attempts` times; if that fails
+//!   too, the fault is final (hardware-fault exit).
+
+pub mod exposure;
+pub mod format;
+pub mod queue;
+mod stream;
+
+use std::fmt;
+use std::io;
+use std::path::{Path, PathBuf};
+
+use v4l::capability::Flags as CapFlags;
+use v4l::control::{Description, Type as CtrlType, Value};
+use v4l::prelude::*;
+use v4l::video::Capture;
+use v4l::video::capture::Parameters;
+use v4l::{Format, FourCC};
+
+use exposure::{AeParams, AutoExposure, roi_brightness};
+use format::{Geometry, Granted, Requested, negotiate};
+use queue::Drain;
+use stream::{DEVICE, MmapStream, xioctl};
+
+use crate::{Camera, CaptureStats, Clock, FaultKind, Frame, HalError, MonotonicClock, PixelFormat};
+
+/// How to open the camera; filled from `[camera]` and `[hardware]` by the application.
+#[derive(Clone, Debug, PartialEq)]
+pub struct V4l2Params {
+    pub device: PathBuf,
+    pub width: u32,
+    pub height: u32,
+    pub fps: u32,
+    pub format: PixelFormat,
+    /// mmap buffers to request (the driver may grant more).
+    pub buffers: u32,
+    /// No frame for this long is a fault; also the wait for the first frame [ms].
+    pub timeout_ms: u32,
+    /// Reopen attempts per [`Camera::recover`].
+    pub reopen_attempts: u32,
+    /// Exposure to set [µs]; 0 = leave the driver's.
+    pub exposure_us: u32,
+    /// Analogue gain to set (driver units); 0 = leave the driver's.
+    pub analogue_gain: u32,
+    /// Auto-exposure for Bayer formats (`None` = off).
+    pub auto_exposure: Option<AeParams>,
+    /// Fraction of the frame height above the auto-exposure's region (the vision ROI's top).
+    pub ae_roi_top_fraction: f32,
+}
+
+/// A control the camera offers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlInfo {
+    pub id: u32,
+    pub name: String,
+    pub min: i64,
+    pub max: i64,
+    pub value: i64,
+    /// Microseconds per control unit (exposure controls; 1 otherwise).
+    pub unit_us: f64,
+}
+
+/// What the device is and what it granted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraInfo {
+    pub path: PathBuf,
+    pub driver: String,
+    pub card: String,
+    pub geometry: Geometry,
+    /// Frame rate the driver granted, if it supports `VIDIOC_S_PARM`.
+    pub fps: Option<f64>,
+    pub buffers: u32,
+    pub exposure: Option<ControlInfo>,
+    pub gain: Option<ControlInfo>,
+    pub auto_exposure: bool,
+    /// Things worth knowing (a control that could not be set, ...).
+    pub notes: Vec<String>,
+}
+
+impl fmt::Display for CameraInfo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let g = &self.geometry;
+        write!(
+            f,
+            "{}: {} ({}), {}x{} {}, stride {} B, {} buffers, ",
+            self.path.display(),
+            self.card,
+            self.driver,
+            g.width,
+            g.height,
+            g.format,
+            g.stride,
+            self.buffers
+        )?;
+        match self.fps {
+            Some(fps) => write!(f, "{fps:.2} fps")?,
+            None => write!(f, "frame rate not settable")?,
+        }
+        for (label, c) in [("exposure", &self.exposure), ("gain", &self.gain)] {
+            match c {
+                Some(c) => write!(
+                    f,
+                    ", {label} {:?} = {} [{}..={}]",
+                    c.name, c.value, c.min, c.max
+                )?,
+                None => write!(f, ", no {label} control")?,
+            }
+        }
+        write!(
+            f,
+            ", auto-exposure {}",
+            if self.auto_exposure { "on" } else { "off" }
+        )?;
+        for n in &self.notes {
+            write!(f, "; {n}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Why the camera could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("{}: {what}: {source} (is it the right device, and is nothing else using it?)", .path.display())]
+    Io {
+        path: PathBuf,
+        what: &'static str,
+        source: io::Error,
+    },
+    #[error("{}: {source}", .path.display())]
+    Format {
+        path: PathBuf,
+        source: format::FormatMismatch,
+    },
+    #[error("{}: {what}", .path.display())]
+    Unsupported { path: PathBuf, what: &'static str },
+}
+
+impl OpenError {
+    fn io(path: &Path, what: &'static str, source: io::Error) -> Self {
+        OpenError::Io {
+            path: path.to_path_buf(),
+            what,
+            source,
+        }
+    }
+
+    /// The fault kind, for the loop.
+    pub fn to_hal(&self) -> HalError {
+        match self {
+            OpenError::Io { what, source, .. } => HalError::from_io(DEVICE, what, source),
+            OpenError::Format { .. } => {
+                HalError::new(FaultKind::BadData, DEVICE, "the granted format changed")
+            }
+            OpenError::Unsupported { what, .. } => HalError::new(FaultKind::BadData, DEVICE, what),
+        }
+    }
+}
+
+struct Open {
+    dev: Device,
+    stream: MmapStream,
+    ae: Option<AutoExposure>,
+    exposure: Option<ControlInfo>,
+}
+
+/// A V4L2 capture device, streaming.
+pub struct V4l2Camera {
+    params: V4l2Params,
+    open: Option<Open>,
+    drain: Drain,
+    info: CameraInfo,
+    clock: MonotonicClock,
+    last_frame_ns: u64,
+    reopens: u64,
+}
+
+const fn fourcc(f: PixelFormat) -> FourCC {
+    FourCC { repr: f.fourcc() }
+}
+
+/// Find a control among the device's: first by id, in order of preference, then by name.
+/// Returns its index in `controls` and microseconds per unit.
+fn find_control(controls: &[Description], ids: &[(u32, f64)], name: &str) -> Option<(usize, f64)> {
+    let integer = |c: &Description| matches!(c.typ, CtrlType::Integer | CtrlType::Integer64);
+    for &(id, unit) in ids {
+        if let Some(i) = controls.iter().position(|c| integer(c) && c.id == id) {
+            return Some((i, unit));
+        }
+    }
+    controls
+        .iter()
+        .position(|c| integer(c) && c.name.to_ascii_lowercase().contains(name))
+        .map(|i| (i, 1.0))
+}
+
+fn control_info(dev: &Device, d: &Description, unit_us: f64) -> ControlInfo {
+    let value = match dev.control(d.id).map(|c| c.value) {
+        Ok(Value::Integer(v)) => v,
+        _ => d.default,
+    };
+    ControlInfo {
+        id: d.id,
+        name: d.name.clone(),
+        min: d.minimum,
+        max: d.maximum,
+        value,
+        unit_us,
+    }
+}
+
+fn set_control(fd: i32, id: u32, value: i64) -> io::Result<()> {
+    let mut c = v4l::v4l_sys::v4l2_control {
+        id,
+        value: value as i32,
+    };
+    xioctl(fd, v4l::v4l2::vidioc::VIDIOC_S_CTRL, &mut c)
+}
+
+impl V4l2Camera {
+    /// Open, configure and start streaming; wait up to `timeout_ms` for the first frame.
+    pub fn open(params: V4l2Params) -> Result<V4l2Camera, OpenError> {
+        let (open, info) = Self::open_device(&params)?;
+        let drain = Drain::new(info.geometry.frame_bytes);
+        let mut cam = V4l2Camera {
+            params,
+            open: Some(open),
+            drain,
+            info,
+            clock: MonotonicClock,
+            last_frame_ns: 0,
+            reopens: 0,
+        };
+        cam.wait_first_frame()?;
+        Ok(cam)
+    }
+
+    fn wait_first_frame(&mut self) -> Result<(), OpenError> {
+        let path = self.params.device.clone();
+        match self.wait_frame(self.params.timeout_ms) {
+            Ok(true) => {
+                self.last_frame_ns = self.clock.now_ns();
+                Ok(())
+            }
+            Ok(false) => Err(OpenError::io(
+                &path,
+                "no frame within hardware.video_timeout_ms of starting the stream",
+                io::Error::from_raw_os_error(libc::ETIMEDOUT),
+            )),
+            Err(e) => Err(OpenError::io(
+                &path,
+                "poll for the first frame failed",
+                io::Error::from_raw_os_error(e.errno.unwrap_or(libc::EIO)),
+            )),
+        }
+    }
+
+    fn open_device(p: &V4l2Params) -> Result<(Open, CameraInfo), OpenError> {
+        let path = &p.device;
+        let dev = Device::with_path(path).map_err(|e| OpenError::io(path, "cannot open", e))?;
+        let caps = dev
+            .query_caps()
+            .map_err(|e| OpenError::io(path, "VIDIOC_QUERYCAP failed", e))?;
+        if !caps.capabilities.contains(CapFlags::VIDEO_CAPTURE)
+            || !caps.capabilities.contains(CapFlags::STREAMING)
+        {
+            return Err(OpenError::Unsupported {
+                path: path.clone(),
+                what: "not a single-planar streaming capture device (multi-planar is not supported)",
+            });
+        }
+        let granted = dev
+            .set_format(&Format::new(p.width, p.height, fourcc(p.format)))
+            .map_err(|e| OpenError::io(path, "VIDIOC_S_FMT failed", e))?;
+        let geometry = negotiate(
+            Requested {
+                width: p.width,
+                height: p.height,
+                format: p.format,
+            },
+            Granted {
+                width: granted.width,
+                height: granted.height,
+                fourcc: granted.fourcc.repr,
+                stride: granted.stride,
+                size: granted.size,
+            },
+        )
+        .map_err(|source| OpenError::Format {
+            path: path.clone(),
+            source,
+        })?;
+        let mut notes = Vec::new();
+        let fps = match dev.set_params(&Parameters::with_fps(p.fps)) {
+            Ok(g) if g.interval.numerator > 0 => {
+                Some(f64::from(g.interval.denominator) / f64::from(g.interval.numerator))
+            }
+            Ok(_) => None,
+            Err(e) => {
+                notes.push(format!("VIDIOC_S_PARM failed ({e}): frame rate left as is"));
+                None
+            }
+        };
+        let fd = dev.handle().fd();
+        let controls = dev.query_controls().unwrap_or_default();
+        use v4l::v4l_sys as sys;
+        let exposure = find_control(
+            &controls,
+            &[
+                (sys::V4L2_CID_EXPOSURE_ABSOLUTE, 100.0),
+                (sys::V4L2_CID_EXPOSURE, 1.0),
+            ],
+            "exposure",
+        );
+        let gain = find_control(
+            &controls,
+            &[
+                (sys::V4L2_CID_ANALOGUE_GAIN, 1.0),
+                (sys::V4L2_CID_GAIN, 1.0),
+            ],
+            "gain",
+        );
+        if p.exposure_us > 0 || p.auto_exposure.is_some() {
+            // UVC cameras ignore a manual exposure unless auto exposure is switched to manual.
+            if controls.iter().any(|c| c.id == sys::V4L2_CID_EXPOSURE_AUTO) {
+                let _ = set_control(fd, sys::V4L2_CID_EXPOSURE_AUTO, 1);
+            }
+        }
+        let exposure = exposure.map(|(i, unit)| (&controls[i], unit));
+        let gain = gain.map(|(i, unit)| (&controls[i], unit));
+        if let Some((d, unit)) = exposure
+            && p.exposure_us > 0
+        {
+            let v = ((f64::from(p.exposure_us) / unit).round() as i64).clamp(d.minimum, d.maximum);
+            if let Err(e) = set_control(fd, d.id, v) {
+                notes.push(format!("cannot set {:?} to {v}: {e}", d.name));
+            }
+        } else if p.exposure_us > 0 {
+            notes.push("no exposure control: hardware.exposure_us ignored".into());
+        }
+        if let Some((d, _)) = gain
+            && p.analogue_gain > 0
+        {
+            let v = i64::from(p.analogue_gain).clamp(d.minimum, d.maximum);
+            if let Err(e) = set_control(fd, d.id, v) {
+                notes.push(format!("cannot set {:?} to {v}: {e}", d.name));
+            }
+        } else if p.analogue_gain > 0 {
+            notes.push("no gain control: hardware.analogue_gain ignored".into());
+        }
+        let exposure = exposure.map(|(d, unit)| control_info(&dev, d, unit));
+        let gain = gain.map(|(d, unit)| control_info(&dev, d, unit));
+        let bayer = matches!(p.format, PixelFormat::BayerRggb8 | PixelFormat::BayerRggb10);
+        let ae = match (&p.auto_exposure, &exposure) {
+            (Some(ae), Some(c)) if bayer => {
+                let lo = (c.min.max(0) as f64 * c.unit_us).ceil() as u32;
+                let hi = (c.max.max(0) as f64 * c.unit_us).floor() as u32;
+                let params = AeParams {
+                    min_us: ae.min_us.max(lo),
+                    max_us: ae.max_us.min(hi),
+                    ..*ae
+                };
+                Some(AutoExposure::new(
+                    params,
+                    (c.value.max(0) as f64 * c.unit_us) as u32,
+                ))
+            }
+            (Some(_), None) if bayer => {
+                notes.push("no exposure control: auto-exposure off".into());
+                None
+            }
+            _ => None,
+        };
+        let stream =
+            MmapStream::start(fd, p.buffers).map_err(|(what, e)| OpenError::io(path, what, e))?;
+        let info = CameraInfo {
+            path: path.clone(),
+            driver: caps.driver.clone(),
+            card: caps.card.clone(),
+            geometry,
+            fps,
+            buffers: stream.buffers(),
+            exposure: exposure.clone(),
+            gain,
+            auto_exposure: ae.is_some(),
+            notes,
+        };
+        Ok((
+            Open {
+                dev,
+                stream,
+                ae,
+                exposure,
+            },
+            info,
+        ))
+    }
+
+    /// What the device granted at the last (re)open.
+    pub fn info(&self) -> &CameraInfo {
+        &self.info
+    }
+
+    /// Successful reopens so far.
+    pub fn reopens(&self) -> u64 {
+        self.reopens
+    }
+
+    /// Buffers dropped for the error flag or a short `bytesused`.
+    pub fn corrupt_frames(&self) -> u64 {
+        self.drain.corrupt()
+    }
+
+    /// Whether the driver stamps buffers on CLOCK_MONOTONIC (known after the first frame).
+    pub fn monotonic_timestamps(&self) -> Option<bool> {
+        self.drain.monotonic_timestamps()
+    }
+
+    /// The exposure the auto-exposure last set [µs], if it runs.
+    pub fn auto_exposure_us(&self) -> Option<u32> {
+        self.open
+            .as_ref()
+            .and_then(|o| o.ae.as_ref())
+            .map(AutoExposure::exposure_us)
+    }
+
+    /// Wait up to `timeout_ms` until a frame is ready (`poll`); `Ok(false)` on timeout.
+    pub fn wait_frame(&self, timeout_ms: u32) -> Result<bool, HalError> {
+        let Some(open) = &self.open else {
+            return Err(closed());
+        };
+        match open
+            .dev
+            .handle()
+            .poll(libc::POLLIN, timeout_ms.min(i32::MAX as u32) as i32)
+        {
+            Ok(n) => Ok(n > 0),
+            Err(e) if e.raw_os_error() == Some(libc::EINTR) => Ok(false),
+            Err(e) => Err(HalError::from_io(DEVICE, "poll failed", &e)),
+        }
+    }
+
+    fn close(&mut self) {
+        self.open = None;
+        self.drain.reset();
+    }
+}
+
+fn closed() -> HalError {
+    HalError::new(
+        FaultKind::Disconnected,
+        DEVICE,
+        "the stream was closed after a fault (recover() reopens it)",
+    )
+}
+
+impl Camera for V4l2Camera {
+    /// Budget: the drain (a few ioctls) plus, when auto-exposure runs, ~600 samples and at most
+    /// one VIDIOC_S_CTRL per `interval`. No allocation.
+    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
+        let now = self.clock.now_ns();
+        let newest = match self.open.as_mut() {
+            Some(open) => self.drain.next(&mut open.stream.queue(now)),
+            None => return Err(closed()),
+        };
+        let b = match newest {
+            Ok(Some(b)) => b,
+            Ok(None) => {
+                let timeout_ns = u64::from(self.params.timeout_ms) * 1_000_000;
+                if now.saturating_sub(self.last_frame_ns) <= timeout_ns {
+                    return Ok(None);
+                }
+                self.close();
+                return Err(HalError::new(
+                    FaultKind::Timeout,
+                    DEVICE,
+                    "no frame within hardware.video_timeout_ms",
+                ));
+            }
+            Err(e) => {
+                self.close();
+                return Err(e);
+            }
+        };
+        self.last_frame_ns = now;
+        let Some(open) = self.open.as_mut() else {
+            return Err(closed());
+        };
+        let g = self.info.geometry;
+        let make = |data| {
+            Frame::new(
+                data,
+                g.width,
+                g.height,
+                g.stride,
+                g.format,
+                u64::from(b.sequence),
+                b.timestamp_ns,
+            )
+            .map_err(|_| HalError::new(FaultKind::BadData, DEVICE, "buffer is not a frame"))
+        };
+        if let (Some(ae), Some(c)) = (open.ae.as_mut(), open.exposure.as_ref())
+            && let Some(brightness) = roi_brightness(
+                &make(open.stream.data(b.index, b.bytesused as usize))?,
+                self.params.ae_roi_top_fraction,
+            )
+            && let Some(us) = ae.update(brightness, now)
+        {
+            let v = ((f64::from(us) / c.unit_us).round() as i64).clamp(c.min, c.max);
+            // A failed exposure write is not worth stopping for: the next update retries.
+            let _ = set_control(open.dev.handle().fd(), c.id, v);
+        }
+        Ok(Some(make(open.stream.data(b.index, b.bytesused as usize))?))
+    }
+
+    fn stats(&self) -> CaptureStats {
+        self.drain.stats()
+    }
+
+    /// Reopen with the same parameters, up to `reopen_attempts` times, 200 ms·attempt apart.
+    fn recover(&mut self) -> Result<(), HalError> {
+        self.close();
+        let mut last = closed();
+        for attempt in 1..=self.params.reopen_attempts {
+            std::thread::sleep(std::time::Duration::from_millis(200 * u64::from(attempt)));
+            match Self::open_device(&self.params) {
+                Ok((open, info)) => {
+                    self.open = Some(open);
+                    if info.geometry != self.info.geometry {
+                        self.close();
+                        return Err(HalError::new(
+                            FaultKind::BadData,
+                            DEVICE,
+                            "the reopened camera grants another format",
+                        ));
+                    }
+                    self.info = info;
+                    match self.wait_first_frame() {
+                        Ok(()) => {
+                            self.reopens += 1;
+                            tracing::warn!(attempt, "camera reopened");
+                            return Ok(());
+                        }
+                        Err(e) => {
+                            tracing::warn!(attempt, error = %e, "camera reopen failed");
+                            last = e.to_hal();
+                            self.close();
+                        }
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!(attempt, error = %e, "camera reopen failed");
+                    last = e.to_hal();
+                }
+            }
+        }
+        Err(last)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_device_is_a_clear_open_error() {
+        let p = V4l2Params {
+            device: PathBuf::from("/nonexistent/video9"),
+            width: 640,
+            height: 480,
+            fps: 30,
+            format: PixelFormat::Yuyv,
+            buffers: 4,
+            timeout_ms: 100,
+            reopen_attempts: 0,
+            exposure_us: 0,
+            analogue_gain: 0,
+            auto_exposure: None,
+            ae_roi_top_fraction: 0.5,
+        };
+        let e = V4l2Camera::open(p).err().expect("must fail");
+        assert!(
+            e.to_string()
+                .starts_with("/nonexistent/video9: cannot open"),
+            "{e}"
+        );
+        assert_eq!(e.to_hal().kind, FaultKind::Disconnected);
+    }
+}
