@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use ducklane::config::{Config, DEFAULT_TOML};
 use ducklane::exit;
 use ducklane::logging::{self, LogFormat};
+use ducklane::robot::cli::{self as robot_cli, HwCommand, RunArgs};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -31,6 +32,11 @@ enum Command {
     /// Check or print configuration files.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
+    Run(RunArgs),
+    /// Check the robot's hardware by hand (wheel polarity, LED order).
+    #[command(subcommand)]
+    Hw(HwCommand),
 }
 
 #[derive(Subcommand, Debug)]
@@ -68,6 +74,8 @@ fn main() -> ExitCode {
                 exit::USAGE
             }
         },
+        Command::Run(args) => robot_cli::run(&args),
+        Command::Hw(cmd) => robot_cli::hw(&cmd),
     };
     ExitCode::from(code as u8)
 }

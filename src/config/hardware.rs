@@ -58,6 +58,12 @@ pub struct HardwareConfig {
     pub camera_reopen_attempts: u32,
     pub exposure_us: u32,
     pub analogue_gain: u32,
+    pub auto_exposure: bool,
+    pub ae_target: f64,
+    pub ae_deadband: f64,
+    pub ae_interval_ms: u32,
+    pub ae_max_step: f64,
+    pub ae_max_exposure_us: u32,
     pub gpio_backend: GpioBackend,
 }
 
@@ -99,5 +105,10 @@ impl HardwareConfig {
         );
         v.range("exposure_us", self.exposure_us, 0, 1_000_000);
         v.range("analogue_gain", self.analogue_gain, 0, 1000);
+        v.range("ae_target", self.ae_target, 0.05, 0.95);
+        v.range("ae_deadband", self.ae_deadband, 0.0, 0.3);
+        v.range("ae_interval_ms", self.ae_interval_ms, 10, 5000);
+        v.range("ae_max_step", self.ae_max_step, 1.01, 4.0);
+        v.range("ae_max_exposure_us", self.ae_max_exposure_us, 1, 1_000_000);
     }
 }

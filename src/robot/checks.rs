@@ -1,0 +1,343 @@
+//! Checks run by hand on the robot: `run --dry-run` (opens everything, moves nothing),
+//! `hw wheels` (each wheel forward then backward at low duty, to confirm direction polarity,
+//! an open question of db21m-hardware.md) and `hw leds` (each physical LED in turn, to confirm
+//! their order, and each status colour).
+//!
+//! Every path that moves a wheel ends in a stop: at the end, on Ctrl-C/SIGTERM (a signal handler
+//! sets a flag that the waits check every 10 ms), on an error, and on a panic (a hook calls the
+//! drive's emergency stop before the process aborts).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result};
+
+use super::{bring_up, bring_up_board};
+use crate::config::Config;
+use crate::hal::leds::{LED_COUNT, Status, StatusLights};
+use crate::hal::{Camera, Clock, Drive, EmergencyStop, Encoders, MonotonicClock, WheelDuty};
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    // Only an atomic store: async-signal-safe.
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+/// Route SIGINT and SIGTERM to the [`INTERRUPTED`] flag.
+fn catch_signals() -> &'static AtomicBool {
+    INTERRUPTED.store(false, Ordering::SeqCst);
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: installing a handler that only stores to an atomic.
+        unsafe { libc::signal(sig, on_signal as *const () as libc::sighandler_t) };
+    }
+    &INTERRUPTED
+}
+
+/// On a panic, stop the wheels before anything else (release builds abort on panic, so no
+/// destructor would run).
+fn stop_on_panic(estop: Arc<dyn EmergencyStop>) {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        estop.stop_now();
+        previous(info);
+    }));
+}
+
+/// Wait until `deadline_ns` or until `stop` is set; false if interrupted.
+fn wait(clock: &dyn Clock, deadline_ns: u64, stop: &AtomicBool) -> bool {
+    while clock.now_ns() < deadline_ns {
+        if stop.load(Ordering::SeqCst) {
+            return false;
+        }
+        clock.sleep_until_ns(deadline_ns.min(clock.now_ns() + 10_000_000));
+    }
+    !stop.load(Ordering::SeqCst)
+}
+
+/// One step of the wheel check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WheelStep {
+    pub label: &'static str,
+    pub duty: WheelDuty,
+    pub duration_ns: u64,
+}
+
+/// Left forward, left backward, right forward, right backward, each for `seconds` at `duty`,
+/// with a 0.5 s stop after each.
+pub fn wheel_steps(duty: f32, seconds: f64) -> Vec<WheelStep> {
+    let run_ns = (seconds * 1e9) as u64;
+    let pause = |label| WheelStep {
+        label,
+        duty: WheelDuty::STOP,
+        duration_ns: 500_000_000,
+    };
+    let mut steps = Vec::new();
+    for (label, d) in [
+        (
+            "LEFT wheel FORWARD (it should push the robot forward)",
+            WheelDuty::new(duty, 0.0),
+        ),
+        ("LEFT wheel BACKWARD", WheelDuty::new(-duty, 0.0)),
+        (
+            "RIGHT wheel FORWARD (it should push the robot forward)",
+            WheelDuty::new(0.0, duty),
+        ),
+        ("RIGHT wheel BACKWARD", WheelDuty::new(0.0, -duty)),
+    ] {
+        steps.push(WheelStep {
+            label,
+            duty: d,
+            duration_ns: run_ns,
+        });
+        steps.push(pause("stop"));
+    }
+    steps
+}
+
+/// Run `steps` on `drive`; stop at the end, on `stop`, and on an error (then return it).
+/// `after` sees each step once it has finished. Ok(false) if interrupted.
+pub fn run_steps(
+    drive: &mut dyn Drive,
+    clock: &dyn Clock,
+    steps: &[WheelStep],
+    stop: &AtomicBool,
+    mut after: impl FnMut(&WheelStep),
+) -> Result<bool> {
+    let mut completed = true;
+    for step in steps {
+        if let Err(e) = drive.set(step.duty) {
+            let _ = drive.stop();
+            return Err(e).context(step.label);
+        }
+        let deadline = clock.now_ns() + step.duration_ns;
+        if !wait(clock, deadline, stop) {
+            completed = false;
+            break;
+        }
+        after(step);
+    }
+    drive.stop().context("final stop")?;
+    Ok(completed)
+}
+
+/// `ducklane hw wheels`.
+pub fn wheels(c: &Config, duty: f32, seconds: f64) -> Result<()> {
+    let stop = catch_signals();
+    let mut robot_board = bring_up_board(c)?;
+    for line in &robot_board.report {
+        println!("{line}");
+    }
+    stop_on_panic(robot_board.drive.emergency_stop());
+    let encoders = match robot_board.gpio.chip() {
+        Some(chip) => Some(crate::hal::encoders::GpioEncoders::start(
+            chip,
+            c.hardware.encoder_left_line,
+            c.hardware.encoder_right_line,
+            robot_board.drive.directions(),
+        )?),
+        None => None,
+    };
+    println!("Wheels off the ground! Ctrl-C stops them at any time.");
+    let steps = wheel_steps(duty, seconds);
+    let clock = MonotonicClock;
+    let mut last = encoders.as_ref().map(|e| e.ticks());
+    let done = run_steps(&mut robot_board.drive, &clock, &steps, stop, |step| {
+        if step.duty.is_stop() {
+            return;
+        }
+        print!(
+            "{} at duty {:.2}",
+            step.label,
+            step.duty.left + step.duty.right
+        );
+        if let (Some(e), Some(before)) = (&encoders, last) {
+            let now = e.ticks();
+            print!(
+                ": encoder ticks left {:+}, right {:+}",
+                now.left - before.left,
+                now.right - before.right
+            );
+            last = Some(now);
+        }
+        println!();
+    })?;
+    println!(
+        "{}; motors stopped. If a wheel turned the wrong way, set hardware.invert_left or \
+         invert_right.",
+        if done { "done" } else { "interrupted" }
+    );
+    let s = robot_board.drive.stats();
+    println!(
+        "bus: {} writes, {} retries, {} failed",
+        s.writes, s.retries, s.failed_writes
+    );
+    Ok(())
+}
+
+/// `ducklane hw leds`: each physical LED white for 2 s, then each status colour for 1.5 s.
+pub fn leds(c: &Config) -> Result<()> {
+    let stop = catch_signals();
+    let mut board = bring_up_board(c)?;
+    for line in &board.report {
+        println!("{line}");
+    }
+    let clock = MonotonicClock;
+    let off = [0, 0, 0];
+    let mut go_on = true;
+    for p in 0..LED_COUNT as u8 {
+        for q in 0..LED_COUNT as u8 {
+            board
+                .leds
+                .set_physical(q, if q == p { [120, 120, 120] } else { off })?;
+        }
+        println!(
+            "physical LED {p} (channels {}..={}) is white: note where it sits",
+            3 * p,
+            3 * p + 2
+        );
+        go_on = wait(&clock, clock.now_ns() + 2_000_000_000, stop);
+        if !go_on {
+            break;
+        }
+    }
+    if go_on {
+        for status in [Status::Driving, Status::Searching, Status::Fault] {
+            board.leds.show(status)?;
+            println!("status {status:?}: every LED {:?}", status.rgb());
+            if !wait(&clock, clock.now_ns() + 1_500_000_000, stop) {
+                break;
+            }
+        }
+    }
+    board.leds.show(Status::Off)?;
+    println!("LEDs off.");
+    Ok(())
+}
+
+/// `ducklane run --dry-run`: bring everything up, take frames for about a second, report, and
+/// leave the motors stopped.
+pub fn dry_run(c: &Config) -> Result<()> {
+    let stop = catch_signals();
+    let mut robot = bring_up(c)?;
+    stop_on_panic(robot.drive.emergency_stop());
+    for line in &robot.report {
+        println!("{line}");
+    }
+    robot.leds.show(Status::Searching)?;
+    let clock = MonotonicClock;
+    let start = clock.now_ns();
+    let (mut frames, mut first_ts, mut last_ts, mut max_age_ns) = (0u64, None, 0u64, 0u64);
+    while clock.now_ns() < start + 1_000_000_000 && !stop.load(Ordering::SeqCst) {
+        robot.camera.wait_frame(c.hardware.video_timeout_ms)?;
+        if let Some(f) = robot.camera.latest()? {
+            frames += 1;
+            first_ts.get_or_insert(f.timestamp_ns);
+            last_ts = f.timestamp_ns;
+            max_age_ns = max_age_ns.max(clock.now_ns().saturating_sub(f.timestamp_ns));
+        }
+    }
+    let s = robot.camera.stats();
+    let span_s = (last_ts - first_ts.unwrap_or(last_ts)) as f64 / 1e9;
+    println!(
+        "camera: {frames} frames in 1 s ({:.1} fps by timestamps), {} dropped (latest wins), {} \
+         sequence gaps, {} corrupt, max frame age {:.1} ms, timestamps {}",
+        if span_s > 0.0 {
+            (frames - 1) as f64 / span_s
+        } else {
+            0.0
+        },
+        s.dropped,
+        s.sequence_gaps,
+        robot.camera.corrupt_frames(),
+        max_age_ns as f64 / 1e6,
+        match robot.camera.monotonic_timestamps() {
+            Some(true) => "monotonic (driver)",
+            Some(false) => "NOT monotonic (dequeue time used)",
+            None => "unknown (no frame)",
+        }
+    );
+    if let Some(us) = robot.camera.auto_exposure_us() {
+        println!("auto-exposure: exposure now {us} us");
+    }
+    if let Some(e) = &robot.encoders {
+        let t = e.ticks();
+        println!(
+            "encoders: left {} right {} ticks (turn a wheel by hand to see them count)",
+            t.left, t.right
+        );
+    }
+    robot.drive.stop()?;
+    robot.leds.show(Status::Off)?;
+    println!("dry run done: every device answered; the wheels were never moved.");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hal::FaultKind;
+    use crate::hal::ManualClock;
+    use crate::hal::mock::{DriveEvent, RecordingDrive};
+
+    #[test]
+    fn the_wheel_check_runs_each_wheel_both_ways_and_ends_stopped() {
+        let mut drive = RecordingDrive::new(64);
+        let log = drive.log();
+        let clock = ManualClock::new(0);
+        let stop = AtomicBool::new(false);
+        let steps = wheel_steps(0.3, 1.0);
+        let mut seen = Vec::new();
+        let done = run_steps(&mut drive, &clock, &steps, &stop, |s| seen.push(s.label)).unwrap();
+        assert!(done);
+        let events = log.lock().unwrap().events.clone();
+        let d = |l, r| DriveEvent::Set(WheelDuty::new(l, r));
+        let z = DriveEvent::Set(WheelDuty::STOP);
+        assert_eq!(
+            events,
+            vec![
+                d(0.3, 0.0),
+                z,
+                d(-0.3, 0.0),
+                z,
+                d(0.0, 0.3),
+                z,
+                d(0.0, -0.3),
+                z,
+                DriveEvent::Stop
+            ]
+        );
+        assert_eq!(seen.len(), 8);
+        // Virtual time advanced by 4 × 1 s + 4 × 0.5 s.
+        assert_eq!(clock.now_ns(), 6_000_000_000);
+    }
+
+    #[test]
+    fn an_interrupt_stops_at_once() {
+        let mut drive = RecordingDrive::new(16);
+        let log = drive.log();
+        let clock = ManualClock::new(0);
+        let stop = AtomicBool::new(true);
+        let done = run_steps(&mut drive, &clock, &wheel_steps(0.3, 1.0), &stop, |_| {}).unwrap();
+        assert!(!done);
+        let events = log.lock().unwrap().events.clone();
+        assert_eq!(
+            events,
+            vec![DriveEvent::Set(WheelDuty::new(0.3, 0.0)), DriveEvent::Stop]
+        );
+    }
+
+    #[test]
+    fn a_drive_fault_stops_and_is_reported() {
+        let mut drive = RecordingDrive::new(16).failing_after(2, FaultKind::Io);
+        let log = drive.log();
+        let clock = ManualClock::new(0);
+        let stop = AtomicBool::new(false);
+        let err = run_steps(&mut drive, &clock, &wheel_steps(0.3, 1.0), &stop, |_| {}).unwrap_err();
+        assert!(
+            format!("{err:#}").starts_with("LEFT wheel BACKWARD: "),
+            "{err:#}"
+        );
+        assert_eq!(log.lock().unwrap().events.last(), Some(&DriveEvent::Stop));
+    }
+}
