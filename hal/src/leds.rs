@@ -108,8 +108,8 @@ impl<B: I2cBus> StatusLights for HutLeds<B> {
         if self.shown == Some(status) {
             return Ok(());
         }
-        for led in 0..LED_COUNT {
-            self.write_physical(LOGICAL_TO_PHYSICAL[led], status.rgb())
+        for p in LOGICAL_TO_PHYSICAL {
+            self.write_physical(p, status.rgb())
                 .map_err(|e| HalError::from_io(DEVICE, "LED write failed", &e))?;
         }
         self.shown = Some(status);

@@ -176,9 +176,11 @@ impl OpenError {
     }
 }
 
+/// An open, streaming device. Field order matters: the stream (STREAMOFF, munmap) is dropped
+/// before the device closes its fd.
 struct Open {
-    dev: Device,
     stream: MmapStream,
+    dev: Device,
     ae: Option<AutoExposure>,
     exposure: Option<ControlInfo>,
 }
@@ -406,8 +408,8 @@ impl V4l2Camera {
         };
         Ok((
             Open {
-                dev,
                 stream,
+                dev,
                 ae,
                 exposure,
             },

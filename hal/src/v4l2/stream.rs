@@ -155,8 +155,8 @@ impl BufferQueue for Queue<'_> {
                 sequence: b.sequence,
                 timestamp_ns: capture_time_ns(
                     b.flags,
-                    b.timestamp.tv_sec as i64,
-                    b.timestamp.tv_usec as i64,
+                    b.timestamp.tv_sec,
+                    b.timestamp.tv_usec,
                     self.now_ns,
                 ),
             })),
