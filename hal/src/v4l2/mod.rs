@@ -253,6 +253,7 @@ impl V4l2Camera {
             reopens: 0,
         };
         cam.wait_first_frame()?;
+        tracing::info!(camera = %cam.info, "camera streaming");
         Ok(cam)
     }
 

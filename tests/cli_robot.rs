@@ -1,0 +1,61 @@
+//! `ducklane run` and `ducklane hw` as a user runs them, on a machine without the robot's
+//! devices: the exit codes and messages of the refusals and of a missing device.
+
+use std::process::Command;
+
+fn ducklane(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_ducklane"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run ducklane");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn run_without_dry_run_is_refused_with_exit_2() {
+    let (code, _, err) = ducklane(&["run"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("only `--dry-run`"), "{err}");
+}
+
+#[test]
+fn wheel_check_refuses_a_high_duty() {
+    let (code, _, err) = ducklane(&["hw", "wheels", "--duty", "0.9"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--duty must be 0.05..=0.6"), "{err}");
+}
+
+#[test]
+fn a_missing_device_is_a_hardware_fault_naming_it() {
+    let dir = std::env::temp_dir().join(format!("ducklane-cli-robot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("hil.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[hardware]\ngpio_backend = \"file:{}\"\ni2c_bus = \"/nonexistent/i2c-3\"\n",
+            dir.join("levels").display()
+        ),
+    )
+    .unwrap();
+    for args in [
+        &["run", "--dry-run", "--config"][..],
+        &["hw", "wheels", "--config"][..],
+        &["hw", "leds", "--config"][..],
+    ] {
+        let mut a = args.to_vec();
+        a.push(config.to_str().unwrap());
+        let (code, _, err) = ducklane(&a);
+        assert_eq!(code, 4, "{a:?}: {err}");
+        assert!(
+            err.contains("/nonexistent/i2c-3 address 0x60"),
+            "{a:?}: {err}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
