@@ -150,7 +150,7 @@ fn driver_hot_paths_do_not_allocate() {
     let mut cycle = |i: u32| {
         let d = (i % 21) as f32 / 10.0 - 1.0;
         drive.set(WheelDuty::new(d, -d)).unwrap();
-        counter.edge(if i % 2 == 0 {
+        counter.edge(if i.is_multiple_of(2) {
             Wheel::Left
         } else {
             Wheel::Right
@@ -161,7 +161,7 @@ fn driver_hot_paths_do_not_allocate() {
             let b = roi_brightness(&f, 0.5).unwrap();
             ae.update(b, u64::from(i) * 10);
         }
-        if i % 100 == 0 {
+        if i.is_multiple_of(100) {
             estop.stop_now();
         }
         drive.stop().unwrap();
