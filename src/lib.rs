@@ -6,17 +6,21 @@
 //! and improves on it in the `fused` mode (both lane markings, latency compensation).
 //!
 //! The library is what the binary, the integration tests and the tools share:
+//! * [`bridge`]: pipe protocol v1 for external simulators.
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
+//! * [`record`]: the run log: format, background writer, reader.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
+pub mod bridge;
 pub mod config;
 pub mod exit;
 pub mod lane;
 pub mod logging;
+pub mod record;
 
 pub use ducklane_hal as hal;

@@ -1,0 +1,159 @@
+//! Reading a log back, record by record, tolerating a cut-off tail.
+
+use std::fs::File;
+use std::io::{self, BufReader, Read};
+use std::path::{Path, PathBuf};
+
+use super::format::{BodyError, CycleLog, MAGIC, VERSION, decode_cycle};
+
+/// Why a log cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{path}: not a ducklane log (magic {found:?})")]
+    NotALog { path: PathBuf, found: String },
+    #[error("{path}: log format version {found}; this ducklane reads version {VERSION}")]
+    Version { path: PathBuf, found: u32 },
+    #[error("{path}: the configuration text in the header is not UTF-8")]
+    ConfigText { path: PathBuf },
+    #[error("{path}: record {index} at byte {offset}: {source}")]
+    Body {
+        path: PathBuf,
+        index: u64,
+        offset: u64,
+        source: BodyError,
+    },
+}
+
+/// Where a log stopped being readable, if it was cut short.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Truncation {
+    /// Byte offset of the first incomplete or damaged record.
+    pub offset: u64,
+    /// Whole records read before it.
+    pub records: u64,
+}
+
+/// Reads the records of a log in order.
+pub struct LogReader {
+    input: BufReader<File>,
+    path: PathBuf,
+    config_text: String,
+    body: Vec<u8>,
+    offset: u64,
+    index: u64,
+    truncated: Option<Truncation>,
+}
+
+fn read_full(input: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match input.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+impl LogReader {
+    pub fn open(path: &Path) -> Result<LogReader, LogError> {
+        let io = |source| LogError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut input = BufReader::with_capacity(1 << 20, File::open(path).map_err(io)?);
+        let mut head = [0u8; 16];
+        let got = read_full(&mut input, &mut head).map_err(io)?;
+        if got < 16 || head[0..8] != MAGIC {
+            return Err(LogError::NotALog {
+                path: path.to_path_buf(),
+                found: String::from_utf8_lossy(&head[..got.min(8)]).into_owned(),
+            });
+        }
+        let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
+        if version != VERSION {
+            return Err(LogError::Version {
+                path: path.to_path_buf(),
+                found: version,
+            });
+        }
+        let n = u32::from_le_bytes(head[12..16].try_into().expect("4 bytes")) as usize;
+        let mut text = vec![0u8; n];
+        if read_full(&mut input, &mut text).map_err(io)? < n {
+            return Err(LogError::NotALog {
+                path: path.to_path_buf(),
+                found: "a header cut short".into(),
+            });
+        }
+        let config_text = String::from_utf8(text).map_err(|_| LogError::ConfigText {
+            path: path.to_path_buf(),
+        })?;
+        Ok(LogReader {
+            input,
+            path: path.to_path_buf(),
+            config_text,
+            body: Vec::new(),
+            offset: 16 + n as u64,
+            index: 0,
+            truncated: None,
+        })
+    }
+
+    /// The configuration overrides the recorded run used (empty = defaults).
+    pub fn config_text(&self) -> &str {
+        &self.config_text
+    }
+
+    /// The next whole record, or `Ok(None)` at the end of the log. A record cut short or with a
+    /// bad CRC ends the log there (see [`LogReader::truncated`]).
+    pub fn next_cycle(&mut self) -> Result<Option<CycleLog<'_>>, LogError> {
+        if self.truncated.is_some() {
+            return Ok(None);
+        }
+        let io = |source| LogError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        let mut head = [0u8; 8];
+        let got = read_full(&mut self.input, &mut head).map_err(io)?;
+        if got == 0 {
+            return Ok(None);
+        }
+        let len = u32::from_le_bytes(head[0..4].try_into().expect("4 bytes")) as usize;
+        let crc = u32::from_le_bytes(head[4..8].try_into().expect("4 bytes"));
+        let cut = Truncation {
+            offset: self.offset,
+            records: self.index,
+        };
+        if got < 8 {
+            self.truncated = Some(cut);
+            return Ok(None);
+        }
+        self.body.resize(len, 0);
+        let got = read_full(&mut self.input, &mut self.body).map_err(io)?;
+        if got < len || crc32fast::hash(&self.body) != crc {
+            self.truncated = Some(cut);
+            return Ok(None);
+        }
+        let (index, offset) = (self.index, self.offset);
+        self.index += 1;
+        self.offset += 8 + len as u64;
+        decode_cycle(&self.body)
+            .map(Some)
+            .map_err(|source| LogError::Body {
+                path: self.path.clone(),
+                index,
+                offset,
+                source,
+            })
+    }
+
+    /// Where the log was cut short, once reading has reached that point.
+    pub fn truncated(&self) -> Option<Truncation> {
+        self.truncated
+    }
+}

@@ -1,0 +1,173 @@
+//! Writer and reader together: round trips, decimation, truncation, drops.
+
+use std::path::PathBuf;
+
+use super::*;
+use crate::hal::{PixelFormat, WheelDuty};
+
+fn temp_log(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("ducklane-{name}-{}.dlog", std::process::id()))
+}
+
+fn cycle(i: u64, pixels: &[u8]) -> CycleLog<'_> {
+    CycleLog {
+        cycle: i,
+        now_ns: i * 33_333_333,
+        frame: Some(LoggedFrame {
+            sequence: i,
+            timestamp_ns: i * 33_333_333 - 5_000_000,
+            width: 4,
+            height: 2,
+            format: PixelFormat::Grey,
+            pixels,
+        }),
+        estimate: None,
+        command: WheelDuty::new(0.1 * i as f32, -0.1),
+        counters: LogCounters::default(),
+    }
+}
+
+fn options(slots: usize, nth: u32) -> RecorderOptions {
+    RecorderOptions {
+        slots,
+        max_frame_bytes: 8,
+        keep_every_nth_frame: nth,
+    }
+}
+
+#[test]
+fn a_recorded_run_reads_back_identically_with_its_config_text() {
+    let path = temp_log("roundtrip");
+    let pixels: Vec<[u8; 8]> = (0..20u8).map(|i| [i; 8]).collect();
+    let mut rec = Recorder::create(&path, "[control]\nmode = \"paper\"\n", options(64, 1)).unwrap();
+    for (i, p) in pixels.iter().enumerate() {
+        rec.record(&cycle(i as u64 + 1, p));
+    }
+    let stats = rec.finish().unwrap();
+    assert_eq!((stats.records_written, stats.records_dropped), (20, 0));
+    let mut r = LogReader::open(&path).unwrap();
+    assert_eq!(r.config_text(), "[control]\nmode = \"paper\"\n");
+    let mut n = 0;
+    while let Some(c) = r.next_cycle().unwrap() {
+        assert_eq!(c, cycle(n + 1, &pixels[n as usize]));
+        n += 1;
+    }
+    assert_eq!(n, 20);
+    assert_eq!(r.truncated(), None);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn decimation_keeps_metadata_of_every_frame_and_pixels_of_every_nth() {
+    let path = temp_log("decimate");
+    let px = [7u8; 8];
+    let mut rec = Recorder::create(&path, "", options(64, 3)).unwrap();
+    for i in 1..=9 {
+        rec.record(&cycle(i, &px));
+    }
+    rec.finish().unwrap();
+    let mut r = LogReader::open(&path).unwrap();
+    let mut kept = Vec::new();
+    while let Some(c) = r.next_cycle().unwrap() {
+        let f = c.frame.unwrap();
+        kept.push(!f.pixels.is_empty());
+    }
+    assert_eq!(
+        kept,
+        [true, false, false, true, false, false, true, false, false]
+    );
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn a_log_cut_short_reads_up_to_its_last_whole_record() {
+    let path = temp_log("cut");
+    let px = [1u8; 8];
+    let mut rec = Recorder::create(&path, "", options(64, 1)).unwrap();
+    for i in 1..=5 {
+        rec.record(&cycle(i, &px));
+    }
+    rec.finish().unwrap();
+    let full = std::fs::read(&path).unwrap();
+    let mut body = Vec::new();
+    super::format::encode_cycle(&cycle(1, &px), &mut body);
+    let record_len = 8 + body.len();
+    let header_len = full.len() - 5 * record_len;
+    for cut in [
+        full.len() - 1,
+        full.len() - record_len + 3,
+        header_len + record_len + 5,
+    ] {
+        std::fs::write(&path, &full[..cut]).unwrap();
+        let mut r = LogReader::open(&path).unwrap();
+        let mut n = 0;
+        while r.next_cycle().unwrap().is_some() {
+            n += 1;
+        }
+        let whole = ((cut - header_len) / record_len) as u64;
+        assert_eq!(n, whole, "cut at {cut}");
+        assert_eq!(
+            r.truncated(),
+            Some(Truncation {
+                offset: (header_len + whole as usize * record_len) as u64,
+                records: whole
+            })
+        );
+    }
+    // A flipped bit inside a record body ends the log there too (CRC).
+    let mut flipped = full.clone();
+    flipped[header_len + record_len + 20] ^= 0x40;
+    std::fs::write(&path, &flipped).unwrap();
+    let mut r = LogReader::open(&path).unwrap();
+    assert!(r.next_cycle().unwrap().is_some());
+    assert!(r.next_cycle().unwrap().is_none());
+    assert_eq!(r.truncated().unwrap().records, 1);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn when_no_slot_is_free_records_are_dropped_and_counted_not_blocked_on() {
+    let path = temp_log("drops");
+    let px = [1u8; 8];
+    // One slot: recording faster than a thread can write must drop some (and never block).
+    let mut rec = Recorder::create(&path, "", options(1, 1)).unwrap();
+    for i in 1..=2000 {
+        rec.record(&cycle(i, &px));
+    }
+    let dropped_before_finish = rec.dropped();
+    let stats = rec.finish().unwrap();
+    assert_eq!(stats.records_written + stats.records_dropped, 2000);
+    assert_eq!(stats.records_dropped, dropped_before_finish);
+    // The last record written carries the drop count as it was when it was queued.
+    let mut r = LogReader::open(&path).unwrap();
+    let mut last_counter = 0;
+    let mut n = 0;
+    while let Some(c) = r.next_cycle().unwrap() {
+        assert!(c.counters.log_records_dropped >= last_counter);
+        last_counter = c.counters.log_records_dropped;
+        n += 1;
+    }
+    assert_eq!(n, stats.records_written);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn not_a_log_and_wrong_version_are_clear_errors() {
+    let path = temp_log("notalog");
+    std::fs::write(&path, b"hello, this is not a log").unwrap();
+    let e = LogReader::open(&path).err().unwrap().to_string();
+    assert!(
+        e.ends_with("not a ducklane log (magic \"hello, t\")"),
+        "{e}"
+    );
+    let mut v2 = b"DUCKLOG\0".to_vec();
+    v2.extend(2u32.to_le_bytes());
+    v2.extend(0u32.to_le_bytes());
+    std::fs::write(&path, &v2).unwrap();
+    let e = LogReader::open(&path).err().unwrap().to_string();
+    assert!(
+        e.ends_with("log format version 2; this ducklane reads version 1"),
+        "{e}"
+    );
+    std::fs::remove_file(&path).unwrap();
+}
