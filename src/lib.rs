@@ -12,6 +12,7 @@
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`record`]: the run log: format, background writer, reader.
+//! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
@@ -20,6 +21,7 @@ pub mod bridge;
 pub mod config;
 pub mod exit;
 pub mod lane;
+pub mod lockstep;
 pub mod logging;
 pub mod record;
 
