@@ -22,7 +22,7 @@ use crate::hal::{
 };
 
 /// One cycle's worth of input.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Item {
     /// The loop-clock time of this cycle [ns].
     pub now_ns: u64,
@@ -30,6 +30,8 @@ pub struct Item {
     pub has_frame: bool,
     /// The sequence number the answer refers to (the frame's, or the recorded cycle's).
     pub sequence: u64,
+    /// What the recorded run commanded in this cycle (replay only).
+    pub recorded_command: Option<WheelDuty>,
 }
 
 /// Where the items come from. `advance` may block (reading a pipe) and may allocate only while
@@ -116,6 +118,7 @@ impl<S: ItemSource + 'static, K: CommandSink + 'static> Lockstep<S, K> {
                     now_ns: 0,
                     has_frame: false,
                     sequence: 0,
+                    recorded_command: None,
                 },
                 started: false,
                 answered: false,

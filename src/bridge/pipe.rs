@@ -32,6 +32,7 @@ impl<R: Read + Send> ItemSource for PipeSource<R> {
             now_ns: h.t_ns,
             has_frame: true,
             sequence: h.sequence as u64,
+            recorded_command: None,
         }))
     }
 
@@ -67,6 +68,7 @@ impl<W: Write> PipeSink<W> {
                 now_ns: 0,
                 has_frame: false,
                 sequence: 0,
+                recorded_command: None,
             },
             aborted: false,
             commands: 0,
