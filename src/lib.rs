@@ -6,23 +6,29 @@
 //! and improves on it in the `fused` mode (both lane markings, latency compensation).
 //!
 //! The library is what the binary, the integration tests and the tools share:
+//! * [`bridge`]: pipe protocol v1 for external simulators.
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
 //! * [`executor`]: the fixed-rate loop Camera → perception → control → Drive, its monitor and
 //!   its safety stops (watchdog, signals, panic hook).
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
+//! * [`record`]: the run log: format, background writer, reader.
+//! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //! * [`robot`]: the DB21M brought up from the config (camera, motors, GPIO, encoders, LEDs),
 //!   `run --dry-run` and the `hw` checks.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
+pub mod bridge;
 pub mod config;
 pub mod executor;
 pub mod exit;
 pub mod lane;
+pub mod lockstep;
 pub mod logging;
+pub mod record;
 pub mod robot;
 
 pub use ducklane_hal as hal;
