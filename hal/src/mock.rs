@@ -51,6 +51,10 @@ pub struct ScriptedCamera {
     clock: ManualClock,
     stats: CaptureStats,
     sequence: u64,
+    /// How many more times `recover` succeeds.
+    recoveries_left: u32,
+    /// How many times `recover` was called.
+    pub recover_calls: u32,
 }
 
 impl ScriptedCamera {
@@ -63,7 +67,15 @@ impl ScriptedCamera {
             clock,
             stats: CaptureStats::default(),
             sequence: 0,
+            recoveries_left: 0,
+            recover_calls: 0,
         }
+    }
+
+    /// Let `recover` succeed `n` times (after a scripted fault), as a reopened camera would.
+    pub fn recoverable(mut self, n: u32) -> Self {
+        self.recoveries_left = n;
+        self
     }
 
     /// Frames cycling through the images every `period_ns`, starting at `start_ns`, `count` of them.
@@ -145,6 +157,19 @@ impl crate::Camera for ScriptedCamera {
 
     fn stats(&self) -> CaptureStats {
         self.stats
+    }
+
+    fn recover(&mut self) -> Result<(), HalError> {
+        self.recover_calls += 1;
+        if self.recoveries_left == 0 {
+            return Err(HalError::new(
+                FaultKind::Disconnected,
+                "scripted camera",
+                "no recovery scripted",
+            ));
+        }
+        self.recoveries_left -= 1;
+        Ok(())
     }
 }
 

@@ -149,6 +149,15 @@ pub trait Observer {
 /// No observer.
 impl Observer for () {}
 
+/// Whether a camera fault is worth a reopen: a device that vanished, failed or timed out may
+/// come back; the end of a stream or malformed input will not.
+fn recoverable(error: &HalError) -> bool {
+    matches!(
+        error.kind,
+        FaultKind::Disconnected | FaultKind::Io | FaultKind::Timeout
+    )
+}
+
 /// When the watchdog watches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WatchdogMode {
@@ -431,6 +440,31 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         let t1 = self.clock.now_ns();
         let frame = match captured {
             Ok(f) => f,
+            Err(error) if recoverable(&error) => {
+                // Motors first; then let the camera reopen itself (it may take seconds, so
+                // the watchdog is paused: the wheels are already stopped).
+                self.stop_motors();
+                tracing::warn!("camera fault ({error}); motors stopped, trying to reopen");
+                self.heartbeat.pause();
+                let recovered = self.camera.recover();
+                self.heartbeat.resume();
+                match recovered {
+                    Ok(()) => {
+                        self.monitor.counters.camera_recoveries += 1;
+                        self.schedule_after_recovery();
+                        return Ok(());
+                    }
+                    Err(final_error) => {
+                        // The wheels were stopped above.
+                        let reason = StopReason::Fault {
+                            stage: Stage::Capture,
+                            error,
+                        };
+                        tracing::error!("{reason}; reopening failed: {final_error}");
+                        return Err(reason);
+                    }
+                }
+            }
             Err(error) => return Err(self.device_failed(Stage::Capture, error)),
         };
         if self.heartbeat.tripped() {
@@ -516,6 +550,13 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
     }
 
     /// A device failed: wheels first, then the explanation.
+    /// After a recovery that took many periods, restart the schedule from now instead of
+    /// counting every period spent reopening as missed.
+    fn schedule_after_recovery(&mut self) {
+        let now = self.clock.now_ns();
+        self.schedule = Some(Schedule::new(now, self.period_ns));
+    }
+
     fn device_failed(&mut self, stage: Stage, error: HalError) -> StopReason {
         if error.kind == FaultKind::EndOfStream && stage == Stage::Capture {
             return StopReason::EndOfStream;

@@ -45,6 +45,8 @@ pub struct Counters {
     pub io_errors: u64,
     /// Retries the drive made internally.
     pub retries: u64,
+    /// Times the camera failed and was reopened (the wheels were stopped each time).
+    pub camera_recoveries: u64,
 }
 
 /// Histograms of one run.

@@ -84,7 +84,11 @@ impl RunReport {
             c.cycles_without_frame,
             c.cycles_without_line
         );
-        let _ = writeln!(s, "I/O errors {}, retries {}", c.io_errors, c.retries);
+        let _ = writeln!(
+            s,
+            "I/O errors {}, retries {}, camera reopened {} times",
+            c.io_errors, c.retries, c.camera_recoveries
+        );
         let r = &self.realtime;
         let _ = writeln!(
             s,

@@ -53,6 +53,9 @@ pub struct Heartbeat {
     tripped: AtomicBool,
     /// The run is over: helper threads end.
     done: AtomicBool,
+    /// The loop stopped the wheels and is reopening a device (which may take seconds): the
+    /// watchdog has nothing to protect until it resumes.
+    paused: AtomicBool,
 }
 
 impl Heartbeat {
@@ -60,6 +63,17 @@ impl Heartbeat {
     pub fn beat(&self) {
         self.last_beat_ns
             .store(MonotonicClock.now_ns(), Ordering::Release);
+    }
+
+    /// The wheels are stopped and the loop is recovering a device: suspend the watchdog.
+    pub(crate) fn pause(&self) {
+        self.paused.store(true, Ordering::Release);
+    }
+
+    /// Recovery is over: count time from now again.
+    pub(crate) fn resume(&self) {
+        self.beat();
+        self.paused.store(false, Ordering::Release);
     }
 
     pub fn tripped(&self) -> bool {
@@ -119,7 +133,7 @@ pub(crate) fn spawn_watchdog(
                 let since_ns = MonotonicClock
                     .now_ns()
                     .saturating_sub(hb.last_beat_ns.load(Ordering::Acquire));
-                if hb.is_done() || since_ns <= limit_ns {
+                if hb.is_done() || hb.paused.load(Ordering::Acquire) || since_ns <= limit_ns {
                     continue;
                 }
                 // Motors first, explanation second.

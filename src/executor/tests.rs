@@ -240,6 +240,46 @@ fn a_camera_fault_stops_the_motors_and_ends_the_run_as_a_hardware_fault() {
 }
 
 #[test]
+fn a_camera_that_reopens_after_a_fault_is_driven_again_after_a_stop() {
+    let clock = ManualClock::new(0);
+    let camera = ScriptedCamera::new(images(), clock.clone())
+        .periodic(0, P, 2)
+        .at(2 * P, CameraEvent::Fault(FaultKind::Io))
+        .at(3 * P, CameraEvent::Frame { index: 2 })
+        .recoverable(1);
+    let drive = RecordingDrive::new(16);
+    let log = drive.log();
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let mut ex = Executor::new(
+        &config(),
+        camera,
+        drive,
+        clock,
+        seeing(seen.clone()),
+        forward,
+    )
+    .with_watchdog(WatchdogMode::Off);
+    let report = ex.run(RunLimits::cycles(4));
+    assert_eq!(report.reason, StopReason::CycleLimit);
+    assert_eq!(report.monitor.counters.camera_recoveries, 1);
+    assert_eq!(ex.camera().recover_calls, 1);
+    assert_eq!(
+        *seen.lock().unwrap(),
+        [0, 1, 2],
+        "frames after the reopen are processed"
+    );
+    let ev = events(&log);
+    let fwd = DriveEvent::Set(WheelDuty::new(0.3, 0.3));
+    assert_eq!(
+        ev[..3],
+        [fwd, fwd, DriveEvent::Stop],
+        "stopped at the fault: {ev:?}"
+    );
+    assert_eq!(ev[3], fwd, "driving again after the reopen: {ev:?}");
+    assert_eq!(log.lock().unwrap().last_duty(), Some(WheelDuty::STOP));
+}
+
+#[test]
 fn a_drive_fault_stops_the_motors_counts_the_io_error_and_ends_as_a_hardware_fault() {
     let clock = ManualClock::new(0);
     let camera = ScriptedCamera::new(images(), clock.clone()).periodic(0, P, 10);

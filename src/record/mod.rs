@@ -7,11 +7,13 @@
 //! * [`replay`]: a log as a lockstep world whose commands are compared with the recorded ones.
 
 pub mod format;
+pub mod observer;
 pub mod reader;
 pub mod replay;
 pub mod writer;
 
 pub use format::{CycleLog, LogCounters, LoggedFrame};
+pub use observer::RecordingObserver;
 pub use reader::{LogError, LogReader, Truncation};
 pub use writer::{Recorder, RecorderOptions, RecorderStats};
 
