@@ -25,6 +25,7 @@ pub mod camera_model;
 pub mod clock;
 pub mod mock;
 pub mod scene;
+pub mod sim;
 
 use core::fmt;
 

@@ -1,0 +1,619 @@
+//! The simulated world behind the hal traits: a [`SimCamera`], a [`SimDrive`] (with its
+//! [`EmergencyStop`]), a [`SimClock`] and [`SimEncoders`], handed to the loop separately like the
+//! robot's devices, all sharing one [`State`] behind an `Arc<Mutex<..>>` (uncontended: one
+//! thread drives the loop).
+//!
+//! ## Time
+//! Virtual by default: [`SimClock::sleep_until_ns`] advances the physics in `dt_s` steps up to
+//! the deadline, so a run is deterministic and as fast as the CPU allows. With `realtime` the
+//! clock also waits for the wall clock to catch up.
+//!
+//! ## Camera
+//! The camera captures every 1/fps: when the physics passes a capture instant, the robot's pose
+//! is recorded (cheap). [`Camera::latest`] renders only the newest capture, stamped with its
+//! capture time; captures that were replaced before the loop asked count as dropped (latest
+//! frame wins). Rendering is the renderer's texel fetch per pixel, then the appearance: a palette
+//! per frame (exposure, colour cast, slow lighting drift), optional blur, seeded noise, and the
+//! encoding into the configured pixel format. Every buffer is allocated in `new`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+use super::map::{LaneGraph, LanePose, Map};
+use super::metrics::{MetricsState, RunMetrics};
+use super::physics::{Physics, PhysicsParams};
+use super::rng::SplitMix64;
+use super::road;
+use crate::scene::{self, DEFAULT_PALETTE, FloorTexture, Palette, Pose2, Renderer};
+use crate::{CameraModel, CaptureStats, EncoderTicks, Frame, HalError, PixelFormat, WheelDuty};
+
+/// The road, built once per map and shared by every run on it.
+#[derive(Debug)]
+pub struct Track {
+    pub map: Map,
+    pub graph: LaneGraph,
+    pub texture: FloorTexture,
+}
+
+impl Track {
+    /// Rasterise the map's road at 5 mm per texel (tens of milliseconds).
+    pub fn new(map: Map) -> Track {
+        let graph = LaneGraph::new(&map);
+        let texture = FloorTexture::rasterize(&road::scene(&map), 0.005, 1.0);
+        Track {
+            map,
+            graph,
+            texture,
+        }
+    }
+
+    pub fn lane_pose(&self, pose: Pose2) -> Option<LanePose> {
+        self.graph.lane_pose(&self.map, pose)
+    }
+}
+
+/// How the camera image looks: everything a domain randomisation varies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Appearance {
+    /// Colours after exposure and colour cast.
+    pub palette: Palette,
+    /// Standard deviation of the per-pixel noise [8-bit units].
+    pub noise_std: f64,
+    /// A [1 2 1]/4 blur in both directions (defocus, motion).
+    pub blur: bool,
+    /// Slow lighting change: brightness × (1 + amplitude · sin(2π t / period)).
+    pub lighting_amplitude: f64,
+    pub lighting_period_s: f64,
+}
+
+impl Appearance {
+    /// A well-lit Duckietown with sensor noise only.
+    pub fn nominal(noise_std: f64) -> Appearance {
+        Appearance {
+            palette: DEFAULT_PALETTE,
+            noise_std,
+            blur: false,
+            lighting_amplitude: 0.0,
+            lighting_period_s: 10.0,
+        }
+    }
+
+    /// A random appearance: exposure 0.6-1.4, per-channel colour cast ±15 %, each paint's
+    /// colour jittered by ±15, noise ×0.5-2, blur half of the time, lighting drifting by up to
+    /// ±20 % over 5-20 s.
+    pub fn randomized(rng: &mut SplitMix64, noise_std: f64) -> Appearance {
+        let exposure = rng.range(0.6, 1.4);
+        let cast = [
+            rng.range(0.85, 1.15),
+            rng.range(0.85, 1.15),
+            rng.range(0.85, 1.15),
+        ];
+        let mut palette = DEFAULT_PALETTE;
+        for colour in palette.iter_mut() {
+            for (ch, c) in colour.iter_mut().enumerate() {
+                let v = (*c as f64 + rng.range(-15.0, 15.0)) * exposure * cast[ch];
+                *c = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        Appearance {
+            palette,
+            noise_std: noise_std * rng.range(0.5, 2.0),
+            blur: rng.unit() < 0.5,
+            lighting_amplitude: rng.range(0.0, 0.2),
+            lighting_period_s: rng.range(5.0, 20.0),
+        }
+    }
+}
+
+/// The camera's mounting as built, which differs a little from its calibration: pitch ±1.5°,
+/// height ±5 mm, forward offset ±5 mm.
+pub fn randomize_camera(model: &CameraModel, rng: &mut SplitMix64) -> CameraModel {
+    CameraModel {
+        pitch_rad: model.pitch_rad + rng.range(-1.5, 1.5).to_radians(),
+        mount_height_m: model.mount_height_m + rng.range(-0.005, 0.005),
+        forward_offset_m: model.forward_offset_m + rng.range(-0.005, 0.005),
+        ..*model
+    }
+}
+
+/// Everything needed to build a simulated world (the ducklane side maps its config onto this).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimParams {
+    pub physics: PhysicsParams,
+    /// The camera as mounted on the simulated robot.
+    pub camera: CameraModel,
+    pub fps: f64,
+    pub pixel_format: PixelFormat,
+    pub appearance: Appearance,
+    /// Seed of the image noise.
+    pub seed: u64,
+    /// Pace virtual time to the wall clock.
+    pub realtime: bool,
+    /// Trajectory points kept for plotting (one per 0.1 s), reserved at start.
+    pub trajectory_capacity: usize,
+}
+
+/// A newest capture the loop has not seen yet.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Capture {
+    pub sequence: u64,
+    pub timestamp_ns: u64,
+    pub pose: Pose2,
+}
+
+/// The shared state of one simulated run.
+#[derive(Debug)]
+pub struct State {
+    track: Arc<Track>,
+    physics: Physics,
+    dt_ns: u64,
+    start_ns: u64,
+    capture_period_ns: u64,
+    next_capture_ns: u64,
+    captured: u64,
+    pending: Option<Capture>,
+    stats: CaptureStats,
+    metrics: MetricsState,
+    trajectory: Vec<Pose2>,
+    trajectory_every: u64,
+}
+
+impl State {
+    fn now_ns(&self) -> u64 {
+        self.start_ns + self.physics.steps() * self.dt_ns
+    }
+
+    /// One physics step, the capture instants it passes and the metrics. No allocation
+    /// (the trajectory stops growing at its reserved capacity).
+    fn step(&mut self, estop: &AtomicBool) {
+        if estop.load(Ordering::SeqCst) {
+            self.physics.stop_now();
+        }
+        self.physics.step();
+        let now = self.now_ns();
+        if now >= self.next_capture_ns {
+            if self.pending.is_some() {
+                self.stats.dropped += 1;
+            }
+            self.pending = Some(Capture {
+                sequence: self.captured,
+                timestamp_ns: self.next_capture_ns,
+                pose: self.physics.pose(),
+            });
+            self.captured += 1;
+            self.next_capture_ns += self.capture_period_ns;
+        }
+        let dt_s = self.dt_ns as f64 * 1e-9;
+        let (v, _) = self.physics.body_velocity();
+        let track = &*self.track;
+        self.metrics
+            .observe(&track.map, &track.graph, self.physics.pose(), v, dt_s);
+        if self.physics.steps().is_multiple_of(self.trajectory_every)
+            && self.trajectory.len() < self.trajectory.capacity()
+        {
+            self.trajectory.push(self.physics.pose());
+        }
+    }
+}
+
+/// One simulated run: create it, take its devices, run the loop, read the scores.
+#[derive(Clone, Debug)]
+pub struct SimWorld {
+    state: Arc<Mutex<State>>,
+    estop: Arc<SimEmergencyStop>,
+    params: SimParams,
+}
+
+/// Start of virtual time [ns] (not 0, so that "timestamp 0" never looks like a real capture).
+pub const START_NS: u64 = 1_000_000_000;
+
+impl SimWorld {
+    /// A robot standing still at `start` on `track`.
+    pub fn new(params: SimParams, track: Arc<Track>, start: Pose2) -> SimWorld {
+        let dt_ns = (params.physics.dt_s * 1e9).round().max(1.0) as u64;
+        let capture_period_ns = (1e9 / params.fps).round() as u64;
+        let trajectory_every = ((0.1 / params.physics.dt_s).round() as u64).max(1);
+        let state = State {
+            track,
+            physics: Physics::new(params.physics, start),
+            dt_ns,
+            start_ns: START_NS,
+            capture_period_ns,
+            next_capture_ns: START_NS + capture_period_ns,
+            captured: 0,
+            pending: None,
+            stats: CaptureStats::default(),
+            metrics: MetricsState::new(),
+            trajectory: {
+                let mut t = Vec::with_capacity(params.trajectory_capacity + 1);
+                t.push(start);
+                t
+            },
+            trajectory_every,
+        };
+        SimWorld {
+            state: Arc::new(Mutex::new(state)),
+            estop: Arc::new(SimEmergencyStop {
+                stopped: AtomicBool::new(false),
+            }),
+            params,
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        lock(&self.state)
+    }
+
+    /// The camera: allocates its render and encode buffers now.
+    pub fn camera(&self) -> SimCamera {
+        let track = self.lock().track.clone();
+        SimCamera::new(self.state.clone(), track, &self.params)
+    }
+    pub fn drive(&self) -> SimDrive {
+        SimDrive {
+            state: self.state.clone(),
+            estop: self.estop.clone(),
+        }
+    }
+    pub fn clock(&self) -> SimClock {
+        SimClock {
+            state: self.state.clone(),
+            estop: self.estop.clone(),
+            wall: self.params.realtime.then(|| (Instant::now(), START_NS)),
+        }
+    }
+    pub fn encoders(&self) -> SimEncoders {
+        SimEncoders {
+            state: self.state.clone(),
+        }
+    }
+
+    /// Ground truth, for metrics, plots and the test-only oracle perception.
+    pub fn pose(&self) -> Pose2 {
+        self.lock().physics.pose()
+    }
+    pub fn lane_pose(&self) -> Option<LanePose> {
+        let s = self.lock();
+        s.track.lane_pose(s.physics.pose())
+    }
+    pub fn metrics(&self) -> RunMetrics {
+        self.lock().metrics.metrics()
+    }
+    /// Virtual time since the run started [s].
+    pub fn elapsed_s(&self) -> f64 {
+        let s = self.lock();
+        (s.now_ns() - s.start_ns) as f64 * 1e-9
+    }
+    /// The robot's poses every 0.1 s (up to the reserved capacity).
+    pub fn trajectory(&self) -> Vec<Pose2> {
+        self.lock().trajectory.clone()
+    }
+    pub fn track(&self) -> Arc<Track> {
+        self.lock().track.clone()
+    }
+    pub fn body_velocity(&self) -> (f64, f64) {
+        self.lock().physics.body_velocity()
+    }
+}
+
+fn lock(state: &Mutex<State>) -> MutexGuard<'_, State> {
+    // A panic while holding the lock ends the process (panic = abort in release); in tests the
+    // state is still consistent enough to read.
+    state.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Virtual time that advances the world.
+#[derive(Clone, Debug)]
+pub struct SimClock {
+    state: Arc<Mutex<State>>,
+    estop: Arc<SimEmergencyStop>,
+    /// (wall instant, virtual ns) at start, when pacing to the wall clock.
+    wall: Option<(Instant, u64)>,
+}
+
+impl crate::Clock for SimClock {
+    fn now_ns(&self) -> u64 {
+        lock(&self.state).now_ns()
+    }
+
+    /// Step the physics (dt_s at a time) until the next step would pass the deadline. Costs
+    /// about 0.1 µs per physics step.
+    fn sleep_until_ns(&self, deadline_ns: u64) {
+        {
+            let mut s = lock(&self.state);
+            while s.now_ns() + s.dt_ns <= deadline_ns {
+                s.step(&self.estop.stopped);
+            }
+        }
+        if let Some((wall0, virt0)) = self.wall {
+            let target = std::time::Duration::from_nanos(deadline_ns.saturating_sub(virt0));
+            let elapsed = wall0.elapsed();
+            if target > elapsed {
+                std::thread::sleep(target - elapsed);
+            }
+        }
+    }
+}
+
+/// The wheels of the simulated robot.
+#[derive(Clone, Debug)]
+pub struct SimDrive {
+    state: Arc<Mutex<State>>,
+    estop: Arc<SimEmergencyStop>,
+}
+
+impl crate::Drive for SimDrive {
+    /// Queue the command behind the actuation delay. After an emergency stop the wheels stay
+    /// stopped. No allocation.
+    fn set(&mut self, duty: WheelDuty) -> Result<(), HalError> {
+        let duty = if self.estop.stopped.load(Ordering::SeqCst) {
+            WheelDuty::STOP
+        } else {
+            duty
+        };
+        lock(&self.state).physics.command(duty);
+        Ok(())
+    }
+
+    fn emergency_stop(&self) -> Arc<dyn crate::EmergencyStop> {
+        self.estop.clone()
+    }
+}
+
+/// Latches a flag the physics checks every step: no lock, so it works while the loop is stuck.
+#[derive(Debug)]
+pub struct SimEmergencyStop {
+    stopped: AtomicBool,
+}
+
+impl crate::EmergencyStop for SimEmergencyStop {
+    fn stop_now(&self) {
+        self.stopped.store(true, Ordering::SeqCst);
+    }
+}
+
+/// The wheel encoders of the simulated robot.
+#[derive(Clone, Debug)]
+pub struct SimEncoders {
+    state: Arc<Mutex<State>>,
+}
+
+impl crate::Encoders for SimEncoders {
+    fn ticks(&self) -> EncoderTicks {
+        lock(&self.state).physics.ticks()
+    }
+}
+
+/// Noise samples precomputed at start; a frame reads them from a random offset.
+const NOISE_TABLE_LEN: usize = 1 << 16;
+
+/// The simulated camera. Owns its buffers (RGB render target, blur scratch, encoded frame).
+#[derive(Debug)]
+pub struct SimCamera {
+    state: Arc<Mutex<State>>,
+    track: Arc<Track>,
+    renderer: Renderer,
+    appearance: Appearance,
+    format: PixelFormat,
+    rgb: Vec<u8>,
+    scratch: Vec<u8>,
+    out: Vec<u8>,
+    noise: Vec<i8>,
+    rng: SplitMix64,
+}
+
+impl SimCamera {
+    fn new(state: Arc<Mutex<State>>, track: Arc<Track>, params: &SimParams) -> SimCamera {
+        let renderer = Renderer::new(&params.camera);
+        let (w, h) = (renderer.width(), renderer.height());
+        let mut rng = SplitMix64::stream(params.seed, 0xCA3E4A);
+        let noise = (0..NOISE_TABLE_LEN)
+            .map(|_| {
+                (rng.normal() * params.appearance.noise_std)
+                    .round()
+                    .clamp(-127.0, 127.0) as i8
+            })
+            .collect();
+        SimCamera {
+            state,
+            track,
+            renderer,
+            appearance: params.appearance,
+            format: params.pixel_format,
+            rgb: vec![0; (w * h * 3) as usize],
+            scratch: vec![0; (w * h * 3) as usize],
+            out: vec![0; scene::frame_len(params.pixel_format, w, h)],
+            noise,
+            rng,
+        }
+    }
+
+    /// The newest capture not yet handed out, without rendering it (the accounting of
+    /// [`Camera::latest`]). For the test-only oracle perception and for tools that need only
+    /// the capture instant.
+    pub fn latest_capture(&mut self) -> Option<Capture> {
+        let mut s = lock(&self.state);
+        let c = s.pending.take()?;
+        s.stats.delivered += 1;
+        Some(c)
+    }
+
+    /// Render `pose` at time `t_s` into the RGB buffer with the appearance applied.
+    /// About 5-10 ms for 640x480 on one core (most of it the per-pixel fetch and noise).
+    fn render(&mut self, pose: Pose2, t_s: f64) {
+        let a = &self.appearance;
+        let gain =
+            1.0 + a.lighting_amplitude * (std::f64::consts::TAU * t_s / a.lighting_period_s).sin();
+        let mut palette = a.palette;
+        for colour in palette.iter_mut() {
+            for c in colour.iter_mut() {
+                *c = (*c as f64 * gain).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        self.renderer
+            .render_rgb(&self.track.texture, pose, &palette, &mut self.rgb);
+        if a.blur {
+            let (w, h) = (
+                self.renderer.width() as usize,
+                self.renderer.height() as usize,
+            );
+            blur121(&mut self.rgb, &mut self.scratch, w, h);
+        }
+        if a.noise_std > 0.0 {
+            let mask = NOISE_TABLE_LEN - 1;
+            let mut k = self.rng.next_u64() as usize & mask;
+            let step = (self.rng.next_u64() as usize | 1) & mask;
+            for px in self.rgb.iter_mut() {
+                *px = (*px as i16 + self.noise[k] as i16).clamp(0, 255) as u8;
+                k = (k + step) & mask;
+            }
+        }
+    }
+}
+
+/// Separable [1 2 1]/4 blur of an RGB image, through `scratch` (same size). Edge pixels repeat.
+fn blur121(rgb: &mut [u8], scratch: &mut [u8], w: usize, h: usize) {
+    let at = |i: usize, n: usize| i.min(n - 1);
+    for y in 0..h {
+        for x in 0..w {
+            for ch in 0..3 {
+                let p = |xx: usize| rgb[(y * w + at(xx, w)) * 3 + ch] as u16;
+                let v = p(x.saturating_sub(1)) + 2 * p(x) + p(x + 1);
+                scratch[(y * w + x) * 3 + ch] = ((v + 2) / 4) as u8;
+            }
+        }
+    }
+    for y in 0..h {
+        for x in 0..w {
+            for ch in 0..3 {
+                let p = |yy: usize| scratch[(at(yy, h) * w + x) * 3 + ch] as u16;
+                let v = p(y.saturating_sub(1)) + 2 * p(y) + p(y + 1);
+                rgb[(y * w + x) * 3 + ch] = ((v + 2) / 4) as u8;
+            }
+        }
+    }
+}
+
+impl crate::Camera for SimCamera {
+    /// Render the newest capture (if there is one the loop has not seen) and encode it.
+    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
+        let Some(c) = self.latest_capture() else {
+            return Ok(None);
+        };
+        self.render(c.pose, (c.timestamp_ns - START_NS) as f64 * 1e-9);
+        let (w, h) = (self.renderer.width(), self.renderer.height());
+        scene::encode(&self.rgb, w, h, self.format, &mut self.out);
+        let frame = Frame::new(
+            &self.out,
+            w,
+            h,
+            self.format.min_stride(w),
+            self.format,
+            c.sequence,
+            c.timestamp_ns,
+        )
+        .map_err(|_| HalError::new(crate::FaultKind::BadData, "sim camera", "frame size"))?;
+        Ok(Some(frame))
+    }
+
+    fn stats(&self) -> CaptureStats {
+        lock(&self.state).stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Camera, Clock, Drive, Encoders};
+
+    fn world(fps: f64) -> SimWorld {
+        let map = Map::parse(
+            "tiles:\n- [curve_left/W, straight/W, curve_left/N]\n- [curve_left/S, straight/E, curve_left/E]\n",
+        )
+        .unwrap();
+        let track = Arc::new(Track::new(map));
+        let p = track
+            .graph
+            .piece_entering(1, 1, super::super::map::Dir::E)
+            .unwrap();
+        let start = track.graph.pieces[p].point_at(0.0);
+        let params = SimParams {
+            physics: PhysicsParams::DB21M,
+            camera: CameraModel::from_fov(
+                64,
+                48,
+                75f64.to_radians(),
+                0.0,
+                0.0,
+                0.1,
+                0.066,
+                19f64.to_radians(),
+            ),
+            fps,
+            pixel_format: PixelFormat::BayerRggb8,
+            appearance: Appearance::nominal(2.0),
+            seed: 1,
+            realtime: false,
+            trajectory_capacity: 100,
+        };
+        SimWorld::new(params, track, start)
+    }
+
+    #[test]
+    fn latest_frame_wins_and_skipped_captures_count_as_dropped() {
+        let w = world(30.0);
+        let mut cam = w.camera();
+        let clock = w.clock();
+        assert!(cam.latest().unwrap().is_none(), "nothing captured at t=0");
+        // 0.1 s: captures at 1/30, 2/30 and 3/30 s; only the newest is delivered.
+        clock.sleep_until_ns(START_NS + 100_000_000);
+        let f = cam.latest().unwrap().expect("a frame");
+        assert_eq!(f.sequence, 2);
+        assert_eq!(f.timestamp_ns, START_NS + 3 * 33_333_333);
+        assert_eq!(f.format(), PixelFormat::BayerRggb8);
+        assert!(
+            cam.latest().unwrap().is_none(),
+            "never the same frame twice"
+        );
+        let st = cam.stats();
+        assert_eq!((st.dropped, st.delivered), (2, 1));
+    }
+
+    #[test]
+    fn drive_clock_encoders_and_emergency_stop_act_on_the_same_robot() {
+        let w = world(30.0);
+        let mut drive = w.drive();
+        let clock = w.clock();
+        let enc = w.encoders();
+        drive.set(WheelDuty::new(0.4, 0.4)).unwrap();
+        clock.sleep_until_ns(START_NS + 1_000_000_000);
+        assert!(enc.ticks().left > 100 && enc.ticks().left == enc.ticks().right);
+        assert!(w.pose().x_m > w.trajectory()[0].x_m + 0.2, "drove east");
+        assert_eq!(w.metrics().ended, None);
+        drive.emergency_stop().stop_now();
+        clock.sleep_until_ns(START_NS + 1_010_000_000);
+        assert_eq!(w.body_velocity().0, 0.0);
+        drive.set(WheelDuty::new(1.0, 1.0)).unwrap();
+        clock.sleep_until_ns(START_NS + 2_000_000_000);
+        assert_eq!(
+            w.body_velocity().0,
+            0.0,
+            "stays stopped after an emergency stop"
+        );
+        assert!((w.elapsed_s() - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn same_seed_renders_the_same_noisy_frame() {
+        let render = || {
+            let w = world(30.0);
+            let mut cam = w.camera();
+            w.clock().sleep_until_ns(START_NS + 40_000_000);
+            cam.latest().unwrap().unwrap().data().to_vec()
+        };
+        let (a, b) = (render(), render());
+        assert_eq!(a, b);
+        assert!(a.iter().any(|&v| v != a[0]));
+    }
+}
