@@ -8,6 +8,7 @@
 //! The library is what the binary, the integration tests and the tools share:
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
+//! * [`control`]: the controller (direction memory, PID, kinematics; `paper` and `fused`).
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`logging`]: the `tracing` subscriber set-up.
@@ -15,6 +16,7 @@
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
 pub mod config;
+pub mod control;
 pub mod exit;
 pub mod lane;
 pub mod logging;

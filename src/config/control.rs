@@ -30,6 +30,10 @@ pub struct ControlConfig {
     pub lost_line_timeout_s: f64,
     pub straight_band_deg: f64,
     pub actuation_delay_s: f64,
+    pub speed_error_gain: f64,
+    pub speed_curvature_gain_m: f64,
+    pub coast_s: f64,
+    pub min_confidence: f64,
 }
 
 impl ControlConfig {
@@ -66,5 +70,14 @@ impl ControlConfig {
         v.range("lost_line_timeout_s", self.lost_line_timeout_s, 0.1, 30.0);
         v.range("straight_band_deg", self.straight_band_deg, 0.0, 45.0);
         v.range("actuation_delay_s", self.actuation_delay_s, 0.0, 1.0);
+        v.range("speed_error_gain", self.speed_error_gain, 0.0, 20.0);
+        v.range(
+            "speed_curvature_gain_m",
+            self.speed_curvature_gain_m,
+            0.0,
+            5.0,
+        );
+        v.range("coast_s", self.coast_s, 0.0, 5.0);
+        v.range("min_confidence", self.min_confidence, 0.0, 1.0);
     }
 }
