@@ -11,6 +11,7 @@
 //! * [`control`]: the controller (direction memory, PID, kinematics; `paper` and `fused`).
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
+//! * [`sim`]: `ducklane sim`, the runs against the built-in simulator and their scores.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
@@ -20,5 +21,6 @@ pub mod control;
 pub mod exit;
 pub mod lane;
 pub mod logging;
+pub mod sim;
 
 pub use ducklane_hal as hal;

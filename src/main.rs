@@ -31,6 +31,8 @@ enum Command {
     /// Check or print configuration files.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Drive the built-in Duckietown simulator and score the runs like the paper and AIDO.
+    Sim(ducklane::sim::SimArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -54,6 +56,7 @@ fn main() -> ExitCode {
         return ExitCode::from(exit::USAGE as u8);
     }
     let code = match cli.command {
+        Command::Sim(args) => ducklane::sim::main(args),
         Command::Config(ConfigCommand::Default) => {
             print!("{DEFAULT_TOML}");
             exit::OK

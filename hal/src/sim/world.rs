@@ -295,6 +295,10 @@ impl SimWorld {
     pub fn body_velocity(&self) -> (f64, f64) {
         self.lock().physics.body_velocity()
     }
+    /// The camera's counters (as [`Camera::stats`] of its camera reports them).
+    pub fn camera_stats(&self) -> CaptureStats {
+        self.lock().stats
+    }
 }
 
 fn lock(state: &Mutex<State>) -> MutexGuard<'_, State> {

@@ -1,0 +1,187 @@
+//! `ducklane sim`: the autopilot against the built-in simulator, scored like the paper and AIDO.
+//!
+//! * [`episode`]: the world from the config, the start tiles, the loop around one [`Pilot`]
+//!   cycle, the series of runs;
+//! * [`oracle`]: ground-truth perception, **for tests and tuning only**;
+//! * [`report`]: the Figure 2 table and the JSON;
+//! * [`plot`]: trajectories over the map.
+//!
+//! The paper's protocol: N runs (default 5) from start tiles about 3 tiles apart, each until the
+//! robot leaves its lane (> 0.5 s out, or off the road) or time runs out (default 60 s).
+
+pub mod episode;
+pub mod oracle;
+pub mod plot;
+pub mod report;
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::ValueEnum;
+use ducklane_hal::sim::{Map, Track};
+
+pub use episode::{OraclePilot, Pilot, PilotFactory, RunResult, SeriesSpec, run_series};
+
+use crate::config::{Config, ControlMode};
+use crate::exit;
+
+/// The maps shipped in `config/maps/`, compiled in so `--map NAME` works from any directory.
+pub const BUILTIN_MAPS: [(&str, &str); 4] = [
+    ("loop", include_str!("../../config/maps/loop.yaml")),
+    ("small_loop", include_str!("../../config/maps/small_loop.yaml")),
+    ("zigzag", include_str!("../../config/maps/zigzag.yaml")),
+    ("town", include_str!("../../config/maps/town.yaml")),
+];
+
+/// A map by built-in name or file path.
+pub fn load_map(name: &str) -> Result<Map> {
+    if let Some((_, text)) = BUILTIN_MAPS.iter().find(|(n, _)| *n == name) {
+        return Map::parse(text).with_context(|| format!("built-in map {name}"));
+    }
+    let path = std::path::Path::new(name);
+    if path.exists() {
+        return Map::load(path).with_context(|| format!("map {}", path.display()));
+    }
+    let names: Vec<&str> = BUILTIN_MAPS.iter().map(|(n, _)| *n).collect();
+    bail!(
+        "no map {name:?}: give a built-in name ({}) or the path of a Duckietown map YAML file",
+        names.join(", ")
+    )
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    Paper,
+    Fused,
+}
+
+/// Where the lane estimate comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PerceptionArg {
+    /// Ground truth from the simulator (tests and controller tuning only; no frames rendered).
+    Oracle,
+}
+
+/// `ducklane sim` arguments.
+#[derive(clap::Args, Debug)]
+pub struct SimArgs {
+    /// Built-in map name (loop, small_loop, zigzag, town) or a Duckietown map YAML file
+    /// [default: `[sim] map`].
+    #[arg(long)]
+    pub map: Option<String>,
+    /// Number of runs, each from a start tile about 3 tiles further along; 1..=100.
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    /// Length of each run [s]; 0 < s <= 3600.
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Controller mode [default: `[control] mode`].
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Domain randomisation per run: lighting, colours, noise, blur, camera pose, motor constants.
+    #[arg(long)]
+    pub randomize: bool,
+    /// Actuation delay of the simulated robot [s], 0..=1 [default: `[sim] actuation_delay_s`].
+    #[arg(long)]
+    pub delay: Option<f64>,
+    /// Write the results as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Draw the trajectories over the map into this PNG file.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Configuration overrides (laid over the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Pace the simulation to the wall clock instead of running in virtual time.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Perception used to drive.
+    #[arg(long, value_enum, default_value = "oracle")]
+    pub perception: PerceptionArg,
+}
+
+/// Run `ducklane sim`; returns the process exit code.
+pub fn main(args: SimArgs) -> i32 {
+    match run(&args) {
+        Ok(()) => exit::OK,
+        Err(e) => {
+            eprintln!("ducklane sim: {e:#}");
+            exit::USAGE
+        }
+    }
+}
+
+fn run(args: &SimArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => Config::default(),
+    };
+    if !(1..=100).contains(&args.runs) {
+        bail!("--runs {} is out of range; allowed 1..=100", args.runs);
+    }
+    if !(args.seconds > 0.0 && args.seconds <= 3600.0) {
+        bail!("--seconds {} is out of range; allowed 0 < s <= 3600", args.seconds);
+    }
+    if let Some(d) = args.delay
+        && !(0.0..=1.0).contains(&d)
+    {
+        bail!("--delay {d} is out of range; allowed 0..=1 s");
+    }
+    if let Some(m) = args.mode {
+        config.control.mode = match m {
+            ModeArg::Paper => ControlMode::Paper,
+            ModeArg::Fused => ControlMode::Fused,
+        };
+    }
+    let map_name = args.map.clone().unwrap_or_else(|| config.sim.map.clone());
+    let track = Arc::new(Track::new(load_map(&map_name)?));
+    let spec = SeriesSpec {
+        runs: args.runs,
+        seconds: args.seconds,
+        randomize: args.randomize,
+        delay_s: args.delay,
+        realtime: args.realtime,
+    };
+    let factory = match args.perception {
+        PerceptionArg::Oracle => OraclePilot::factory(),
+    };
+    let bar = if std::io::stdout().is_terminal() && args.seconds * args.runs as f64 > 5.0 {
+        indicatif::ProgressBar::new((args.seconds * args.runs as f64) as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let started = Instant::now();
+    let results = run_series(&track, &config, &spec, &*factory, &mut || bar.inc(1))?;
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+    let mut series = report::SeriesRecord {
+        map: map_name,
+        mode: format!("{:?}", config.control.mode).to_lowercase(),
+        perception: format!("{:?}", args.perception).to_lowercase(),
+        seconds_per_run: args.seconds,
+        randomize: args.randomize || config.sim.randomize,
+        actuation_delay_s: args.delay.unwrap_or(config.sim.actuation_delay_s),
+        runs: results.iter().map(report::record).collect(),
+        cumulative_survival_s: 0.0,
+        cumulative_tiles: 0,
+        total_out_of_lane_s: 0.0,
+        mean_abs_offset_m: 0.0,
+        speedup: 0.0,
+    };
+    report::summarise(&mut series);
+    series.speedup = series.cumulative_survival_s / wall_s.max(1e-9);
+    print!("{}", report::table(&series));
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&series)?;
+        std::fs::write(path, text + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.plot {
+        plot::plot(path, &track, &results)?;
+    }
+    Ok(())
+}

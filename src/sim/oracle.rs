@@ -1,0 +1,57 @@
+//! **Oracle perception: for tests and controller tuning only.** It reads the simulated robot's
+//! true pose at each capture instant and turns it into the [`LaneEstimate`] a perfect vision
+//! pipeline would produce, without rendering a pixel. It exists to validate the controller,
+//! the physics and the metrics on their own, and it is never what `ducklane sim` should score a
+//! release with: that is the real vision pipeline on rendered frames.
+
+use ducklane_hal::scene::Pose2;
+use ducklane_hal::sim::map::wrap_angle;
+use ducklane_hal::sim::{Capture, Track};
+
+use crate::lane::{LaneEstimate, LinesFound};
+
+/// Ground truth → [`LaneEstimate`]. Allocation-free.
+#[derive(Clone, Copy, Debug)]
+pub struct OraclePerception {
+    /// Where the paper's centre-line angle is measured, ahead of the robot [m].
+    pub lookahead_m: f64,
+}
+
+impl OraclePerception {
+    /// The estimate for a capture: offset and heading of the robot in its lane, the mean
+    /// curvature over the lookahead, and the paper's angle (the lane's direction at the lookahead
+    /// relative to the robot). Off the road nothing is found.
+    pub fn estimate(&self, track: &Track, capture: &Capture, now_ns: u64) -> LaneEstimate {
+        let base = LaneEstimate {
+            frame_seq: capture.sequence,
+            frame_timestamp_ns: capture.timestamp_ns,
+            frame_age_ns: now_ns.saturating_sub(capture.timestamp_ns),
+            ..LaneEstimate::default()
+        };
+        let Some(lp) = track.lane_pose(capture.pose) else {
+            return base;
+        };
+        let g = &track.graph;
+        const SAMPLES: usize = 5;
+        let mut kappa = 0.0;
+        for i in 0..SAMPLES {
+            let ds = self.lookahead_m * i as f64 / (SAMPLES - 1) as f64;
+            let (p, _) = g.advance(lp.piece, lp.along_m.max(0.0), ds);
+            kappa += g.pieces[p].curvature_per_m() / SAMPLES as f64;
+        }
+        let (p, s) = g.advance(lp.piece, lp.along_m.max(0.0), self.lookahead_m);
+        let ahead: Pose2 = g.pieces[p].point_at(s);
+        LaneEstimate {
+            heading_rad: lp.heading_rad as f32,
+            offset_m: lp.offset_m as f32,
+            curvature_per_m: Some(kappa as f32),
+            paper_angle_rad: Some(wrap_angle(ahead.yaw_rad - capture.pose.yaw_rad) as f32),
+            confidence: 1.0,
+            found: LinesFound {
+                yellow: true,
+                white: true,
+            },
+            ..base
+        }
+    }
+}
