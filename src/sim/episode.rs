@@ -10,11 +10,11 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use ducklane_hal::scene::Pose2;
+use ducklane_hal::sim::map::TileKind;
 use ducklane_hal::sim::world::{START_NS, randomize_camera};
 use ducklane_hal::sim::{
     Appearance, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
 };
-use ducklane_hal::sim::map::TileKind;
 use ducklane_hal::{Clock, Drive, HalError};
 
 use super::oracle::OraclePerception;
@@ -141,7 +141,12 @@ pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
 /// The start pose of each run: start tiles about 3 tiles apart along the route, straight tiles
 /// preferred (AIDO starts on straights), in the middle of the tile on the lane centre; with
 /// randomisation ±3 cm and ±10° off it.
-pub fn start_poses(track: &Track, runs: usize, seed: u64, randomize: bool) -> Vec<(Pose2, (usize, usize))> {
+pub fn start_poses(
+    track: &Track,
+    runs: usize,
+    seed: u64,
+    randomize: bool,
+) -> Vec<(Pose2, (usize, usize))> {
     let g = &track.graph;
     let map = &track.map;
     // The first straight tile in reading order, entered in its own direction of travel.
@@ -155,7 +160,11 @@ pub fn start_poses(track: &Track, runs: usize, seed: u64, randomize: bool) -> Ve
         .expect("a checked map has road");
     let route = g.route(first, g.pieces.len());
     let n = route.len();
-    let spacing = if n >= 3 * runs { 3 } else { (n / runs.max(1)).max(1) };
+    let spacing = if n >= 3 * runs {
+        3
+    } else {
+        (n / runs.max(1)).max(1)
+    };
     let mut rng = SplitMix64::stream(seed, 0x57A27);
     (0..runs)
         .map(|i| {
@@ -224,12 +233,18 @@ pub fn run_series(
     factory: &PilotFactory<'_>,
     progress: &mut dyn FnMut(),
 ) -> Result<Vec<RunResult>> {
-    let starts = start_poses(track, spec.runs, config.sim.seed, spec.randomize || config.sim.randomize);
+    let starts = start_poses(
+        track,
+        spec.runs,
+        config.sim.seed,
+        spec.randomize || config.sim.randomize,
+    );
     let mut out = Vec::with_capacity(spec.runs);
     for (run, (pose, start_tile)) in starts.into_iter().enumerate() {
         let world = SimWorld::new(sim_params(config, spec, run), track.clone(), pose);
         let mut pilot = factory(&world, config);
-        let (metrics, deadline_misses) = run_episode(&world, pilot.as_mut(), config, spec.seconds, progress)?;
+        let (metrics, deadline_misses) =
+            run_episode(&world, pilot.as_mut(), config, spec.seconds, progress)?;
         out.push(RunResult {
             run: run + 1,
             start_tile,

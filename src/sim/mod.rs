@@ -31,7 +31,10 @@ use crate::exit;
 /// The maps shipped in `config/maps/`, compiled in so `--map NAME` works from any directory.
 pub const BUILTIN_MAPS: [(&str, &str); 4] = [
     ("loop", include_str!("../../config/maps/loop.yaml")),
-    ("small_loop", include_str!("../../config/maps/small_loop.yaml")),
+    (
+        "small_loop",
+        include_str!("../../config/maps/small_loop.yaml"),
+    ),
     ("zigzag", include_str!("../../config/maps/zigzag.yaml")),
     ("town", include_str!("../../config/maps/town.yaml")),
 ];
@@ -124,7 +127,10 @@ fn run(args: &SimArgs) -> Result<()> {
         bail!("--runs {} is out of range; allowed 1..=100", args.runs);
     }
     if !(args.seconds > 0.0 && args.seconds <= 3600.0) {
-        bail!("--seconds {} is out of range; allowed 0 < s <= 3600", args.seconds);
+        bail!(
+            "--seconds {} is out of range; allowed 0 < s <= 3600",
+            args.seconds
+        );
     }
     if let Some(d) = args.delay
         && !(0.0..=1.0).contains(&d)
@@ -177,8 +183,7 @@ fn run(args: &SimArgs) -> Result<()> {
     print!("{}", report::table(&series));
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&series)?;
-        std::fs::write(path, text + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(path) = &args.plot {
         plot::plot(path, &track, &results)?;

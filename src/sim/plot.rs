@@ -44,7 +44,10 @@ pub fn plot(path: &Path, track: &Track, runs: &[RunResult]) -> Result<()> {
             for px in 0..w {
                 let x = (px as f64 + 0.5) / scale;
                 let y = h_m - (py as f64 + 0.5) / scale;
-                root.draw_pixel((px as i32, py as i32), &colour(track.texture.paint_index(x, y)))?;
+                root.draw_pixel(
+                    (px as i32, py as i32),
+                    &colour(track.texture.paint_index(x, y)),
+                )?;
             }
         }
         for (i, r) in runs.iter().enumerate() {

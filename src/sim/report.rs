@@ -67,7 +67,10 @@ pub fn summarise(series: &mut SeriesRecord) {
     series.cumulative_survival_s = runs.iter().map(|r| r.survival_s).sum();
     series.cumulative_tiles = runs.iter().map(|r| r.tiles).sum();
     series.total_out_of_lane_s = runs.iter().map(|r| r.out_of_lane_s).sum();
-    let weighted: f64 = runs.iter().map(|r| r.mean_abs_offset_m * r.survival_s).sum();
+    let weighted: f64 = runs
+        .iter()
+        .map(|r| r.mean_abs_offset_m * r.survival_s)
+        .sum();
     series.mean_abs_offset_m = if series.cumulative_survival_s > 0.0 {
         weighted / series.cumulative_survival_s
     } else {
@@ -111,7 +114,15 @@ pub fn table(s: &SeriesRecord) -> String {
     let _ = writeln!(
         out,
         "\n{:>3}  {:>7}  {:>8}  {:>5}  {:>9}  {:>10}  {:>11}  {:>6}  {:>7}  ended",
-        "run", "start", "survival", "tiles", "distance", "out of ln", "mean |off|", "misses", "dropped"
+        "run",
+        "start",
+        "survival",
+        "tiles",
+        "distance",
+        "out of ln",
+        "mean |off|",
+        "misses",
+        "dropped"
     );
     for r in &s.runs {
         let _ = writeln!(
@@ -178,6 +189,9 @@ mod tests {
         assert!((s.cumulative_survival_s - 72.8).abs() < 1e-9);
         assert!((s.mean_abs_offset_m - 0.02).abs() < 1e-12);
         let t = table(&s);
-        assert!(t.contains("60.0/30") && t.contains("12.8/4") && t.contains("72.8/34"), "{t}");
+        assert!(
+            t.contains("60.0/30") && t.contains("12.8/4") && t.contains("72.8/34"),
+            "{t}"
+        );
     }
 }

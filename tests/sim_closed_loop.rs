@@ -1,0 +1,126 @@
+//! Closed-loop tests of the simulator: the controller drives the simulated DB21M on every shipped
+//! map, in virtual time, and must stay in its lane.
+//!
+//! Perception here is `OraclePerception` (ground truth; tests and tuning only), so these tests
+//! validate control, physics, map geometry and metrics on their own. The integrator switches the
+//! pilot to the real vision pipeline on rendered frames.
+
+use std::sync::Arc;
+
+use ducklane::config::{Config, ControlMode};
+use ducklane::sim::{BUILTIN_MAPS, OraclePilot, SeriesSpec, load_map, run_series};
+use ducklane_hal::sim::Track;
+
+fn series(map: &str, config: &Config, spec: &SeriesSpec) -> Vec<ducklane::sim::RunResult> {
+    let track = Arc::new(Track::new(load_map(map).unwrap()));
+    run_series(&track, config, spec, &*OraclePilot::factory(), &mut || {}).unwrap()
+}
+
+fn spec(runs: usize, seconds: f64) -> SeriesSpec {
+    SeriesSpec {
+        runs,
+        seconds,
+        randomize: false,
+        delay_s: None,
+        realtime: false,
+    }
+}
+
+fn assert_stays_in_lane(map: &str, results: &[ducklane::sim::RunResult], seconds: f64) {
+    for r in results {
+        let m = &r.metrics;
+        assert_eq!(m.ended, None, "{map} run {}: ended early: {m:?}", r.run);
+        assert!(
+            (m.survival_s - seconds).abs() < 1e-6,
+            "{map} run {}: {m:?}",
+            r.run
+        );
+        assert_eq!(m.out_of_lane_s, 0.0, "{map} run {}: {m:?}", r.run);
+        assert!(m.mean_abs_offset_m < 0.04, "{map} run {}: {m:?}", r.run);
+        // At ~0.29 m/s a tile takes ~2 s.
+        assert!(
+            m.tiles as f64 >= seconds / 2.6,
+            "{map} run {}: {m:?}",
+            r.run
+        );
+    }
+}
+
+#[test]
+fn fused_stays_in_its_lane_on_every_shipped_map() {
+    let config = Config::default();
+    assert_eq!(config.control.mode, ControlMode::Fused);
+    for (map, _) in BUILTIN_MAPS {
+        let results = series(map, &config, &spec(3, 25.0));
+        assert_stays_in_lane(map, &results, 25.0);
+    }
+}
+
+#[test]
+fn fused_stays_in_lane_with_randomisation_and_the_gyms_delay() {
+    let config = Config::default();
+    for (map, _) in BUILTIN_MAPS {
+        let s = SeriesSpec {
+            randomize: true,
+            delay_s: Some(0.15),
+            ..spec(2, 20.0)
+        };
+        let results = series(map, &config, &s);
+        assert_stays_in_lane(map, &results, 20.0);
+    }
+}
+
+#[test]
+fn without_latency_compensation_a_long_delay_hurts_more() {
+    // The fused mode's prediction is what makes a 0.3 s delay tolerable: the same controller
+    // assuming no delay tracks visibly worse on the zigzag.
+    let s = SeriesSpec {
+        delay_s: Some(0.3),
+        ..spec(1, 30.0)
+    };
+    let compensated = Config::default();
+    let mut naive = Config::default();
+    naive.control.actuation_delay_s = 0.0;
+    let a = series("zigzag", &compensated, &s)[0].metrics;
+    let b = series("zigzag", &naive, &s)[0].metrics;
+    let score = |m: &ducklane_hal::sim::RunMetrics| m.mean_abs_offset_m + m.out_of_lane_s;
+    assert!(score(&a) < score(&b), "compensated {a:?} vs naive {b:?}");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_trajectory() {
+    let config = Config::default();
+    let s = SeriesSpec {
+        randomize: true,
+        ..spec(2, 10.0)
+    };
+    let a = series("zigzag", &config, &s);
+    let b = series("zigzag", &config, &s);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.trajectory, y.trajectory);
+        assert_eq!(x.metrics, y.metrics);
+    }
+    let mut other = config.clone();
+    other.sim.seed = 2;
+    let c = series("zigzag", &other, &s);
+    assert_ne!(
+        a[0].trajectory, c[0].trajectory,
+        "another seed, another run"
+    );
+}
+
+#[test]
+fn paper_mode_runs_and_is_scored_whatever_it_scores() {
+    let mut config = Config::default();
+    config.control.mode = ControlMode::Paper;
+    let results = series("loop", &config, &spec(2, 20.0));
+    for r in &results {
+        let m = &r.metrics;
+        assert!(m.survival_s > 0.0 && m.survival_s <= 20.0 + 1e-9, "{m:?}");
+        // Either it ran the full time or it ended for a reason the metrics name.
+        assert!(
+            m.ended.is_some() || (m.survival_s - 20.0).abs() < 1e-6,
+            "{m:?}"
+        );
+    }
+}
