@@ -389,8 +389,9 @@ impl crate::Encoders for SimEncoders {
     }
 }
 
-/// Noise samples precomputed at start; a frame reads them from a random offset.
-const NOISE_TABLE_LEN: usize = 1 << 16;
+/// Noise samples precomputed at start: one frame's worth plus this many, so that each frame
+/// reads a contiguous run from a random offset (vectorised add instead of a random per-byte draw).
+const NOISE_SLACK: usize = 1 << 14;
 
 /// The simulated camera. Owns its buffers (RGB render target, blur scratch, encoded frame).
 #[derive(Debug)]
@@ -412,7 +413,7 @@ impl SimCamera {
         let renderer = Renderer::new(&params.camera);
         let (w, h) = (renderer.width(), renderer.height());
         let mut rng = SplitMix64::stream(params.seed, 0xCA3E4A);
-        let noise = (0..NOISE_TABLE_LEN)
+        let noise = (0..(w * h * 3) as usize + NOISE_SLACK)
             .map(|_| {
                 (rng.normal() * params.appearance.noise_std)
                     .round()
@@ -465,36 +466,46 @@ impl SimCamera {
             blur121(&mut self.rgb, &mut self.scratch, w, h);
         }
         if a.noise_std > 0.0 {
-            let mask = NOISE_TABLE_LEN - 1;
-            let mut k = self.rng.next_u64() as usize & mask;
-            let step = (self.rng.next_u64() as usize | 1) & mask;
-            for px in self.rgb.iter_mut() {
-                *px = (*px as i16 + self.noise[k] as i16).clamp(0, 255) as u8;
-                k = (k + step) & mask;
+            let k = self.rng.next_u64() as usize % NOISE_SLACK;
+            for (px, &n) in self.rgb.iter_mut().zip(&self.noise[k..]) {
+                *px = (*px as i16 + n as i16).clamp(0, 255) as u8;
             }
         }
     }
 }
 
-/// Separable [1 2 1]/4 blur of an RGB image, through `scratch` (same size). Edge pixels repeat.
+/// Separable [1 2 1]/4 blur of an RGB image, through `scratch` (same size); edge pixels are
+/// repeated. Row-wise over contiguous bytes so the compiler vectorises it (~1 ms at 640x480).
 fn blur121(rgb: &mut [u8], scratch: &mut [u8], w: usize, h: usize) {
-    let at = |i: usize, n: usize| i.min(n - 1);
-    for y in 0..h {
-        for x in 0..w {
-            for ch in 0..3 {
-                let p = |xx: usize| rgb[(y * w + at(xx, w)) * 3 + ch] as u16;
-                let v = p(x.saturating_sub(1)) + 2 * p(x) + p(x + 1);
-                scratch[(y * w + x) * 3 + ch] = ((v + 2) / 4) as u8;
-            }
+    let row = w * 3;
+    for (src, dst) in rgb.chunks_exact(row).zip(scratch.chunks_exact_mut(row)) {
+        if w < 2 {
+            dst.copy_from_slice(src);
+            continue;
+        }
+        for i in 0..3 {
+            dst[i] = ((3 * src[i] as u16 + src[i + 3] as u16 + 2) / 4) as u8;
+            let j = row - 3 + i;
+            dst[j] = ((3 * src[j] as u16 + src[j - 3] as u16 + 2) / 4) as u8;
+        }
+        for ((d, (&a, &b)), &c) in dst[3..row - 3]
+            .iter_mut()
+            .zip(src[..row - 6].iter().zip(&src[3..row - 3]))
+            .zip(&src[6..])
+        {
+            *d = ((a as u16 + 2 * b as u16 + c as u16 + 2) / 4) as u8;
         }
     }
     for y in 0..h {
-        for x in 0..w {
-            for ch in 0..3 {
-                let p = |yy: usize| scratch[(at(yy, h) * w + x) * 3 + ch] as u16;
-                let v = p(y.saturating_sub(1)) + 2 * p(y) + p(y + 1);
-                rgb[(y * w + x) * 3 + ch] = ((v + 2) / 4) as u8;
-            }
+        let up = y.saturating_sub(1) * row;
+        let down = (y + 1).min(h - 1) * row;
+        let (a, b, c) = (
+            &scratch[up..up + row],
+            &scratch[y * row..(y + 1) * row],
+            &scratch[down..down + row],
+        );
+        for (((d, &a), &b), &c) in rgb[y * row..(y + 1) * row].iter_mut().zip(a).zip(b).zip(c) {
+            *d = ((a as u16 + 2 * b as u16 + c as u16 + 2) / 4) as u8;
         }
     }
 }
@@ -606,6 +617,24 @@ mod tests {
             "stays stopped after an emergency stop"
         );
         assert!((w.elapsed_s() - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn blur_is_the_separable_121_kernel_with_repeated_edges() {
+        // 3x3 RGB image, a single bright pixel in the middle of the red channel.
+        let mut rgb = vec![0u8; 27];
+        rgb[(3 + 1) * 3] = 160;
+        let mut scratch = vec![0u8; 27];
+        blur121(&mut rgb, &mut scratch, 3, 3);
+        let red = |x: usize, y: usize| rgb[(y * 3 + x) * 3];
+        assert_eq!(red(1, 1), 40, "centre: 160 * (2/4) * (2/4)");
+        assert_eq!(red(0, 1), 20, "side: 160 * (1/4) * (2/4)");
+        assert_eq!(red(0, 0), 10, "corner: 160 / 16");
+        assert_eq!(rgb[(3 + 1) * 3 + 1], 0, "other channels untouched");
+        // A flat image stays flat, edges included.
+        let mut flat = vec![77u8; 27];
+        blur121(&mut flat, &mut scratch, 3, 3);
+        assert!(flat.iter().all(|&v| v == 77));
     }
 
     #[test]

@@ -1,0 +1,71 @@
+//! Simulator throughput (run with `cargo bench --bench sim`): how much faster than real time a
+//! run is with oracle perception, and what one rendered camera frame costs per pixel format and
+//! appearance (the budget the real-vision simulation spends per frame before perception).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use ducklane::config::Config;
+use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
+use ducklane::sim::{OraclePilot, load_map, run_series};
+use ducklane_hal::sim::world::START_NS;
+use ducklane_hal::sim::{SimWorld, Track};
+use ducklane_hal::{Camera, Clock, PixelFormat};
+
+fn main() {
+    let config = Config::default();
+    let track = Arc::new(Track::new(load_map("town").unwrap()));
+    let spec = SeriesSpec {
+        runs: 5,
+        seconds: 60.0,
+        randomize: false,
+        delay_s: None,
+        realtime: false,
+    };
+    let t = Instant::now();
+    let runs = run_series(&track, &config, &spec, &*OraclePilot::factory(), &mut || {}).unwrap();
+    let wall = t.elapsed().as_secs_f64();
+    let simulated: f64 = runs.iter().map(|r| r.metrics.survival_s).sum();
+    println!(
+        "oracle series, town, 5 x 60 s: {wall:.3} s wall, {:.0}x real time",
+        simulated / wall
+    );
+
+    let (start, _) = start_poses(&track, 1, 1, false)[0];
+    for randomize in [false, true] {
+        for format in PixelFormat::ALL {
+            let mut c = config.clone();
+            c.camera.pixel_format = format;
+            let s = SeriesSpec {
+                randomize,
+                ..spec.clone()
+            };
+            let mut params = sim_params(&c, &s, 0);
+            if randomize {
+                params.appearance.blur = true;
+            }
+            let world = SimWorld::new(params, track.clone(), start);
+            let mut cam = world.camera();
+            let clock = world.clock();
+            let n = 200u64;
+            let mut total = 0.0;
+            for k in 1..=n {
+                clock.sleep_until_ns(START_NS + k * 40_000_000);
+                let t = Instant::now();
+                let f = cam.latest().unwrap().expect("a frame per period");
+                std::hint::black_box(f.data()[0]);
+                total += t.elapsed().as_secs_f64();
+            }
+            println!(
+                "render+encode 640x480 {:<6} {}: {:.2} ms/frame",
+                format.config_name(),
+                if randomize {
+                    "randomized+blur"
+                } else {
+                    "nominal"
+                },
+                total / n as f64 * 1e3
+            );
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! The simulated world and the controller allocate nothing per cycle once started: a counting
+//! global allocator watches 300 cycles of physics, capture, rendering + encoding (Bayer RG10,
+//! with randomised appearance: blur, noise, lighting), control and actuation.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use ducklane::config::Config;
+use ducklane::control::Controller;
+use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
+use ducklane::sim::load_map;
+use ducklane::sim::oracle::OraclePerception;
+use ducklane_hal::sim::world::START_NS;
+use ducklane_hal::sim::{Capture, SimWorld, Track};
+use ducklane_hal::{Camera, Clock, Drive, Encoders, PixelFormat};
+
+struct Counting;
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_cycle_allocates_nothing_after_start() {
+    let mut config = Config::default();
+    config.camera.pixel_format = PixelFormat::BayerRggb10;
+    let track = std::sync::Arc::new(Track::new(load_map("zigzag").unwrap()));
+    let spec = SeriesSpec {
+        runs: 1,
+        seconds: 20.0,
+        randomize: true,
+        delay_s: None,
+        realtime: false,
+    };
+    let (start, _) = start_poses(&track, 1, 1, true)[0];
+    let mut params = sim_params(&config, &spec, 0);
+    params.appearance.blur = true;
+    let world = SimWorld::new(params, track.clone(), start);
+    let mut camera = world.camera();
+    let mut drive = world.drive();
+    let clock = world.clock();
+    let encoders = world.encoders();
+    let mut controller = Controller::new(&config);
+    let oracle = OraclePerception { lookahead_m: 0.25 };
+    let period = 33_333_333u64;
+    let mut frames = 0u64;
+    let mut cycle = |k: u64| {
+        clock.sleep_until_ns(START_NS + k * period);
+        let now = clock.now_ns();
+        if let Some(frame) = camera.latest().unwrap() {
+            std::hint::black_box(frame.data()[0]);
+            frames += 1;
+        }
+        let capture = Capture {
+            sequence: k,
+            timestamp_ns: now,
+            pose: world.pose(),
+        };
+        let estimate = oracle.estimate(&track, &capture, now);
+        drive.set(controller.update(Some(&estimate), now)).unwrap();
+        encoders.ticks()
+    };
+    for k in 1..=30 {
+        cycle(k);
+    }
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for k in 31..=330 {
+        cycle(k);
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert_eq!(after - before, 0, "allocations in 300 cycles");
+    assert!(frames > 250, "frames were rendered: {frames}");
+    assert_eq!(world.metrics().ended, None);
+}
