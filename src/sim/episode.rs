@@ -207,13 +207,14 @@ pub fn run_episode(
     let mut deadline = START_NS;
     loop {
         deadline += period_ns;
-        clock.sleep_until_ns(deadline.min(end_ns));
+        let target = deadline.min(end_ns);
+        clock.sleep_until_ns(target);
         let now = clock.now_ns();
         while now >= next_tick {
             progress();
             next_tick += second;
         }
-        if world.metrics().ended.is_some() || now >= end_ns {
+        if world.metrics().ended.is_some() || target >= end_ns {
             break;
         }
         pilot.cycle(now)?;
@@ -221,7 +222,10 @@ pub fn run_episode(
     let mut drive = world.drive();
     drive.stop()?;
     let mut m = world.metrics();
-    m.survival_s = m.survival_s.min(seconds);
+    if m.ended.is_none() {
+        // Survived until time ran out (the per-step sum may differ from it by rounding).
+        m.survival_s = seconds;
+    }
     Ok((m, pilot.deadline_misses()))
 }
 

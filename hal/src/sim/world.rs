@@ -157,11 +157,17 @@ pub struct State {
     metrics: MetricsState,
     trajectory: Vec<Pose2>,
     trajectory_every: u64,
+    clock_ns: u64,
 }
 
 impl State {
-    fn now_ns(&self) -> u64 {
+    /// Time of the physics (a whole number of steps since start).
+    fn physics_ns(&self) -> u64 {
         self.start_ns + self.physics.steps() * self.dt_ns
+    }
+    /// The clock: at or after the last deadline slept to, never behind the physics.
+    fn now_ns(&self) -> u64 {
+        self.clock_ns.max(self.physics_ns())
     }
 
     /// One physics step, the capture instants it passes and the metrics. No allocation
@@ -171,7 +177,7 @@ impl State {
             self.physics.stop_now();
         }
         self.physics.step();
-        let now = self.now_ns();
+        let now = self.physics_ns();
         if now >= self.next_capture_ns {
             if self.pending.is_some() {
                 self.stats.dropped += 1;
@@ -231,6 +237,7 @@ impl SimWorld {
                 t
             },
             trajectory_every,
+            clock_ns: START_NS,
         };
         SimWorld {
             state: Arc::new(Mutex::new(state)),
@@ -321,14 +328,15 @@ impl crate::Clock for SimClock {
         lock(&self.state).now_ns()
     }
 
-    /// Step the physics (dt_s at a time) until the next step would pass the deadline. Costs
-    /// about 0.1 µs per physics step.
+    /// Step the physics (dt_s at a time) until the next step would pass the deadline, then
+    /// read the deadline (the physics lags it by less than one step). About 0.1 µs per step.
     fn sleep_until_ns(&self, deadline_ns: u64) {
         {
             let mut s = lock(&self.state);
-            while s.now_ns() + s.dt_ns <= deadline_ns {
+            while s.physics_ns() + s.dt_ns <= deadline_ns {
                 s.step(&self.estop.stopped);
             }
+            s.clock_ns = s.clock_ns.max(deadline_ns);
         }
         if let Some((wall0, virt0)) = self.wall {
             let target = std::time::Duration::from_nanos(deadline_ns.saturating_sub(virt0));
@@ -617,6 +625,9 @@ mod tests {
             "stays stopped after an emergency stop"
         );
         assert!((w.elapsed_s() - 2.0).abs() < 1e-9);
+        // A deadline between physics steps: the clock still reads at least the deadline.
+        clock.sleep_until_ns(START_NS + 2_000_000_999);
+        assert_eq!(clock.now_ns(), START_NS + 2_000_000_999);
     }
 
     #[test]
@@ -635,6 +646,18 @@ mod tests {
         let mut flat = vec![77u8; 27];
         blur121(&mut flat, &mut scratch, 3, 3);
         assert!(flat.iter().all(|&v| v == 77));
+    }
+
+    #[test]
+    fn realtime_paces_virtual_time_to_the_wall_clock() {
+        let mut w = world(30.0);
+        w.params.realtime = true;
+        let clock = w.clock();
+        let t = Instant::now();
+        clock.sleep_until_ns(START_NS + 50_000_000);
+        // A lower bound only: sleeping never returns early, however loaded the machine.
+        assert!(t.elapsed() >= std::time::Duration::from_millis(50));
+        assert_eq!(clock.now_ns(), START_NS + 50_000_000);
     }
 
     #[test]

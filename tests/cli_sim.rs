@@ -1,0 +1,74 @@
+//! `ducklane sim` as a user runs it: the table, the JSON, the plot, and errors.
+
+use std::process::Command;
+
+fn ducklane(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_ducklane"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run ducklane");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("ducklane-cli-sim-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn sim_prints_the_figure_2_table_and_writes_json_and_a_png() {
+    let (json, png) = (temp("out.json"), temp("out.png"));
+    let (code, out, err) = ducklane(&[
+        "sim",
+        "--map",
+        "small_loop",
+        "--runs",
+        "2",
+        "--seconds",
+        "8",
+        "--json",
+        json.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("Round 1") && out.contains("Round 2") && out.contains("Cumulative"),
+        "{out}"
+    );
+    assert!(out.contains("16.0/"), "two full 8 s runs: {out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["map"], "small_loop");
+    assert_eq!(v["mode"], "fused");
+    assert_eq!(v["runs"].as_array().unwrap().len(), 2);
+    assert_eq!(v["cumulative_survival_s"].as_f64().unwrap(), 16.0);
+    assert_eq!(v["runs"][0]["ended"], "time");
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    std::fs::remove_file(json).unwrap();
+    std::fs::remove_file(png).unwrap();
+}
+
+#[test]
+fn a_malformed_map_file_is_a_usage_error_naming_row_and_column() {
+    let map = temp("bad.yaml");
+    std::fs::write(&map, "tiles:\n- [grass, grass]\n- [grass, straight/Q]\n").unwrap();
+    let (code, _, err) = ducklane(&["sim", "--map", map.to_str().unwrap(), "--runs", "1"]);
+    std::fs::remove_file(&map).unwrap();
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("row 1, column 1: unknown tile \"straight/Q\""),
+        "{err}"
+    );
+    let (code, _, err) = ducklane(&["sim", "--map", "nowhere"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("loop, small_loop, zigzag, town"), "{err}");
+    let (code, _, err) = ducklane(&["sim", "--delay", "3"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--delay 3 is out of range"), "{err}");
+}
