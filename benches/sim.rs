@@ -1,9 +1,20 @@
 //! Simulator throughput (run with `cargo bench --bench sim`): how much faster than real time a
 //! run is with oracle perception, and what one rendered camera frame costs per pixel format and
 //! appearance (the budget the real-vision simulation spends per frame before perception).
+//! Times are this thread's CPU time, so other processes on a shared machine do not inflate them.
 
 use std::sync::Arc;
-use std::time::Instant;
+
+/// CPU time of this thread [s].
+fn cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid, writable timespec; the thread CPU clock exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
 
 use ducklane::config::Config;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
@@ -22,12 +33,12 @@ fn main() {
         delay_s: None,
         realtime: false,
     };
-    let t = Instant::now();
+    let t = cpu_s();
     let runs = run_series(&track, &config, &spec, &*OraclePilot::factory(), &mut || {}).unwrap();
-    let wall = t.elapsed().as_secs_f64();
+    let wall = cpu_s() - t;
     let simulated: f64 = runs.iter().map(|r| r.metrics.survival_s).sum();
     println!(
-        "oracle series, town, 5 x 60 s: {wall:.3} s wall, {:.0}x real time",
+        "oracle series, town, 5 x 60 s: {wall:.3} s CPU, {:.0}x real time",
         simulated / wall
     );
 
@@ -51,10 +62,10 @@ fn main() {
             let mut total = 0.0;
             for k in 1..=n {
                 clock.sleep_until_ns(START_NS + k * 40_000_000);
-                let t = Instant::now();
+                let t = cpu_s();
                 let f = cam.latest().unwrap().expect("a frame per period");
                 std::hint::black_box(f.data()[0]);
-                total += t.elapsed().as_secs_f64();
+                total += cpu_s() - t;
             }
             println!(
                 "render+encode 640x480 {:<6} {}: {:.2} ms/frame",

@@ -303,8 +303,9 @@ impl Renderer {
         self.height
     }
 
-    /// Render into `rgb` (width·height·3 bytes, rows top first). ~3-5 ns per pixel, no
-    /// allocation. Panics if `rgb` has the wrong length.
+    /// Render into `rgb` (width·height·3 bytes, rows top first). ~1-3 ns per pixel, no
+    /// allocation. Panics if `rgb` has the wrong length. Agrees with [`FloorTexture::paint_index`]
+    /// at every pixel's floor point (up to f32 rounding exactly on a texel edge).
     pub fn render_rgb(
         &self,
         texture: &FloorTexture,
@@ -314,12 +315,34 @@ impl Renderer {
     ) {
         assert_eq!(rgb.len(), self.ground.len() * 3, "RGB buffer size");
         let (s, c) = pose.yaw_rad.sin_cos();
+        // The texel coordinates are affine in the robot-frame floor point: fold the pose and the
+        // texture's origin and resolution into six f32 coefficients once per frame, so a pixel
+        // costs four multiply-adds, two compares and a fetch. (f32 keeps 0.4 µm at 6 m, far
+        // below a 5 mm texel.)
+        let t = texture;
+        let k = t.inv_res;
+        let (u0, ux, uy) = (
+            ((pose.x_m - t.x0) * k) as f32,
+            (c * k) as f32,
+            (-s * k) as f32,
+        );
+        let (v0, vx, vy) = (
+            ((pose.y_m - t.y0) * k) as f32,
+            (s * k) as f32,
+            (c * k) as f32,
+        );
+        let (cols, rows) = (t.cols as f32, t.rows as f32);
         for (px, &(gx, gy)) in rgb.chunks_exact_mut(3).zip(&self.ground) {
             let paint = if gx.is_nan() {
                 Paint::Sky as u8
             } else {
-                let (gx, gy) = (gx as f64, gy as f64);
-                texture.paint_index(pose.x_m + c * gx - s * gy, pose.y_m + s * gx + c * gy)
+                let u = u0 + ux * gx + uy * gy;
+                let v = v0 + vx * gx + vy * gy;
+                if u >= 0.0 && v >= 0.0 && u < cols && v < rows {
+                    t.texels[v as usize * t.cols + u as usize]
+                } else {
+                    Paint::Outside as u8
+                }
             };
             px.copy_from_slice(&palette[paint as usize]);
         }
@@ -520,6 +543,54 @@ mod tests {
         assert_eq!(count(Paint::Yellow, 32..64), 0, "no yellow on the right");
         // Top row is above the horizon.
         assert_eq!(rgb[0..3], DEFAULT_PALETTE[Paint::Sky as usize]);
+    }
+
+    #[test]
+    fn rendered_pixels_show_the_paint_of_their_floor_point_at_any_pose() {
+        let cam = CameraModel::from_fov(
+            64,
+            48,
+            75f64.to_radians(),
+            -0.05,
+            0.0,
+            0.10,
+            0.066,
+            19f64.to_radians(),
+        );
+        let r = Renderer::new(&cam);
+        let t = FloorTexture::rasterize(&straight_road(), 0.005, 0.1);
+        let mut rgb = vec![0; 64 * 48 * 3];
+        let mut palette = DEFAULT_PALETTE;
+        palette[Paint::Outside as usize] = [1, 2, 3]; // distinct from every other paint
+        for pose in [
+            Pose2::default(),
+            Pose2 {
+                x_m: 0.7,
+                y_m: 0.05,
+                yaw_rad: 0.4,
+            },
+            Pose2 {
+                x_m: 2.0,
+                y_m: -0.1,
+                yaw_rad: -2.8,
+            },
+        ] {
+            r.render_rgb(&t, pose, &palette, &mut rgb);
+            let (s, c) = pose.yaw_rad.sin_cos();
+            let mut mismatches = 0;
+            for (i, &(gx, gy)) in r.ground.iter().enumerate() {
+                let expect = if gx.is_nan() {
+                    Paint::Sky as u8
+                } else {
+                    let (gx, gy) = (gx as f64, gy as f64);
+                    t.paint_index(pose.x_m + c * gx - s * gy, pose.y_m + s * gx + c * gy)
+                };
+                if rgb[i * 3..i * 3 + 3] != palette[expect as usize] {
+                    mismatches += 1;
+                }
+            }
+            assert!(mismatches <= 2, "{mismatches} pixels differ at {pose:?}");
+        }
     }
 
     #[test]
