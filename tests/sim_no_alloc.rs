@@ -69,6 +69,7 @@ fn a_cycle_allocates_nothing_after_start() {
             sequence: k,
             timestamp_ns: now,
             pose: world.pose(),
+            lane: world.lane_pose(),
         };
         let estimate = oracle.estimate(&track, &capture, now);
         drive.set(controller.update(Some(&estimate), now)).unwrap();

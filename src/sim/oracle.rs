@@ -28,7 +28,7 @@ impl OraclePerception {
             frame_age_ns: now_ns.saturating_sub(capture.timestamp_ns),
             ..LaneEstimate::default()
         };
-        let Some(lp) = track.lane_pose(capture.pose) else {
+        let Some(lp) = capture.lane else {
             return base;
         };
         let g = &track.graph;

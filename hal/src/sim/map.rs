@@ -698,7 +698,20 @@ impl LaneGraph {
     /// The robot's lane pose: among the pieces of the tile it stands on, the one it is driving
     /// along (heading within ±90° preferred, then the smallest offset). `None` off the road.
     pub fn lane_pose(&self, map: &Map, pose: Pose2) -> Option<LanePose> {
+        self.lane_pose_along(map, pose, None)
+    }
+
+    /// [`LaneGraph::lane_pose`] for a robot that was on piece `previous` a moment ago: that piece
+    /// and the one following it are preferred, so that where pieces overlap (the ways through an
+    /// intersection all start at the same entry) the robot stays on its route.
+    pub fn lane_pose_along(
+        &self,
+        map: &Map,
+        pose: Pose2,
+        previous: Option<usize>,
+    ) -> Option<LanePose> {
         let (col, row) = map.tile_at(pose.x_m, pose.y_m)?;
+        let on_route = |i: usize| previous.is_some_and(|p| i == p || i == self.next[p]);
         self.tile_pieces(col, row)
             .map(|i| self.pieces[i].relative(i, pose))
             .min_by(|a, b| {
@@ -708,7 +721,8 @@ impl LaneGraph {
                     } else {
                         0.0
                     };
-                    wrong_way + p.offset_m.abs() + 0.01 * p.heading_rad.abs()
+                    let route = if on_route(p.piece) { -0.05 } else { 0.0 };
+                    wrong_way + route + p.offset_m.abs() + 0.01 * p.heading_rad.abs()
                 };
                 score(a).total_cmp(&score(b))
             })
@@ -860,6 +874,39 @@ objects: []
             );
             assert!(wrap_angle(end.yaw_rad - st.yaw_rad).abs() < 1e-9);
         }
+    }
+
+    /// A ring of eight tiles around a 4-way crossing, joined to it by four 3-way tiles.
+    pub(crate) const CROSSING: &str = "\
+tiles:
+- [curve_left/W, 3way_left/W, curve_left/N]
+- [3way_left/S,  4way,        3way_left/N]
+- [curve_left/S, 3way_left/E, curve_left/E]
+";
+
+    #[test]
+    fn intersections_go_straight_on_and_the_route_hint_keeps_the_robot_on_it() {
+        let m = Map::parse(CROSSING).unwrap();
+        let g = LaneGraph::new(&m);
+        assert_eq!(g.tile_pieces(1, 1).len(), 12, "4 entries x 3 ways");
+        assert_eq!(g.tile_pieces(1, 0).len(), 6, "3 entries x 2 ways");
+        // Heading west along the top: straight through the 3-way, never into the crossing.
+        let top = g.piece_entering(1, 0, Dir::W).unwrap();
+        assert_eq!(g.pieces[top].exit, Dir::W);
+        let route = g.route(top, 100);
+        assert_eq!(route.len(), 8, "the ring");
+        assert!(
+            route
+                .iter()
+                .all(|&p| (g.pieces[p].col, g.pieces[p].row) != (1, 1))
+        );
+        // At the entry of the 3-way, the straight piece and the left turn into the crossing
+        // coincide; the hint (coming from the ring) picks the straight one.
+        let before = g.piece_entering(2, 0, Dir::N).unwrap();
+        assert_eq!(g.next(before), top);
+        let at_entry = g.pieces[top].point_at(0.01);
+        let lp = g.lane_pose_along(&m, at_entry, Some(before)).unwrap();
+        assert_eq!(lp.piece, top);
     }
 
     #[test]

@@ -48,6 +48,7 @@ pub struct MetricsState {
     abs_offset_integral: f64,
     last_piece: Option<usize>,
     last_tile: Option<(usize, usize)>,
+    lane: Option<LanePose>,
 }
 
 impl MetricsState {
@@ -66,10 +67,13 @@ impl MetricsState {
     /// Account for one step of `dt_s` ending at `pose`, moving at forward speed `v_mps`.
     pub fn observe(&mut self, map: &Map, graph: &LaneGraph, pose: Pose2, v_mps: f64, dt_s: f64) {
         if self.m.ended.is_some() {
+            self.lane = graph.lane_pose_along(map, pose, self.last_piece);
             return;
         }
         self.m.survival_s += dt_s;
-        let Some(lp) = graph.lane_pose(map, pose) else {
+        let lane = graph.lane_pose_along(map, pose, self.last_piece);
+        self.lane = lane;
+        let Some(lp) = lane else {
             self.m.out_of_lane_s += dt_s;
             self.m.ended = Some(EndReason::OffRoad);
             return;
@@ -103,6 +107,11 @@ impl MetricsState {
 
     pub fn metrics(&self) -> RunMetrics {
         self.m
+    }
+
+    /// The lane pose at the last observed step (`None` off the road or before the first).
+    pub fn lane(&self) -> Option<LanePose> {
+        self.lane
     }
 }
 

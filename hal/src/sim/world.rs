@@ -139,7 +139,10 @@ pub struct SimParams {
 pub struct Capture {
     pub sequence: u64,
     pub timestamp_ns: u64,
+    /// Ground truth at the capture instant (for the test-only oracle perception and tools).
     pub pose: Pose2,
+    /// The robot's lane pose then, following its route through intersections.
+    pub lane: Option<LanePose>,
 }
 
 /// The shared state of one simulated run.
@@ -177,6 +180,11 @@ impl State {
             self.physics.stop_now();
         }
         self.physics.step();
+        let dt_s = self.dt_ns as f64 * 1e-9;
+        let (v, _) = self.physics.body_velocity();
+        let track = &*self.track;
+        self.metrics
+            .observe(&track.map, &track.graph, self.physics.pose(), v, dt_s);
         let now = self.physics_ns();
         if now >= self.next_capture_ns {
             if self.pending.is_some() {
@@ -186,15 +194,11 @@ impl State {
                 sequence: self.captured,
                 timestamp_ns: self.next_capture_ns,
                 pose: self.physics.pose(),
+                lane: self.metrics.lane(),
             });
             self.captured += 1;
             self.next_capture_ns += self.capture_period_ns;
         }
-        let dt_s = self.dt_ns as f64 * 1e-9;
-        let (v, _) = self.physics.body_velocity();
-        let track = &*self.track;
-        self.metrics
-            .observe(&track.map, &track.graph, self.physics.pose(), v, dt_s);
         if self.physics.steps().is_multiple_of(self.trajectory_every)
             && self.trajectory.len() < self.trajectory.capacity()
         {
@@ -280,9 +284,10 @@ impl SimWorld {
     pub fn pose(&self) -> Pose2 {
         self.lock().physics.pose()
     }
+    /// The lane pose after the last physics step (following the route, see
+    /// [`LaneGraph::lane_pose_along`]).
     pub fn lane_pose(&self) -> Option<LanePose> {
-        let s = self.lock();
-        s.track.lane_pose(s.physics.pose())
+        self.lock().metrics.lane()
     }
     pub fn metrics(&self) -> RunMetrics {
         self.lock().metrics.metrics()
