@@ -93,12 +93,12 @@ pub fn table(s: &SeriesRecord) -> String {
         s.actuation_delay_s,
         if s.randomize { " · randomized" } else { "" }
     );
-    let _ = write!(out, "{:<12}", "Contestant");
+    let _ = write!(out, "{:<14}", "Contestant");
     for r in &s.runs {
         let _ = write!(out, " | {:>10}", format!("Round {}", r.run));
     }
     let _ = writeln!(out, " | {:>11}", "Cumulative");
-    let _ = write!(out, "{:<12}", format!("ducklane {}", s.mode));
+    let _ = write!(out, "{:<14}", format!("ducklane {}", s.mode));
     for r in &s.runs {
         let _ = write!(out, " | {:>10}", format!("{:.1}/{}", r.survival_s, r.tiles));
     }

@@ -65,6 +65,7 @@ impl MetricsState {
     }
 
     /// Account for one step of `dt_s` ending at `pose`, moving at forward speed `v_mps`.
+    /// Budget: one lane-pose query (a tile lookup and at most 12 pieces), well under 1 µs.
     pub fn observe(&mut self, map: &Map, graph: &LaneGraph, pose: Pose2, v_mps: f64, dt_s: f64) {
         if self.m.ended.is_some() {
             self.lane = graph.lane_pose_along(map, pose, self.last_piece);

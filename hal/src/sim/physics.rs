@@ -92,7 +92,7 @@ impl Physics {
         }
     }
 
-    /// Command the wheels now; it takes effect after the actuation delay. No allocation.
+    /// Command the wheels now; it takes effect after the actuation delay. O(1), no allocation.
     pub fn command(&mut self, duty: WheelDuty) {
         let at = self.step + self.delay_steps;
         let cap = self.pending.len();
@@ -121,7 +121,7 @@ impl Physics {
         self.rate_right = 0.0;
     }
 
-    /// Advance one physics step.
+    /// Advance one physics step. Budget: well under 0.1 µs (a few dozen flops, one `exp`).
     pub fn step(&mut self) {
         let p = &self.params;
         let cap = self.pending.len();
