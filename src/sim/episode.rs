@@ -260,3 +260,76 @@ pub fn run_series(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::load_map;
+
+    fn spec() -> SeriesSpec {
+        SeriesSpec {
+            runs: 5,
+            seconds: 60.0,
+            randomize: false,
+            delay_s: None,
+            realtime: false,
+        }
+    }
+
+    #[test]
+    fn starts_are_distinct_straight_tiles_three_tiles_apart_on_the_lane_centre() {
+        let track = Track::new(load_map("loop").unwrap());
+        let starts = start_poses(&track, 5, 1, false);
+        let g = &track.graph;
+        let route = g.route(track.lane_pose(starts[0].0).unwrap().piece, g.pieces.len());
+        let mut positions = Vec::new();
+        for (pose, tile) in &starts {
+            let lp = track.lane_pose(*pose).unwrap();
+            assert!(lp.offset_m.abs() < 1e-9 && lp.heading_rad.abs() < 1e-9);
+            let p = &g.pieces[lp.piece];
+            assert_eq!((p.col, p.row), *tile);
+            assert_eq!(p.entry, p.exit, "a straight tile");
+            positions.push(route.iter().position(|&r| r == lp.piece).unwrap());
+        }
+        // 20 tiles: 0, 3, 6, 9, 12 along the route, moved on to the next straight if needed.
+        for w in positions.windows(2) {
+            assert!((3..=4).contains(&(w[1] - w[0])), "{positions:?}");
+        }
+        let randomized = start_poses(&track, 5, 1, true);
+        assert_ne!(randomized[0].0, starts[0].0);
+        assert_eq!(randomized, start_poses(&track, 5, 1, true), "seeded");
+    }
+
+    #[test]
+    fn sim_params_follow_the_config_and_randomise_per_run_and_seed() {
+        let config = Config::default();
+        let nominal = sim_params(&config, &spec(), 0);
+        assert_eq!(
+            nominal.physics.actuation_delay_s,
+            config.sim.actuation_delay_s
+        );
+        assert_eq!(nominal.physics.motor_k_radps, config.kinematics.k);
+        assert_eq!(nominal.camera, config.camera.model());
+        let delayed = sim_params(
+            &config,
+            &SeriesSpec {
+                delay_s: Some(0.15),
+                ..spec()
+            },
+            0,
+        );
+        assert_eq!(delayed.physics.actuation_delay_s, 0.15);
+        let r = SeriesSpec {
+            randomize: true,
+            ..spec()
+        };
+        let (a, b) = (sim_params(&config, &r, 0), sim_params(&config, &r, 1));
+        assert_ne!(a.physics.motor_k_radps, config.kinematics.k);
+        assert_ne!(a.camera.pitch_rad, b.camera.pitch_rad, "each run its own");
+        assert_eq!(
+            a,
+            sim_params(&config, &r, 0),
+            "the same seed, the same world"
+        );
+    }
+}
