@@ -55,6 +55,28 @@ fn sim_prints_the_figure_2_table_and_writes_json_and_a_png() {
 }
 
 #[test]
+fn a_run_that_leaves_its_lane_exits_1() {
+    // The paper's angle-only controller loses the small loop's tight curves.
+    let (code, out, err) = ducklane(&[
+        "sim",
+        "--map",
+        "small_loop",
+        "--mode",
+        "paper",
+        "--runs",
+        "1",
+        "--seconds",
+        "30",
+    ]);
+    assert_eq!(code, 1, "{out}{err}");
+    assert!(
+        out.contains("left_lane") || out.contains("off_road"),
+        "{out}"
+    );
+    assert!(err.contains("1 of 1 run(s) ended before 30 s"), "{err}");
+}
+
+#[test]
 fn a_malformed_map_file_is_a_usage_error_naming_row_and_column() {
     let map = temp("bad.yaml");
     std::fs::write(&map, "tiles:\n- [grass, grass]\n- [grass, straight/Q]\n").unwrap();

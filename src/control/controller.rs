@@ -157,10 +157,6 @@ impl Controller {
         }
     }
 
-    pub fn mode(&self) -> ControlMode {
-        self.mode
-    }
-
     /// The last command computed.
     pub fn last_command(&self) -> Command {
         self.last

@@ -107,10 +107,24 @@ pub struct SimArgs {
     pub perception: PerceptionArg,
 }
 
-/// Run `ducklane sim`; returns the process exit code.
+/// Run `ducklane sim`; returns the process exit code: 0 when every run lasted its full time,
+/// 1 (`exit::FAILED`) when a run ended early (left its lane or the road), 2 on bad arguments,
+/// configuration or map.
 pub fn main(args: SimArgs) -> i32 {
     match run(&args) {
-        Ok(()) => exit::OK,
+        Ok(series) => {
+            let early = series.runs.iter().filter(|r| r.ended != "time").count();
+            if early == 0 {
+                exit::OK
+            } else {
+                eprintln!(
+                    "ducklane sim: {early} of {} run(s) ended before {} s",
+                    series.runs.len(),
+                    series.seconds_per_run
+                );
+                exit::FAILED
+            }
+        }
         Err(e) => {
             eprintln!("ducklane sim: {e:#}");
             exit::USAGE
@@ -118,7 +132,7 @@ pub fn main(args: SimArgs) -> i32 {
     }
 }
 
-fn run(args: &SimArgs) -> Result<()> {
+fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
     let mut config = match &args.config {
         Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
         None => Config::default(),
@@ -188,5 +202,5 @@ fn run(args: &SimArgs) -> Result<()> {
     if let Some(path) = &args.plot {
         plot::plot(path, &track, &results)?;
     }
-    Ok(())
+    Ok(series)
 }

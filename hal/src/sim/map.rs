@@ -575,7 +575,6 @@ pub struct LaneGraph {
     next: Vec<usize>,
     /// For each tile (row-major), the range of its pieces in `pieces`.
     by_tile: Vec<(usize, usize)>,
-    tile_size_m: f64,
     cols: usize,
 }
 
@@ -670,7 +669,6 @@ impl LaneGraph {
             pieces,
             next,
             by_tile,
-            tile_size_m: map.tile_size_m,
             cols: map.cols,
         }
     }
@@ -749,10 +747,6 @@ impl LaneGraph {
             p = self.next[p];
         }
         out
-    }
-
-    pub fn tile_size_m(&self) -> f64 {
-        self.tile_size_m
     }
 }
 

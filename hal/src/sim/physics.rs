@@ -199,9 +199,6 @@ impl Physics {
     pub fn applied(&self) -> WheelDuty {
         self.applied
     }
-    pub fn params(&self) -> &PhysicsParams {
-        &self.params
-    }
     /// Steps taken since start.
     pub fn steps(&self) -> u64 {
         self.step
