@@ -458,7 +458,8 @@ impl SimCamera {
     }
 
     /// Render `pose` at time `t_s` into the RGB buffer with the appearance applied.
-    /// About 5-10 ms for 640x480 on one core (most of it the per-pixel fetch and noise).
+    /// About 1-2.5 ms of CPU for 640x480 (`cargo bench --bench sim`), most of it the per-pixel
+    /// texel fetch.
     fn render(&mut self, pose: Pose2, t_s: f64) {
         let a = &self.appearance;
         let gain =
