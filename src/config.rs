@@ -36,7 +36,7 @@ pub use executor::ExecutorConfig;
 pub use hardware::{GpioBackend, HardwareConfig};
 pub use kinematics::KinematicsConfig;
 pub use sim::SimConfig;
-pub use vision::{MaskMode, VisionConfig};
+pub use vision::{MAX_SEGMENTS, MaskMode, VisionConfig};
 
 /// The text of `config/default.toml`, compiled in.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");

@@ -11,6 +11,8 @@
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`logging`]: the `tracing` subscriber set-up.
+//! * [`vision`]: lane detection (the paper's image pipeline), zero-allocation, with `inspect` and
+//!   `bench`.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
@@ -18,5 +20,6 @@ pub mod config;
 pub mod exit;
 pub mod lane;
 pub mod logging;
+pub mod vision;
 
 pub use ducklane_hal as hal;

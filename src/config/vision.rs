@@ -32,9 +32,20 @@ pub struct VisionConfig {
     pub hough_threshold: u32,
     pub hough_min_line_length_px: u32,
     pub hough_max_line_gap_px: u32,
+    /// [left, right] fractions of the ROI width where the yellow centre line may be.
+    pub yellow_region: [f64; 2],
+    /// [left, right] fractions of the ROI width where the white edge line may be.
+    pub white_region: [f64; 2],
     pub max_segments: usize,
-    pub lookahead_m: f64,
+    pub lane_width_m: f64,
+    pub yellow_width_m: f64,
+    pub white_width_m: f64,
+    pub min_curve_span_m: f64,
+    pub max_range_m: f64,
 }
+
+/// The most Hough segments a marking can keep per frame (capacity of the fixed-size list).
+pub const MAX_SEGMENTS: usize = 256;
 
 impl VisionConfig {
     pub(super) fn validate(&self, v: &mut Validator) {
@@ -73,7 +84,24 @@ impl VisionConfig {
             1000,
         );
         v.range("hough_max_line_gap_px", self.hough_max_line_gap_px, 0, 1000);
-        v.range("max_segments", self.max_segments, 1, 1024);
-        v.range("lookahead_m", self.lookahead_m, 0.05, 1.0);
+        for (name, region) in [
+            ("yellow_region", self.yellow_region),
+            ("white_region", self.white_region),
+        ] {
+            v.range(&format!("{name}[0]"), region[0], 0.0, 1.0);
+            v.range(&format!("{name}[1]"), region[1], 0.0, 1.0);
+            v.require(
+                &[name],
+                region[0] < region[1],
+                format!("[{}, {}]", region[0], region[1]),
+                "the left bound must be below the right bound",
+            );
+        }
+        v.range("max_segments", self.max_segments, 1, MAX_SEGMENTS);
+        v.range("lane_width_m", self.lane_width_m, 0.1, 0.5);
+        v.range("yellow_width_m", self.yellow_width_m, 0.005, 0.1);
+        v.range("white_width_m", self.white_width_m, 0.005, 0.1);
+        v.range("min_curve_span_m", self.min_curve_span_m, 0.02, 1.0);
+        v.range("max_range_m", self.max_range_m, 0.1, 3.0);
     }
 }

@@ -1,0 +1,249 @@
+//! Stage 4: Canny edges, bit-exact with OpenCV `Canny(img, low, high)` (aperture 3, L1).
+//!
+//! Following OpenCV's `canny.cpp`:
+//! * 3×3 Sobel, `dx` and `dy` as `i16`, border REPLICATE;
+//! * magnitude `|dx| + |dy|` (integer; the thresholds are in the same units, 0..=2040);
+//! * non-maximum suppression without `atan2`: the gradient sector is found with the fixed-point
+//!   `tan 22.5° = 13573 / 2^15` compares, and the comparison is OpenCV's asymmetric one
+//!   (`m > left && m >= right` across a horizontal gradient, `m > up && m >= down` across a
+//!   vertical one, strict on both diagonal neighbours);
+//! * a pixel is a candidate if `m > low`, strong if also `m > high`;
+//! * hysteresis from the strong pixels over 8 neighbours with an explicit stack.
+//!
+//! The magnitude and the state map carry a one-pixel border (magnitude 0, state "not an edge")
+//! so the inner loops never test for the image edge. Every buffer is sized at start-up; the
+//! stack cannot overflow because a pixel is pushed only when its state changes to "edge".
+
+use super::{GreyView, GreyViewMut};
+
+/// `tan(22.5°)` in Q15, as OpenCV's `TG22`.
+const TG22: i32 = 13573;
+
+/// State map codes, as OpenCV's.
+const MAYBE: u8 = 0;
+const NOT_EDGE: u8 = 1;
+const EDGE: u8 = 2;
+
+#[derive(Clone, Debug)]
+pub struct Canny {
+    dx: Vec<i16>,
+    dy: Vec<i16>,
+    /// (w+2)·(h+2) magnitudes with a zero border.
+    mag: Vec<i32>,
+    /// (w+2)·(h+2) states with a NOT_EDGE border.
+    map: Vec<u8>,
+    stack: Vec<u32>,
+}
+
+impl Canny {
+    /// Buffers for images up to `max_width`×`max_height`.
+    pub fn new(max_width: usize, max_height: usize) -> Canny {
+        let n = max_width * max_height;
+        let padded = (max_width + 2) * (max_height + 2);
+        Canny {
+            dx: vec![0; n],
+            dy: vec![0; n],
+            mag: vec![0; padded],
+            map: vec![0; padded],
+            stack: Vec::with_capacity(n),
+        }
+    }
+
+    /// Edges of `src` into `dst` (255 edge, 0 not). `low <= high` in L1 Sobel units.
+    /// Panics if the image is larger than the buffers. Budget: ~3 ns per pixel plus ~2 ns per
+    /// candidate pixel in hysteresis.
+    pub fn run(&mut self, src: GreyView<'_>, low: i32, high: i32, dst: &mut GreyViewMut<'_>) {
+        let (w, h) = (src.width, src.height);
+        assert_eq!((dst.width, dst.height), (w, h));
+        assert!(w >= 1 && h >= 1 && w * h <= self.dx.len());
+        let mw = w + 2;
+        self.sobel(src);
+        let (dx, dy) = (&self.dx[..w * h], &self.dy[..w * h]);
+        let mag = &mut self.mag[..mw * (h + 2)];
+        let map = &mut self.map[..mw * (h + 2)];
+        mag[..mw].fill(0);
+        mag[mw * (h + 1)..].fill(0);
+        for y in 0..h {
+            let row = &mut mag[(y + 1) * mw..(y + 2) * mw];
+            row[0] = 0;
+            row[w + 1] = 0;
+            for ((m, &gx), &gy) in row[1..=w]
+                .iter_mut()
+                .zip(&dx[y * w..(y + 1) * w])
+                .zip(&dy[y * w..(y + 1) * w])
+            {
+                *m = (gx as i32).abs() + (gy as i32).abs();
+            }
+        }
+
+        // Non-maximum suppression.
+        map[..mw].fill(NOT_EDGE);
+        map[mw * (h + 1)..].fill(NOT_EDGE);
+        self.stack.clear();
+        for y in 0..h {
+            let base = (y + 1) * mw;
+            map[base] = NOT_EDGE;
+            map[base + w + 1] = NOT_EDGE;
+            for x in 0..w {
+                let p = base + x + 1;
+                let m = mag[p];
+                let mut state = NOT_EDGE;
+                if m > low {
+                    let (xs, ys) = (dx[y * w + x] as i32, dy[y * w + x] as i32);
+                    let ax = xs.abs();
+                    let ay = ys.abs() << 15;
+                    let tg22x = ax * TG22;
+                    let is_max = if ay < tg22x {
+                        m > mag[p - 1] && m >= mag[p + 1]
+                    } else {
+                        let tg67x = tg22x + (ax << 16);
+                        if ay > tg67x {
+                            m > mag[p - mw] && m >= mag[p + mw]
+                        } else {
+                            let s: isize = if (xs ^ ys) < 0 { -1 } else { 1 };
+                            let p = p as isize;
+                            m > mag[(p - mw as isize - s) as usize]
+                                && m > mag[(p + mw as isize + s) as usize]
+                        }
+                    };
+                    if is_max {
+                        if m > high {
+                            state = EDGE;
+                            self.stack.push(p as u32);
+                        } else {
+                            state = MAYBE;
+                        }
+                    }
+                }
+                map[p] = state;
+            }
+        }
+
+        // Hysteresis: grow the strong pixels through candidates, 8-connected.
+        let offsets = [
+            -(mw as isize) - 1,
+            -(mw as isize),
+            -(mw as isize) + 1,
+            -1,
+            1,
+            mw as isize - 1,
+            mw as isize,
+            mw as isize + 1,
+        ];
+        while let Some(p) = self.stack.pop() {
+            for off in offsets {
+                let q = (p as isize + off) as usize;
+                if map[q] == MAYBE {
+                    map[q] = EDGE;
+                    self.stack.push(q as u32);
+                }
+            }
+        }
+        for y in 0..h {
+            let states = &map[(y + 1) * mw + 1..(y + 1) * mw + 1 + w];
+            for (o, &s) in dst.row_mut(y).iter_mut().zip(states) {
+                *o = if s == EDGE { 255 } else { 0 };
+            }
+        }
+    }
+
+    /// 3×3 Sobel with REPLICATE border into `dx`, `dy`.
+    fn sobel(&mut self, src: GreyView<'_>) {
+        let (w, h) = (src.width, src.height);
+        for y in 0..h {
+            let r0 = src.row(y.saturating_sub(1));
+            let r1 = src.row(y);
+            let r2 = src.row((y + 1).min(h - 1));
+            let gx = &mut self.dx[y * w..(y + 1) * w];
+            let gy = &mut self.dy[y * w..(y + 1) * w];
+            let at = |r: &[u8], x: isize| r[x.clamp(0, w as isize - 1) as usize] as i16;
+            let mut edge = |x: usize| {
+                let (l, c, rr) = (x as isize - 1, x as isize, x as isize + 1);
+                gx[x] = (at(r0, rr) - at(r0, l)) + 2 * (at(r1, rr) - at(r1, l)) + (at(r2, rr) - at(r2, l));
+                gy[x] = (at(r2, l) + 2 * at(r2, c) + at(r2, rr)) - (at(r0, l) + 2 * at(r0, c) + at(r0, rr));
+            };
+            edge(0);
+            if w > 1 {
+                edge(w - 1);
+            }
+            if w > 2 {
+                for x in 1..w - 1 {
+                    let (a0, b0, c0) = (r0[x - 1] as i16, r0[x] as i16, r0[x + 1] as i16);
+                    let (a1, c1) = (r1[x - 1] as i16, r1[x + 1] as i16);
+                    let (a2, b2, c2) = (r2[x - 1] as i16, r2[x] as i16, r2[x + 1] as i16);
+                    gx[x] = (c0 - a0) + 2 * (c1 - a1) + (c2 - a2);
+                    gy[x] = (a2 + 2 * b2 + c2) - (a0 + 2 * b0 + c0);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn canny(src: &[u8], w: usize, h: usize, low: i32, high: i32) -> Vec<u8> {
+        let mut dst = vec![0; w * h];
+        Canny::new(w, h).run(
+            GreyView {
+                data: src,
+                width: w,
+                height: h,
+                stride: w,
+            },
+            low,
+            high,
+            &mut GreyViewMut {
+                data: &mut dst,
+                width: w,
+                height: h,
+                stride: w,
+            },
+        );
+        dst
+    }
+
+    #[test]
+    fn a_vertical_step_gives_one_thin_edge_column() {
+        let (w, h) = (10, 6);
+        let img: Vec<u8> = (0..w * h).map(|i| if i % w >= 5 { 200 } else { 0 }).collect();
+        let edges = canny(&img, w, h, 50, 100);
+        for y in 0..h {
+            let row = &edges[y * w..(y + 1) * w];
+            // Gradient is equal at columns 4 and 5; `m > left && m >= right` keeps the left one.
+            assert_eq!(row.iter().filter(|&&v| v == 255).count(), 1, "row {y}");
+            assert_eq!(row[4], 255, "row {y}: {row:?}");
+        }
+    }
+
+    #[test]
+    fn weak_edges_survive_only_when_connected_to_strong_ones() {
+        let (w, h) = (12, 5);
+        // Rows 3-4: 200 on the left half, 40 on the right: a strong horizontal step on the
+        // left (magnitude 800), a weak one on the right (160) and a corner between them.
+        let mut img = vec![0u8; w * h];
+        for y in 3..h {
+            for x in 0..w {
+                img[y * w + x] = if x < 6 { 200 } else { 40 };
+            }
+        }
+        // What OpenCV 4/5 `cv2.Canny(img, 100, 400)` returns (as 0/1).
+        let expect: [[u8; 12]; 5] = [
+            [0; 12],
+            [0; 12],
+            [1, 1, 1, 1, 1, 0, 0, 1, 1, 1, 1, 1],
+            [0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0],
+        ];
+        let got = canny(&img, w, h, 100, 400);
+        for y in 0..h {
+            let row: Vec<u8> = got[y * w..(y + 1) * w].iter().map(|&v| v / 255).collect();
+            assert_eq!(row, expect[y], "row {y}");
+        }
+        // Only the weak step: no strong seed above 170, so no edge at all; 150 lets it through.
+        let weak: Vec<u8> = (0..w * h).map(|i| if i / w >= 3 { 40 } else { 0 }).collect();
+        assert!(canny(&weak, w, h, 100, 170).iter().all(|&v| v == 0));
+        assert!(canny(&weak, w, h, 100, 150).iter().any(|&v| v == 255));
+    }
+}

@@ -1,0 +1,313 @@
+//! Stage 5: probabilistic Hough transform with OpenCV `HoughLinesP` semantics.
+//!
+//! A port of OpenCV's `HoughLinesProbabilistic` (Matas' progressive PPHT), including its
+//! random point order: OpenCV visits the edge points in the order drawn by `cv::RNG` seeded with
+//! `(uint64)-1`, so porting that generator ([`CvRng`]) gives the *same* segments, not just
+//! similar ones. Per point: vote in every angle (trig table pre-scaled by 1/ρ, `f32`, rounded
+//! half-to-even like `cvRound`), and if the best bin reaches the threshold, walk the line both
+//! ways with 16-bit fixed-point steps until a gap longer than `max_gap`; keep the segment if its
+//! Chebyshev length reaches `min_length`, then remove its points from the mask (and, for a kept
+//! segment, their votes).
+//!
+//! All buffers (accumulator, mask copy, point list) are sized at start-up; the segments go into
+//! a fixed-capacity `heapless::Vec`.
+
+use crate::config::MAX_SEGMENTS;
+
+use super::GreyView;
+
+/// One segment, endpoints in pixels of the image it was found in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Segment {
+    pub x1: i32,
+    pub y1: i32,
+    pub x2: i32,
+    pub y2: i32,
+}
+
+/// The segments of one marking in one frame.
+pub type Segments = heapless::Vec<Segment, MAX_SEGMENTS>;
+
+/// OpenCV's `cv::RNG`: multiply-with-carry, `state = lo32(state)·4164903690 + hi32(state)`.
+#[derive(Clone, Copy, Debug)]
+pub struct CvRng {
+    state: u64,
+}
+
+impl CvRng {
+    /// `cv::RNG(state)`; 0 becomes 0xffffffff as in OpenCV.
+    pub fn new(state: u64) -> CvRng {
+        CvRng {
+            state: if state == 0 { 0xffff_ffff } else { state },
+        }
+    }
+
+    /// `RNG::next()`.
+    #[inline]
+    pub fn next_u32(&mut self) -> u32 {
+        self.state = (self.state as u32 as u64)
+            .wrapping_mul(4_164_903_690)
+            .wrapping_add(self.state >> 32);
+        self.state as u32
+    }
+
+    /// `RNG::uniform(a, b)` for ints: `a + next() % (b - a)`.
+    #[inline]
+    pub fn uniform(&mut self, a: i32, b: i32) -> i32 {
+        if a == b {
+            a
+        } else {
+            (self.next_u32() % (b - a) as u32) as i32 + a
+        }
+    }
+}
+
+/// `HoughLinesP` parameters, in OpenCV's units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HoughParams {
+    pub rho_px: f64,
+    pub theta_rad: f64,
+    pub threshold: i32,
+    pub min_line_length: i32,
+    pub max_line_gap: i32,
+    /// OpenCV's `linesMax`: stop after this many segments.
+    pub max_lines: usize,
+}
+
+/// OpenCV's `computeNumangle(0, π, θ)`.
+fn num_angles(theta: f64) -> usize {
+    let mut n = (std::f64::consts::PI / theta).floor() as i64 + 1;
+    if n > 1 && (std::f64::consts::PI - (n - 1) as f64 * theta).abs() < theta / 2.0 {
+        n -= 1;
+    }
+    n.max(1) as usize
+}
+
+/// `cvRound` of a float: round half to even.
+#[inline]
+fn cv_round(v: f32) -> i32 {
+    v.round_ties_even() as i32
+}
+
+pub struct Hough {
+    params: HoughParams,
+    /// OpenCV passes ρ and θ on as `float`.
+    rho: f32,
+    num_angles: usize,
+    /// (cos, sin)·(1/ρ) per angle, interleaved.
+    trig: Vec<f32>,
+    accum: Vec<i32>,
+    mask: Vec<u8>,
+    points: Vec<(u16, u16)>,
+}
+
+impl Hough {
+    /// Buffers for images up to `max_width`×`max_height`.
+    pub fn new(params: HoughParams, max_width: usize, max_height: usize) -> Hough {
+        let rho = params.rho_px as f32;
+        let theta = params.theta_rad as f32;
+        let irho = 1.0f32 / rho;
+        let num_angles = num_angles(theta as f64);
+        let mut trig = Vec::with_capacity(num_angles * 2);
+        for n in 0..num_angles {
+            let a = n as f64 * theta as f64;
+            trig.push((a.cos() * irho as f64) as f32);
+            trig.push((a.sin() * irho as f64) as f32);
+        }
+        let max_rho = Self::num_rho(rho, max_width, max_height);
+        Hough {
+            params,
+            rho,
+            num_angles,
+            trig,
+            accum: vec![0; num_angles * max_rho],
+            mask: vec![0; max_width * max_height],
+            points: Vec::with_capacity(max_width * max_height),
+        }
+    }
+
+    fn num_rho(rho: f32, width: usize, height: usize) -> usize {
+        cv_round(((width + height) * 2 + 1) as f32 / rho) as usize
+    }
+
+    /// Find the segments of the non-zero pixels of `edges` and push them onto `out` (which is
+    /// cleared first). Budget: ~numangle (180) accumulator updates per edge point visited; a few
+    /// hundred µs for a few thousand edge points.
+    pub fn run(&mut self, edges: GreyView<'_>, out: &mut Segments) {
+        out.clear();
+        let (width, height) = (edges.width, edges.height);
+        assert!(width * height <= self.mask.len());
+        let num_rho = Self::num_rho(self.rho, width, height);
+        let accum = &mut self.accum[..self.num_angles * num_rho];
+        accum.fill(0);
+        let mask = &mut self.mask[..width * height];
+        self.points.clear();
+        for y in 0..height {
+            for (x, (&e, m)) in edges
+                .row(y)
+                .iter()
+                .zip(&mut mask[y * width..(y + 1) * width])
+                .enumerate()
+            {
+                *m = (e != 0) as u8;
+                if e != 0 {
+                    self.points.push((x as u16, y as u16));
+                }
+            }
+        }
+        let p = self.params;
+        let max_lines = p.max_lines.min(MAX_SEGMENTS);
+        let trig = &self.trig;
+        let rho_offset = (num_rho as i32 - 1) / 2;
+        let vote = |accum: &mut [i32], x: i32, y: i32, delta: i32, best: &mut (i32, usize)| {
+            for (n, (cs, row)) in trig.chunks_exact(2).zip(accum.chunks_exact_mut(num_rho)).enumerate()
+            {
+                let r = cv_round(x as f32 * cs[0] + y as f32 * cs[1]) + rho_offset;
+                let val = &mut row[r as usize];
+                *val += delta;
+                if best.0 < *val {
+                    *best = (*val, n);
+                }
+            }
+        };
+        const SHIFT: i32 = 16;
+        let mut rng = CvRng::new(u64::MAX);
+        let mut count = self.points.len();
+        while count > 0 {
+            let idx = rng.uniform(0, count as i32) as usize;
+            let (px, py) = self.points[idx];
+            self.points[idx] = self.points[count - 1];
+            count -= 1;
+            let (j, i) = (px as i32, py as i32);
+            if mask[i as usize * width + j as usize] == 0 {
+                continue;
+            }
+            let mut best = (p.threshold - 1, 0usize);
+            vote(accum, j, i, 1, &mut best);
+            if best.0 < p.threshold {
+                continue;
+            }
+            let a = -trig[best.1 * 2 + 1];
+            let b = trig[best.1 * 2];
+            let (mut x0, mut y0, dx0, dy0, xflag);
+            x0 = j;
+            y0 = i;
+            if a.abs() > b.abs() {
+                xflag = true;
+                dx0 = if a > 0.0 { 1 } else { -1 };
+                dy0 = cv_round(b * (1 << SHIFT) as f32 / a.abs());
+                y0 = (y0 << SHIFT) + (1 << (SHIFT - 1));
+            } else {
+                xflag = false;
+                dy0 = if b > 0.0 { 1 } else { -1 };
+                dx0 = cv_round(a * (1 << SHIFT) as f32 / b.abs());
+                x0 = (x0 << SHIFT) + (1 << (SHIFT - 1));
+            }
+            let at = |x: i32, y: i32| if xflag { (x, y >> SHIFT) } else { (x >> SHIFT, y) };
+            let mut line_end = [(j, i); 2];
+            for (k, end) in line_end.iter_mut().enumerate() {
+                let (mut x, mut y, mut gap) = (x0, y0, 0);
+                let (dx, dy) = if k == 0 { (dx0, dy0) } else { (-dx0, -dy0) };
+                loop {
+                    let (j1, i1) = at(x, y);
+                    if j1 < 0 || j1 >= width as i32 || i1 < 0 || i1 >= height as i32 {
+                        break;
+                    }
+                    if mask[i1 as usize * width + j1 as usize] != 0 {
+                        gap = 0;
+                        *end = (j1, i1);
+                    } else {
+                        gap += 1;
+                        if gap > p.max_line_gap {
+                            break;
+                        }
+                    }
+                    x += dx;
+                    y += dy;
+                }
+            }
+            let good = (line_end[1].0 - line_end[0].0).abs() >= p.min_line_length
+                || (line_end[1].1 - line_end[0].1).abs() >= p.min_line_length;
+            for (k, end) in line_end.iter().enumerate() {
+                let (mut x, mut y) = (x0, y0);
+                let (dx, dy) = if k == 0 { (dx0, dy0) } else { (-dx0, -dy0) };
+                loop {
+                    let (j1, i1) = at(x, y);
+                    let m = &mut mask[i1 as usize * width + j1 as usize];
+                    if *m != 0 {
+                        if good {
+                            let mut unused = (i32::MAX, 0);
+                            vote(accum, j1, i1, -1, &mut unused);
+                        }
+                        *m = 0;
+                    }
+                    if (j1, i1) == *end {
+                        break;
+                    }
+                    x += dx;
+                    y += dy;
+                }
+            }
+            if good {
+                // Capacity is MAX_SEGMENTS >= max_lines, so this push cannot fail.
+                let _ = out.push(Segment {
+                    x1: line_end[0].0,
+                    y1: line_end[0].1,
+                    x2: line_end[1].0,
+                    y2: line_end[1].1,
+                });
+                if out.len() >= max_lines {
+                    return;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rng_matches_opencv_first_draws() {
+        // cv::RNG(-1): the first next() values, computed by hand from the recurrence.
+        let mut r = CvRng::new(u64::MAX);
+        let s1 = 0xffff_ffffu64 * 4_164_903_690 + 0xffff_ffff;
+        assert_eq!(r.next_u32(), s1 as u32);
+        let s2 = (s1 as u32 as u64) * 4_164_903_690 + (s1 >> 32);
+        assert_eq!(r.next_u32(), s2 as u32);
+        assert_eq!(CvRng::new(0).state, 0xffff_ffff);
+    }
+
+    #[test]
+    fn one_diagonal_line_is_one_segment() {
+        let (w, h) = (40, 30);
+        let mut img = vec![0u8; w * h];
+        for t in 0..25 {
+            img[(t + 2) * w + (t + 5)] = 255;
+        }
+        let params = HoughParams {
+            rho_px: 1.0,
+            theta_rad: 1f64.to_radians(),
+            threshold: 10,
+            min_line_length: 8,
+            max_line_gap: 4,
+            max_lines: 100,
+        };
+        let mut hough = Hough::new(params, w, h);
+        let mut segs = Segments::new();
+        hough.run(
+            GreyView {
+                data: &img,
+                width: w,
+                height: h,
+                stride: w,
+            },
+            &mut segs,
+        );
+        assert_eq!(segs.len(), 1, "{segs:?}");
+        let s = segs[0];
+        let (lo, hi) = ((s.x1.min(s.x2), s.y1.min(s.y2)), (s.x1.max(s.x2), s.y1.max(s.y2)));
+        assert_eq!((lo, hi), ((5, 2), (29, 26)));
+    }
+}

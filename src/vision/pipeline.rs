@@ -1,0 +1,308 @@
+//! The pipeline: owns every buffer, sized once, and runs the stages per frame.
+//!
+//! Buffers (default config, 640×480 → ROI 320×120): the RGB ROI (115 KB), per marking a mask,
+//! a blurred mask and an edge map (38 KB each, only the marking's columns used), the blur's
+//! 16-bit row buffer, Canny's gradients, padded magnitude and state map, Hough's accumulator,
+//! mask copy and point list, and the segment lists. `process` touches nothing else and never
+//! allocates (`tests/vision_no_alloc.rs`).
+//!
+//! ## Timing hooks
+//! [`Pipeline::process_timed`] takes a [`StageTimer`] and calls it after each stage; it is
+//! generic, so [`Pipeline::process`] (which passes the zero-sized [`NoTimer`]) compiles to the
+//! stages alone. `ducklane bench` passes a timer that reads the clock.
+
+use std::ops::Range;
+
+use super::blur::Blur5;
+use super::canny::Canny;
+use super::colour::ColourMasks;
+use super::hough::{Hough, HoughParams, Segments};
+use super::lines::{LaneFitter, LineFit};
+use super::roi::RoiGeometry;
+use super::{GreyView, GreyViewMut, LineKind, VisionError};
+use crate::config::Config;
+use crate::hal::{Frame, PixelFormat};
+use crate::lane::LaneEstimate;
+
+/// Smallest ROI side and marking region width the kernels accept [px].
+pub const MIN_SIDE_PX: u32 = 8;
+
+/// The pipeline's stages, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// Crop, decimate, convert to RGB.
+    Roi,
+    /// Colour masks.
+    Mask,
+    Blur,
+    Canny,
+    Hough,
+    /// Line fits and the lane estimate.
+    Lines,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 6] = [
+        Stage::Roi,
+        Stage::Mask,
+        Stage::Blur,
+        Stage::Canny,
+        Stage::Hough,
+        Stage::Lines,
+    ];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::Roi => "roi",
+            Stage::Mask => "mask",
+            Stage::Blur => "blur",
+            Stage::Canny => "canny",
+            Stage::Hough => "hough",
+            Stage::Lines => "lines",
+        }
+    }
+}
+
+/// Called by [`Pipeline::process_timed`]: `start` before the first stage, `done` after each.
+/// Blur, Canny and Hough run once per marking, so `done` comes twice for each of them.
+pub trait StageTimer {
+    fn start(&mut self);
+    fn done(&mut self, stage: Stage);
+}
+
+/// The timer of the control loop: does nothing, costs nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoTimer;
+
+impl StageTimer for NoTimer {
+    #[inline(always)]
+    fn start(&mut self) {}
+    #[inline(always)]
+    fn done(&mut self, _: Stage) {}
+}
+
+pub struct Pipeline {
+    frame_width: u32,
+    frame_height: u32,
+    format: PixelFormat,
+    roi: RoiGeometry,
+    /// ROI columns of each marking, by [`LineKind::index`].
+    regions: [Range<usize>; 2],
+    colour: ColourMasks,
+    canny_low: i32,
+    canny_high: i32,
+    rgb: Vec<u8>,
+    masks: [Vec<u8>; 2],
+    blurred: [Vec<u8>; 2],
+    edges: [Vec<u8>; 2],
+    blur: Blur5,
+    canny: Canny,
+    hough: Hough,
+    /// Segments of each marking, in ROI pixel coordinates.
+    segments: [Segments; 2],
+    fitter: LaneFitter,
+    fits: [LineFit; 2],
+}
+
+impl Pipeline {
+    /// A pipeline for the configured camera (`config.camera` size and pixel format).
+    pub fn new(config: &Config) -> Result<Pipeline, VisionError> {
+        let c = &config.camera;
+        Pipeline::for_frame(config, c.width, c.height, c.pixel_format)
+    }
+
+    /// A pipeline for frames of another size or format than the config's camera (a pipe bridge,
+    /// a PNG given to `inspect`): the camera model keeps its field of view and mounting.
+    pub fn for_frame(
+        config: &Config,
+        width: u32,
+        height: u32,
+        format: PixelFormat,
+    ) -> Result<Pipeline, VisionError> {
+        let v = &config.vision;
+        let roi = RoiGeometry::new(width, height, format, v.roi_top_fraction, v.decimation);
+        if roi.width < MIN_SIDE_PX || roi.height < MIN_SIDE_PX {
+            return Err(VisionError::RoiTooSmall {
+                width: roi.width,
+                height: roi.height,
+                min: MIN_SIDE_PX,
+            });
+        }
+        let (w, h) = (roi.width as usize, roi.height as usize);
+        let columns = |f: [f64; 2]| {
+            let x0 = (f[0] * w as f64).round() as usize;
+            let x1 = ((f[1] * w as f64).round() as usize).min(w);
+            x0..x1.max(x0)
+        };
+        let regions = [columns(v.yellow_region), columns(v.white_region)];
+        for kind in LineKind::BOTH {
+            let width = regions[kind.index()].len() as u32;
+            if width < MIN_SIDE_PX {
+                return Err(VisionError::RegionTooNarrow {
+                    marking: kind.name(),
+                    width,
+                    min: MIN_SIDE_PX,
+                });
+            }
+        }
+        let widest = regions.iter().map(|r| r.len()).max().unwrap_or(w);
+        let params = HoughParams {
+            rho_px: v.hough_rho_px,
+            theta_rad: v.hough_theta_deg.to_radians(),
+            threshold: v.hough_threshold as i32,
+            min_line_length: v.hough_min_line_length_px as i32,
+            max_line_gap: v.hough_max_line_gap_px as i32,
+            max_lines: v.max_segments,
+        };
+        let camera = config.camera.model_for_size(width, height);
+        Ok(Pipeline {
+            frame_width: width,
+            frame_height: height,
+            format,
+            roi,
+            regions,
+            colour: ColourMasks::new(v),
+            canny_low: v.canny_low as i32,
+            canny_high: v.canny_high as i32,
+            rgb: vec![0; w * h * 3],
+            masks: [vec![0; w * h], vec![0; w * h]],
+            blurred: [vec![0; w * h], vec![0; w * h]],
+            edges: [vec![0; w * h], vec![0; w * h]],
+            blur: Blur5::new(widest * h),
+            canny: Canny::new(widest, h),
+            hough: Hough::new(params, widest, h),
+            segments: [Segments::new(), Segments::new()],
+            fitter: LaneFitter::new(v, camera, roi),
+            fits: [LineFit::default(); 2],
+        })
+    }
+
+    /// Process one frame. `now_ns` is the loop clock's time (for the frame's age).
+    ///
+    /// Budget at the default config (640×480 → 320×120): ≤ 2 ms on a Cortex-A57 core; see
+    /// `ducklane bench` for the measured split. Never allocates.
+    pub fn process(
+        &mut self,
+        frame: &Frame<'_>,
+        now_ns: u64,
+    ) -> Result<LaneEstimate, VisionError> {
+        self.process_timed(frame, now_ns, &mut NoTimer)
+    }
+
+    /// [`Pipeline::process`] with a [`StageTimer`] called after each stage.
+    pub fn process_timed<T: StageTimer>(
+        &mut self,
+        frame: &Frame<'_>,
+        now_ns: u64,
+        timer: &mut T,
+    ) -> Result<LaneEstimate, VisionError> {
+        if (frame.width(), frame.height(), frame.format())
+            != (self.frame_width, self.frame_height, self.format)
+        {
+            return Err(VisionError::FrameMismatch {
+                width: self.frame_width,
+                height: self.frame_height,
+                format: self.format,
+                got_width: frame.width(),
+                got_height: frame.height(),
+                got_format: frame.format(),
+            });
+        }
+        timer.start();
+        self.roi.convert(frame, &mut self.rgb);
+        timer.done(Stage::Roi);
+        let (w, h) = (self.roi.width as usize, self.roi.height as usize);
+        for kind in LineKind::BOTH {
+            let i = kind.index();
+            self.colour
+                .apply(kind, &self.rgb, w, self.regions[i].clone(), &mut self.masks[i]);
+        }
+        timer.done(Stage::Mask);
+        for kind in LineKind::BOTH {
+            let i = kind.index();
+            let cols = self.regions[i].clone();
+            self.blur.run(
+                region(&self.masks[i], &cols, w, h),
+                &mut region_mut(&mut self.blurred[i], &cols, w, h),
+            );
+            timer.done(Stage::Blur);
+            self.canny.run(
+                region(&self.blurred[i], &cols, w, h),
+                self.canny_low,
+                self.canny_high,
+                &mut region_mut(&mut self.edges[i], &cols, w, h),
+            );
+            timer.done(Stage::Canny);
+            self.hough
+                .run(region(&self.edges[i], &cols, w, h), &mut self.segments[i]);
+            for s in self.segments[i].iter_mut() {
+                s.x1 += cols.start as i32;
+                s.x2 += cols.start as i32;
+            }
+            timer.done(Stage::Hough);
+        }
+        for kind in LineKind::BOTH {
+            let i = kind.index();
+            self.fits[i] = self.fitter.fit(kind, &self.segments[i]);
+        }
+        let mut est = self.fitter.estimate(&self.fits);
+        est.frame_seq = frame.sequence;
+        est.frame_timestamp_ns = frame.timestamp_ns;
+        est.frame_age_ns = now_ns.saturating_sub(frame.timestamp_ns);
+        timer.done(Stage::Lines);
+        Ok(est)
+    }
+
+    /// Where the ROI is in the frame.
+    pub fn roi(&self) -> &RoiGeometry {
+        &self.roi
+    }
+    /// The ROI columns of a marking.
+    pub fn region(&self, kind: LineKind) -> Range<usize> {
+        self.regions[kind.index()].clone()
+    }
+    /// The converted ROI of the last frame, RGB, `roi().width` px per row.
+    pub fn roi_rgb(&self) -> &[u8] {
+        &self.rgb
+    }
+    /// The last frame's mask of `kind` (ROI size; 0 outside the marking's region).
+    pub fn mask(&self, kind: LineKind) -> &[u8] {
+        &self.masks[kind.index()]
+    }
+    pub fn blurred(&self, kind: LineKind) -> &[u8] {
+        &self.blurred[kind.index()]
+    }
+    pub fn edges(&self, kind: LineKind) -> &[u8] {
+        &self.edges[kind.index()]
+    }
+    /// The last frame's Hough segments of `kind`, ROI pixel coordinates.
+    pub fn segments(&self, kind: LineKind) -> &[super::Segment] {
+        &self.segments[kind.index()]
+    }
+    /// The last frame's fit of `kind`.
+    pub fn fit(&self, kind: LineKind) -> &LineFit {
+        &self.fits[kind.index()]
+    }
+    pub fn fitter(&self) -> &LaneFitter {
+        &self.fitter
+    }
+}
+
+/// The `cols` of a `w`×`h` buffer as an image.
+fn region<'a>(buf: &'a [u8], cols: &Range<usize>, w: usize, h: usize) -> GreyView<'a> {
+    GreyView {
+        data: &buf[cols.start..],
+        width: cols.len(),
+        height: h,
+        stride: w,
+    }
+}
+
+fn region_mut<'a>(buf: &'a mut [u8], cols: &Range<usize>, w: usize, h: usize) -> GreyViewMut<'a> {
+    GreyViewMut {
+        data: &mut buf[cols.start..],
+        width: cols.len(),
+        height: h,
+        stride: w,
+    }
+}

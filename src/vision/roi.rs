@@ -1,0 +1,243 @@
+//! Stage 1: region of interest, decimation and pixel-format conversion in one pass.
+//!
+//! The top `roi_top_fraction` of the frame is dropped (the paper drops half: above it there is
+//! mostly the horizon and the far road), and every `decimation`-th pixel of every
+//! `decimation`-th row is converted to RGB (nearest-neighbour, as dt-core's `INTER_NEAREST`
+//! resize). Only the bytes that are used are read; nothing is copied before conversion.
+//!
+//! Per format:
+//! * RGB24: copied; GREY: the luma is replicated into R, G and B (a grey frame has no colour,
+//!   so the HSV yellow band can never match it, which is the honest answer).
+//! * YUYV: BT.601 *limited* range (Y 16..=235), the exact integer inverse of
+//!   `hal::scene::encode`, with the chroma of the pixel's pair.
+//! * Bayer RGGB (8 and 10 bit): the 2×2 cell containing the sampled pixel becomes one RGB pixel
+//!   (R, mean of the two G, B), so no demosaicing pass exists. RG10 samples are 16-bit
+//!   little-endian with 10-bit values; `>> 2` brings them to 8 bit.
+//!
+//! ## Why not `fast_image_resize`
+//! Measured with a counting allocator (`tests/vision_fast_image_resize.rs`, fast_image_resize
+//! 6.1, U8x3 640×240 → 320×120, second call on the same `Resizer`): `Nearest` allocates once per
+//! call and every convolution filter (`Bilinear`, ...) allocates hundreds of times per call
+//! (the coefficient tables are rebuilt each time). Either breaks the no-allocation rule of the
+//! loop, and it would also need a converted full-resolution RGB image as input, which is the
+//! copy this stage exists to avoid. Integer nearest decimation is a strided read, which is what
+//! this stage does.
+
+use crate::hal::{Frame, PixelFormat};
+
+/// Where the ROI lies in the frame and how it is sampled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RoiGeometry {
+    pub format: PixelFormat,
+    /// First frame row of the ROI.
+    pub top_row: u32,
+    pub decimation: u32,
+    /// Size of the converted ROI [px].
+    pub width: u32,
+    pub height: u32,
+}
+
+impl RoiGeometry {
+    /// The ROI of a `frame_width`×`frame_height` frame of `format`.
+    pub fn new(
+        frame_width: u32,
+        frame_height: u32,
+        format: PixelFormat,
+        top_fraction: f64,
+        decimation: u32,
+    ) -> RoiGeometry {
+        let mut top_row = ((frame_height as f64 * top_fraction).round() as u32).min(frame_height);
+        if matches!(format, PixelFormat::BayerRggb8 | PixelFormat::BayerRggb10) {
+            top_row &= !1;
+        }
+        let d = decimation.max(1);
+        RoiGeometry {
+            format,
+            top_row,
+            decimation: d,
+            width: frame_width / d,
+            height: (frame_height - top_row) / d,
+        }
+    }
+
+    fn is_bayer(&self) -> bool {
+        matches!(
+            self.format,
+            PixelFormat::BayerRggb8 | PixelFormat::BayerRggb10
+        )
+    }
+
+    /// The frame point whose light ROI point (x, y) shows (pixel units, sub-pixel allowed): the
+    /// centre of the sampled pixel, or of the sampled Bayer cell (exact for even decimation;
+    /// within half a pixel for odd). For projecting to the floor.
+    pub fn frame_point(&self, x: f64, y: f64) -> (f64, f64) {
+        let d = self.decimation as f64;
+        let centre = if self.is_bayer() { 1.0 } else { 0.5 };
+        (x * d + centre, self.top_row as f64 + y * d + centre)
+    }
+
+    /// Convert the ROI of `frame` into `rgb` (`width·height·3` bytes, rows top first).
+    /// The frame must have the size and format this geometry was made for (the pipeline checks).
+    ///
+    /// Budget: one read of the sampled bytes and ~1 ns per output pixel; at the default
+    /// 320×120 output, ≤ 60 µs on a Cortex-A57.
+    pub fn convert(&self, frame: &Frame<'_>, rgb: &mut [u8]) {
+        let (w, h, d) = (
+            self.width as usize,
+            self.height as usize,
+            self.decimation as usize,
+        );
+        debug_assert_eq!(rgb.len(), w * h * 3);
+        for (y, out) in rgb.chunks_exact_mut(w * 3).enumerate().take(h) {
+            let fy = self.top_row + (y * d) as u32;
+            match self.format {
+                PixelFormat::Rgb24 => {
+                    let row = frame.row(fy);
+                    if d == 1 {
+                        out.copy_from_slice(&row[..w * 3]);
+                    } else {
+                        for (o, s) in out.chunks_exact_mut(3).zip(row.chunks_exact(3 * d)) {
+                            o.copy_from_slice(&s[..3]);
+                        }
+                    }
+                }
+                PixelFormat::Grey => {
+                    let row = frame.row(fy);
+                    for (o, &g) in out.chunks_exact_mut(3).zip(row.iter().step_by(d)) {
+                        o.copy_from_slice(&[g, g, g]);
+                    }
+                }
+                PixelFormat::Yuyv => {
+                    let row = frame.row(fy);
+                    for (x, o) in out.chunks_exact_mut(3).enumerate() {
+                        let xs = x * d;
+                        let pair = &row[(xs & !1) * 2..(xs & !1) * 2 + 4];
+                        let luma = row[xs * 2];
+                        o.copy_from_slice(&ycbcr_limited_to_rgb(luma, pair[1], pair[3]));
+                    }
+                }
+                PixelFormat::BayerRggb8 => {
+                    let fy = fy & !1;
+                    let (r0, r1) = (frame.row(fy), frame.row(fy + 1));
+                    for (x, o) in out.chunks_exact_mut(3).enumerate() {
+                        let xc = (x * d) & !1;
+                        let g = (r0[xc + 1] as u16 + r1[xc] as u16).div_ceil(2) as u8;
+                        o.copy_from_slice(&[r0[xc], g, r1[xc + 1]]);
+                    }
+                }
+                PixelFormat::BayerRggb10 => {
+                    let fy = fy & !1;
+                    let (r0, r1) = (frame.row(fy), frame.row(fy + 1));
+                    let sample = |row: &[u8], i: usize| {
+                        (u16::from_le_bytes([row[2 * i], row[2 * i + 1]]) & 0x3ff) >> 2
+                    };
+                    for (x, o) in out.chunks_exact_mut(3).enumerate() {
+                        let xc = (x * d) & !1;
+                        let g = (sample(r0, xc + 1) + sample(r1, xc)).div_ceil(2);
+                        o.copy_from_slice(&[sample(r0, xc) as u8, g as u8, sample(r1, xc + 1) as u8]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// BT.601 limited-range Y'CbCr to RGB, integer (the inverse of
+/// `hal::scene::rgb_to_ycbcr_limited`: 298/256 = 255/219 on luma, 409, 100, 208 and 516 on chroma).
+#[inline]
+pub fn ycbcr_limited_to_rgb(y: u8, cb: u8, cr: u8) -> [u8; 3] {
+    let c = 298 * (y as i32 - 16);
+    let (d, e) = (cb as i32 - 128, cr as i32 - 128);
+    let clip = |v: i32| ((v + 128) >> 8).clamp(0, 255) as u8;
+    [
+        clip(c + 409 * e),
+        clip(c - 100 * d - 208 * e),
+        clip(c + 516 * d),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hal::scene::{encode, frame_len, rgb_to_ycbcr_limited};
+
+    #[test]
+    fn ycbcr_inverts_the_hal_encoder_within_two_levels() {
+        for &(r, g, b) in &[
+            (0, 0, 0),
+            (255, 255, 255),
+            (230, 190, 20),
+            (28, 28, 30),
+            (200, 30, 30),
+            (12, 200, 77),
+        ] {
+            let (y, cb, cr) = rgb_to_ycbcr_limited(r, g, b);
+            let back = ycbcr_limited_to_rgb(y, cb, cr);
+            for (a, e) in back.iter().zip([r, g, b]) {
+                assert!(
+                    (*a as i32 - e as i32).abs() <= 2,
+                    "{:?} -> {back:?}",
+                    (r, g, b)
+                );
+            }
+        }
+    }
+
+    /// A 4×4 image of distinct colours, in every format: each ROI pixel must be the colour of
+    /// the pixel (or Bayer cell) it samples.
+    #[test]
+    fn every_format_samples_the_right_pixel() {
+        let (w, h) = (8u32, 8u32);
+        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                // Constant over each 2x2 cell so that Bayer sees one colour per cell.
+                let i = ((y * w + x) * 3) as usize;
+                rgb[i..i + 3].copy_from_slice(&[
+                    (x / 2 * 60) as u8,
+                    (y / 2 * 60) as u8,
+                    200 - (x / 2 * 40) as u8,
+                ]);
+            }
+        }
+        for format in PixelFormat::ALL {
+            let mut raw = vec![0u8; frame_len(format, w, h)];
+            encode(&rgb, w, h, format, &mut raw);
+            let frame = Frame::new(&raw, w, h, format.min_stride(w), format, 0, 0).unwrap();
+            let roi = RoiGeometry::new(w, h, format, 0.5, 2);
+            assert_eq!((roi.top_row, roi.width, roi.height), (4, 4, 2));
+            let mut out = vec![0u8; 4 * 2 * 3];
+            roi.convert(&frame, &mut out);
+            for y in 0..2u32 {
+                for x in 0..4u32 {
+                    let (fx, fy) = (x * 2, 4 + y * 2);
+                    let src = &rgb[((fy * w + fx) * 3) as usize..][..3];
+                    let got = &out[((y * 4 + x) * 3) as usize..][..3];
+                    let tol = match format {
+                        PixelFormat::Grey => {
+                            let l = crate::hal::scene::luma(src[0], src[1], src[2]);
+                            assert_eq!(got, [l, l, l], "{format}");
+                            continue;
+                        }
+                        PixelFormat::Yuyv => 3,
+                        _ => 0,
+                    };
+                    for c in 0..3 {
+                        assert!(
+                            (got[c] as i32 - src[c] as i32).abs() <= tol,
+                            "{format} ({x},{y}): {got:?} vs {src:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn frame_points_are_sample_centres() {
+        let rgb = RoiGeometry::new(640, 480, PixelFormat::Rgb24, 0.5, 2);
+        assert_eq!(rgb.frame_point(10.0, 3.0), (20.5, 246.5));
+        let bayer = RoiGeometry::new(640, 480, PixelFormat::BayerRggb10, 0.5, 2);
+        assert_eq!(bayer.frame_point(10.0, 3.0), (21.0, 247.0));
+    }
+}
