@@ -31,6 +31,16 @@ enum Command {
     /// Check or print configuration files.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Run lane detection on one PNG frame: a PNG per stage into --out, the estimate as JSON.
+    Inspect {
+        frame: PathBuf,
+        /// Config file laid over the defaults (its [vision] and [camera] are used).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Directory for the stage images (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -68,6 +78,20 @@ fn main() -> ExitCode {
                 exit::USAGE
             }
         },
+        Command::Inspect { frame, config, out } => {
+            report(ducklane::vision::inspect::run(&frame, config.as_deref(), &out))
+        }
     };
     ExitCode::from(code as u8)
+}
+
+/// Exit code of a tool command: OK, or the error chain on stderr and a usage failure.
+fn report(result: anyhow::Result<()>) -> i32 {
+    match result {
+        Ok(()) => exit::OK,
+        Err(e) => {
+            eprintln!("ducklane: {e:#}");
+            exit::USAGE
+        }
+    }
 }

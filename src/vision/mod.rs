@@ -29,7 +29,7 @@ pub mod blur;
 pub mod canny;
 pub mod colour;
 pub mod hough;
-// pub mod inspect;
+pub mod inspect;
 pub mod lines;
 pub mod pipeline;
 pub mod roi;

@@ -241,11 +241,12 @@ impl Pipeline {
             }
             timer.done(Stage::Hough);
         }
-        for kind in LineKind::BOTH {
-            let i = kind.index();
-            self.fits[i] = self.fitter.fit(kind, &self.segments[i]);
-        }
-        let mut est = self.fitter.estimate(&self.fits);
+        let (fits, mut est) = self.fitter.run(
+            [&self.segments[0], &self.segments[1]],
+            [&self.masks[0], &self.masks[1]],
+            w,
+        );
+        self.fits = fits;
         est.frame_seq = frame.sequence;
         est.frame_timestamp_ns = frame.timestamp_ns;
         est.frame_age_ns = now_ns.saturating_sub(frame.timestamp_ns);

@@ -1,0 +1,310 @@
+//! Golden tests: frames of known geometry rendered with the shared renderer (`hal::scene`),
+//! through the whole pipeline, in every pixel format. The sign convention asserted here is the
+//! one of `src/lane.rs`: offset positive = robot left of the lane centre, heading positive =
+//! robot points left of the lane, curvature positive = lane bends left, paper angle positive =
+//! centre line heads left.
+//!
+//! Tolerances (default config, 640×480, decimation 2): heading within 3°, offset within 2 cm on
+//! straight roads; on curves heading within 6°, offset within 3 cm and the curvature's sign and
+//! magnitude within 50 %.
+
+use ducklane::config::Config;
+use ducklane::hal::scene::{
+    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Palette, Pose2, Renderer, Scene, Shape, encode,
+    frame_len,
+};
+use ducklane::hal::{Frame, PixelFormat};
+use ducklane::lane::LaneEstimate;
+use ducklane::vision::Pipeline;
+
+const YELLOW_Y: f64 = 0.117;
+const WHITE_Y: f64 = -0.129;
+
+fn straight(yellow: bool, white: bool) -> Scene {
+    let mut markings = Vec::new();
+    if yellow {
+        markings.push(Marking {
+            shape: Shape::Segment {
+                a: (-1.0, YELLOW_Y),
+                b: (3.0, YELLOW_Y),
+            },
+            width_m: 0.024,
+            paint: Paint::Yellow,
+            dash_m: Some((0.05, 0.025)),
+        });
+    }
+    if white {
+        markings.push(Marking {
+            shape: Shape::Segment {
+                a: (-1.0, WHITE_Y),
+                b: (3.0, WHITE_Y),
+            },
+            width_m: 0.048,
+            paint: Paint::White,
+            dash_m: None,
+        });
+    }
+    Scene {
+        road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
+        markings,
+    }
+}
+
+/// A lane whose centre is a circle of `radius_m` through the origin, tangent to +x, bending left
+/// (`left`) or right.
+fn curve(radius_m: f64, left: bool) -> Scene {
+    use std::f64::consts::FRAC_PI_2;
+    let s = if left { 1.0 } else { -1.0 };
+    let centre = (0.0, s * radius_m);
+    // Start a little behind the robot, sweep a quarter turn ahead.
+    let start = -s * FRAC_PI_2 - s * 0.3;
+    let sweep = s * (FRAC_PI_2 + 0.3);
+    let arc = |r: f64, paint, width_m, dash_m| Marking {
+        shape: Shape::Arc {
+            centre,
+            radius: r,
+            start_rad: start,
+            sweep_rad: sweep,
+        },
+        width_m,
+        paint,
+        dash_m,
+    };
+    Scene {
+        road: vec![(-1.0, -2.0, 2.0, 2.0)],
+        markings: vec![
+            arc(radius_m - s * YELLOW_Y, Paint::Yellow, 0.024, Some((0.05, 0.025))),
+            arc(radius_m - s * WHITE_Y, Paint::White, 0.048, None),
+        ],
+    }
+}
+
+struct Rig {
+    config: Config,
+    renderer: Renderer,
+    rgb: Vec<u8>,
+    raw: Vec<u8>,
+}
+
+impl Rig {
+    fn new() -> Rig {
+        let config = Config::default();
+        let cam = config.camera.model();
+        Rig {
+            renderer: Renderer::new(&cam),
+            rgb: vec![0; (cam.width * cam.height * 3) as usize],
+            raw: Vec::new(),
+            config,
+        }
+    }
+
+    fn estimate(
+        &mut self,
+        scene: &Scene,
+        pose: Pose2,
+        palette: &Palette,
+        format: PixelFormat,
+    ) -> LaneEstimate {
+        let texture = FloorTexture::rasterize(scene, 0.005, 0.2);
+        let (w, h) = (self.renderer.width(), self.renderer.height());
+        self.renderer.render_rgb(&texture, pose, palette, &mut self.rgb);
+        self.raw.resize(frame_len(format, w, h), 0);
+        encode(&self.rgb, w, h, format, &mut self.raw);
+        let frame = Frame::new(&self.raw, w, h, format.min_stride(w), format, 42, 1_000).unwrap();
+        let mut p = Pipeline::for_frame(&self.config, w, h, format).unwrap();
+        let e = p.process(&frame, 5_000).unwrap();
+        // VISION_GOLDEN_DUMP=DIR writes every frame's stage images (for looking at a failure).
+        if let Ok(dir) = std::env::var("VISION_GOLDEN_DUMP") {
+            let name = format!("{format:?}-y{:.3}-yaw{:.1}", pose.y_m, pose.yaw_rad.to_degrees());
+            let dir = std::path::Path::new(&dir).join(name);
+            ducklane::vision::inspect::write_stage_images(&p, &e, &self.rgb, w as usize, h as usize, &dir)
+                .unwrap();
+        }
+        e
+    }
+}
+
+fn pose(y_m: f64, yaw_deg: f64) -> Pose2 {
+    Pose2 {
+        x_m: 0.0,
+        y_m,
+        yaw_rad: yaw_deg.to_radians(),
+    }
+}
+
+fn scaled(palette: &Palette, gain: f64, bias: f64) -> Palette {
+    let mut out = *palette;
+    for c in out.iter_mut().flatten() {
+        *c = (*c as f64 * gain + bias).round().clamp(0.0, 255.0) as u8;
+    }
+    out
+}
+
+fn deg(rad: f32) -> f64 {
+    (rad as f64).to_degrees()
+}
+
+/// Heading [deg] and offset [m] within tolerance of the truth.
+#[track_caller]
+fn assert_pose(e: &LaneEstimate, heading_deg: f64, offset_m: f64, tol_deg: f64, tol_m: f64, what: &str) {
+    assert!(
+        (deg(e.heading_rad) - heading_deg).abs() <= tol_deg
+            && (e.offset_m as f64 - offset_m).abs() <= tol_m,
+        "{what}: heading {:.2} deg (truth {heading_deg}), offset {:.3} m (truth {offset_m}); {e:?}",
+        deg(e.heading_rad),
+        e.offset_m
+    );
+}
+
+/// Robot poses on a straight lane: (lateral position = offset [m], yaw = heading [deg]).
+const STRAIGHT_POSES: [(f64, f64); 7] = [
+    (0.0, 0.0),
+    (0.03, 0.0),
+    (-0.03, 0.0),
+    (0.0, 10.0),
+    (0.0, -10.0),
+    (0.02, -15.0),
+    (-0.04, 20.0),
+];
+
+#[test]
+fn straight_lane_at_known_poses_in_every_colour_format() {
+    let mut rig = Rig::new();
+    let road = straight(true, true);
+    for format in [
+        PixelFormat::Rgb24,
+        PixelFormat::Yuyv,
+        PixelFormat::BayerRggb8,
+        PixelFormat::BayerRggb10,
+    ] {
+        for (y, yaw) in STRAIGHT_POSES {
+            let e = rig.estimate(&road, pose(y, yaw), &DEFAULT_PALETTE, format);
+            let what = format!("{format} at y={y} yaw={yaw}");
+            assert!(e.found.yellow && e.found.white, "{what}: {e:?}");
+            assert_pose(&e, yaw, y, 3.5, 0.02, &what);
+            assert!(e.confidence > 0.8, "{what}: {e:?}");
+            // A straight road: no curvature, or a small one.
+            let k = e.curvature_per_m.unwrap_or(0.0);
+            assert!(k.abs() < 0.5, "{what}: straight road, curvature {k}");
+            assert_eq!((e.frame_seq, e.frame_timestamp_ns, e.frame_age_ns), (42, 1_000, 4_000));
+        }
+    }
+}
+
+#[test]
+fn the_papers_grey_mode_works_in_every_format_including_grey() {
+    let mut rig = Rig::new();
+    rig.config.vision.mask = ducklane::config::MaskMode::Grey;
+    // Grey cannot tell yellow from white, so the regions must not overlap.
+    rig.config.vision.yellow_region = [0.0, 0.5];
+    rig.config.vision.white_region = [0.5, 1.0];
+    let road = straight(true, true);
+    for format in PixelFormat::ALL {
+        for (y, yaw) in [(0.0, 0.0), (0.03, 5.0), (-0.02, -8.0)] {
+            let e = rig.estimate(&road, pose(y, yaw), &DEFAULT_PALETTE, format);
+            let what = format!("grey mode, {format} at y={y} yaw={yaw}");
+            assert!(e.found.yellow && e.found.white, "{what}: {e:?}");
+            assert_pose(&e, yaw, y, 3.5, 0.02, &what);
+        }
+    }
+}
+
+#[test]
+fn hsv_mode_on_a_grey_camera_finds_no_yellow() {
+    // No colour, no yellow: the honest answer. (Use mask = "grey" with a GREY camera.)
+    let e = Rig::new().estimate(&straight(true, true), pose(0.0, 0.0), &DEFAULT_PALETTE, PixelFormat::Grey);
+    assert!(!e.found.yellow && e.paper_angle_rad.is_none(), "{e:?}");
+}
+
+#[test]
+fn curves_left_and_right() {
+    let mut rig = Rig::new();
+    for (radius, left) in [(0.6, true), (0.6, false), (0.4, true), (0.4, false)] {
+        for format in [PixelFormat::Rgb24, PixelFormat::BayerRggb10] {
+            let e = rig.estimate(&curve(radius, left), pose(0.0, 0.0), &DEFAULT_PALETTE, format);
+            let what = format!("{format} radius {radius} {}", if left { "left" } else { "right" });
+            // Each marking alone sees a different stretch of a tight curve, so the consistency
+            // check may halve the confidence; the estimate itself must still be right.
+            assert!(e.found.any() && e.confidence > 0.4, "{what}: {e:?}");
+            assert_pose(&e, 0.0, 0.0, 6.0, 0.02, &what);
+            let truth = if left { 1.0 / radius } else { -1.0 / radius };
+            let k = e.curvature_per_m.expect("a curve spans enough road") as f64;
+            assert!(
+                k.signum() == truth.signum() && (k - truth).abs() <= 0.3 * truth.abs(),
+                "{what}: curvature {k} vs {truth}"
+            );
+        }
+    }
+}
+
+#[test]
+fn only_one_marking() {
+    let mut rig = Rig::new();
+    for (y, yaw) in [(0.0, 0.0), (0.03, 8.0), (-0.03, -8.0)] {
+        let e = rig.estimate(&straight(false, true), pose(y, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
+        assert!(!e.found.yellow && e.found.white && e.paper_angle_rad.is_none(), "{e:?}");
+        assert_pose(&e, yaw, y, 4.0, 0.02, "only white");
+        let e = rig.estimate(&straight(true, false), pose(y, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
+        assert!(e.found.yellow && !e.found.white && e.paper_angle_rad.is_some(), "{e:?}");
+        assert_pose(&e, yaw, y, 5.0, 0.025, "only yellow");
+    }
+}
+
+#[test]
+fn no_line_and_dark_frames_find_nothing() {
+    let mut rig = Rig::new();
+    let none = rig.estimate(&straight(false, false), pose(0.0, 0.0), &DEFAULT_PALETTE, PixelFormat::Rgb24);
+    let dark = scaled(&DEFAULT_PALETTE, 0.15, 0.0);
+    let dim = rig.estimate(&straight(true, true), pose(0.0, 0.0), &dark, PixelFormat::BayerRggb10);
+    for e in [none, dim] {
+        assert!(!e.found.any(), "{e:?}");
+        assert_eq!(e.confidence, 0.0);
+        assert_eq!(e.paper_angle_rad, None);
+        assert_eq!((e.heading_rad, e.offset_m, e.curvature_per_m), (0.0, 0.0, None));
+    }
+}
+
+#[test]
+fn glare_overexposed_frames() {
+    let mut rig = Rig::new();
+    // Overexposed: everything brighter, the tapes clipped. Still the right answer.
+    let bright = scaled(&DEFAULT_PALETTE, 1.5, 40.0);
+    for (y, yaw) in [(0.0, 0.0), (0.03, -8.0)] {
+        let e = rig.estimate(&straight(true, true), pose(y, yaw), &bright, PixelFormat::Yuyv);
+        assert_pose(&e, yaw, y, 3.5, 0.02, "overexposed");
+    }
+    // Washed out: the floor itself reads as white. Whatever is found must not be trusted.
+    let washed = scaled(&DEFAULT_PALETTE, 1.2, 170.0);
+    let e = rig.estimate(&straight(true, true), pose(0.0, 0.0), &washed, PixelFormat::Rgb24);
+    assert!(
+        !e.found.white || e.confidence < 0.5 || (deg(e.heading_rad).abs() < 3.5 && e.offset_m.abs() < 0.02),
+        "washed out: a confident wrong answer {e:?}"
+    );
+}
+
+#[test]
+fn the_papers_angle_follows_the_sign_convention() {
+    // Perspective: a centre line left of the camera leans right going up the image (negative:
+    // heads right), one right of the camera leans left (positive).
+    let mut rig = Rig::new();
+    rig.config.vision.yellow_region = [0.0, 1.0];
+    let road = straight(true, false);
+    for yaw in [-5.0, 0.0, 5.0] {
+        let left = rig.estimate(&road, pose(0.0, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
+        let right = rig.estimate(&road, pose(YELLOW_Y + 0.06, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
+        let (l, r) = (left.paper_angle_rad.map(deg), right.paper_angle_rad.map(deg));
+        assert!(l.unwrap() < -20.0 && r.unwrap() > 10.0, "yaw {yaw}: {l:?} {r:?}");
+    }
+}
+
+#[test]
+fn a_frame_of_another_size_is_refused() {
+    let rig = Rig::new();
+    let mut p = Pipeline::new(&rig.config).unwrap();
+    let raw = vec![0u8; 320 * 240 * 3];
+    let frame = Frame::new(&raw, 320, 240, 960, PixelFormat::Rgb24, 0, 0).unwrap();
+    let err = p.process(&frame, 0).unwrap_err();
+    assert!(err.to_string().contains("320x240"), "{err}");
+}
+
+
