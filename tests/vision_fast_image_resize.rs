@@ -1,0 +1,50 @@
+//! Why `fast_image_resize` is not in the loop (see `src/vision/roi.rs`): measured here with a
+//! counting allocator, the second `resize` call on a warmed-up `Resizer` still allocates, for
+//! nearest-neighbour and for convolution filters alike, at the ROI's size. If a future version
+//! stops allocating this test fails, and the decision deserves another look.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use fast_image_resize::images::Image;
+use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
+
+struct Counting;
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn fast_image_resize_allocates_per_call() {
+    // The default ROI: the bottom half of a 640x480 RGB frame, to 320x120.
+    let src = Image::from_vec_u8(640, 240, vec![77u8; 640 * 240 * 3], PixelType::U8x3).unwrap();
+    let mut dst = Image::new(320, 120, PixelType::U8x3);
+    let mut counts = Vec::new();
+    for alg in [
+        ResizeAlg::Nearest,
+        ResizeAlg::Convolution(FilterType::Bilinear),
+        ResizeAlg::Convolution(FilterType::Box),
+    ] {
+        let options = ResizeOptions::new().resize_alg(alg);
+        let mut resizer = Resizer::new();
+        resizer.resize(&src, &mut dst, &options).unwrap();
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        resizer.resize(&src, &mut dst, &options).unwrap();
+        counts.push((alg, ALLOCATIONS.load(Ordering::Relaxed) - before));
+    }
+    println!("allocations on the second call: {counts:?}");
+    for (alg, n) in counts {
+        assert!(n > 0, "{alg:?} no longer allocates per call: reconsider src/vision/roi.rs");
+    }
+}

@@ -1,0 +1,138 @@
+//! The vision pipeline allocates nothing per frame: a counting global allocator, 20 warm-up
+//! frames, then 1000 frames in every pixel format (and the paper's grey mask mode), on rendered
+//! roads (straight and curved, several poses, so every stage has work), must allocate zero
+//! times. One test in this file, so nothing else runs while it counts.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use ducklane::config::{Config, MaskMode};
+use ducklane::hal::scene::{
+    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Pose2, Renderer, Scene, Shape, encode, frame_len,
+};
+use ducklane::hal::{Frame, PixelFormat};
+use ducklane::vision::Pipeline;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn scenes() -> Vec<Scene> {
+    let line = |y, paint, width_m, dash_m| Marking {
+        shape: Shape::Segment {
+            a: (-1.0, y),
+            b: (3.0, y),
+        },
+        width_m,
+        paint,
+        dash_m,
+    };
+    let straight = Scene {
+        road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
+        markings: vec![
+            line(0.117, Paint::Yellow, 0.024, Some((0.05, 0.025))),
+            line(-0.129, Paint::White, 0.048, None),
+        ],
+    };
+    let arc = |r, paint, width_m, dash_m| Marking {
+        shape: Shape::Arc {
+            centre: (0.0, 0.6),
+            radius: r,
+            start_rad: -2.0,
+            sweep_rad: 2.0,
+        },
+        width_m,
+        paint,
+        dash_m,
+    };
+    let curve = Scene {
+        road: vec![(-1.0, -2.0, 2.0, 2.0)],
+        markings: vec![
+            arc(0.483, Paint::Yellow, 0.024, Some((0.05, 0.025))),
+            arc(0.729, Paint::White, 0.048, None),
+        ],
+    };
+    vec![straight, curve, Scene::default()]
+}
+
+#[test]
+fn the_pipeline_allocates_nothing_per_frame_in_any_format() {
+    let config = Config::default();
+    let cam = config.camera.model();
+    let (w, h) = (cam.width, cam.height);
+    let renderer = Renderer::new(&cam);
+    let mut rgb_frames = Vec::new();
+    for scene in scenes() {
+        let texture = FloorTexture::rasterize(&scene, 0.005, 0.2);
+        for (y, yaw) in [(0.0, 0.0), (0.03, 0.15), (-0.02, -0.2)] {
+            let mut rgb = vec![0; (w * h * 3) as usize];
+            let pose = Pose2 {
+                x_m: 0.0,
+                y_m: y,
+                yaw_rad: yaw,
+            };
+            renderer.render_rgb(&texture, pose, &DEFAULT_PALETTE, &mut rgb);
+            rgb_frames.push(rgb);
+        }
+    }
+    let mut grey_mode = config.clone();
+    grey_mode.vision.mask = MaskMode::Grey;
+    let runs = PixelFormat::ALL
+        .into_iter()
+        .map(|f| (f, &config))
+        .chain([(PixelFormat::Grey, &grey_mode), (PixelFormat::Rgb24, &grey_mode)]);
+    for (format, cfg) in runs {
+        let raws: Vec<Vec<u8>> = rgb_frames
+            .iter()
+            .map(|rgb| {
+                let mut raw = vec![0; frame_len(format, w, h)];
+                encode(rgb, w, h, format, &mut raw);
+                raw
+            })
+            .collect();
+        let mut pipeline = Pipeline::for_frame(cfg, w, h, format).unwrap();
+        let mut found = 0u32;
+        let mut run = |n: u64, pipeline: &mut Pipeline, found: &mut u32| {
+            for i in 0..n {
+                let raw = &raws[(i % raws.len() as u64) as usize];
+                let frame =
+                    Frame::new(raw, w, h, format.min_stride(w), format, i, i * 33_000_000).unwrap();
+                let e = pipeline.process(&frame, i * 33_000_000 + 5_000_000).unwrap();
+                *found += e.found.any() as u32;
+            }
+        };
+        run(20, &mut pipeline, &mut found);
+        ALLOCATIONS.store(0, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        run(1000, &mut pipeline, &mut found);
+        COUNTING.with(|c| c.set(false));
+        let n = ALLOCATIONS.load(Ordering::Relaxed);
+        assert_eq!(n, 0, "{format} ({:?} masks): {n} allocations in 1000 frames", cfg.vision.mask);
+        assert!(found > 500, "{format}: the frames had lines to find ({found} of 1020)");
+    }
+}
