@@ -41,6 +41,24 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Time each lane-detection stage and the whole pipeline per frame, beside the memory floor.
+    Bench {
+        /// Directory of PNG frames (default: frames rendered at the configured camera).
+        #[arg(long)]
+        frames: Option<PathBuf>,
+        /// Number of timed frames (after 20 warm-up frames).
+        #[arg(long, default_value_t = 1000)]
+        frames_count: usize,
+        /// Config file laid over the defaults.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the rendered frames as PNG into this directory (for tools/bench-vs-opencv).
+        #[arg(long)]
+        save_frames: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -81,6 +99,21 @@ fn main() -> ExitCode {
         Command::Inspect { frame, config, out } => {
             report(ducklane::vision::inspect::run(&frame, config.as_deref(), &out))
         }
+        Command::Bench {
+            frames,
+            frames_count,
+            config,
+            save_frames,
+            json,
+        } => report(ducklane::vision::bench::run(
+            &ducklane::vision::bench::BenchOptions {
+                frames_dir: frames,
+                save_frames,
+                config,
+                frames_count,
+                json,
+            },
+        )),
     };
     ExitCode::from(code as u8)
 }

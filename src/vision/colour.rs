@@ -74,15 +74,27 @@ impl ColourMasks {
         ((r as u32 * 4899 + g as u32 * 9617 + b as u32 * 1868 + (1 << 13)) >> 14) as u8
     }
 
-    /// Whether a pixel is `kind` marking.
+    /// Whether a pixel is `kind` marking. The V and S bands are checked before the hue is
+    /// computed: most of a road is dark floor, rejected by V alone. Same result as converting
+    /// and then `inRange`.
     #[inline]
     pub fn is_marking(&self, kind: LineKind, r: u8, g: u8, b: u8) -> bool {
         match self.mode {
             MaskMode::Grey => Self::grey(r, g, b) >= self.grey_threshold,
             MaskMode::Hsv => {
-                let hsv = self.hsv(r, g, b);
                 let [low, high] = &self.bands[kind.index()];
-                (0..3).all(|c| hsv[c] >= low[c] && hsv[c] <= high[c])
+                let v = r.max(g).max(b);
+                if v < low[2] || v > high[2] {
+                    return false;
+                }
+                let diff = (v - r.min(g).min(b)) as i32;
+                let half = 1 << (HSV_SHIFT - 1);
+                let s = ((diff * self.sdiv[v as usize] + half) >> HSV_SHIFT) as u8;
+                if s < low[1] || s > high[1] {
+                    return false;
+                }
+                let h = self.hsv(r, g, b)[0];
+                h >= low[0] && h <= high[0]
             }
         }
     }
@@ -135,6 +147,22 @@ mod tests {
         assert_eq!(m.hsv(255, 255, 0), [30, 255, 255]);
         assert_eq!(m.hsv(0, 0, 0), [0, 0, 0]);
         assert_eq!(m.hsv(128, 128, 128), [0, 0, 128]);
+    }
+
+    #[test]
+    fn the_early_exits_agree_with_convert_then_in_range() {
+        let m = ColourMasks::new(&Config::default().vision);
+        let mut seed = 12345u32;
+        for _ in 0..20000 {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let [r, g, b, _] = seed.to_le_bytes();
+            let hsv = m.hsv(r, g, b);
+            for kind in LineKind::BOTH {
+                let [low, high] = &m.bands[kind.index()];
+                let expect = (0..3).all(|c| hsv[c] >= low[c] && hsv[c] <= high[c]);
+                assert_eq!(m.is_marking(kind, r, g, b), expect, "{:?}", (r, g, b));
+            }
+        }
     }
 
     #[test]

@@ -83,10 +83,14 @@ fn num_angles(theta: f64) -> usize {
     n.max(1) as usize
 }
 
-/// `cvRound` of a float: round half to even.
-#[inline]
+/// `cvRound` of a float: round half to even, for |v| < 2^22 (every ρ bin and fixed-point step
+/// here is far smaller). Adding and subtracting 1.5·2^23 rounds in the FPU's default
+/// round-to-nearest-even mode with two plain adds, where `f32::round_ties_even` is a libm call
+/// on baseline x86-64 (no SSE4.1) and would dominate the voting loop.
+#[inline(always)]
 fn cv_round(v: f32) -> i32 {
-    v.round_ties_even() as i32
+    const MAGIC: f32 = 12_582_912.0;
+    ((v + MAGIC) - MAGIC) as i32
 }
 
 pub struct Hough {
@@ -94,9 +98,15 @@ pub struct Hough {
     /// OpenCV passes ρ and θ on as `float`.
     rho: f32,
     num_angles: usize,
-    /// (cos, sin)·(1/ρ) per angle, interleaved.
-    trig: Vec<f32>,
-    accum: Vec<i32>,
+    /// cos·(1/ρ) and sin·(1/ρ) per angle.
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    /// ρ bin per angle of the point being voted.
+    rs: Vec<i32>,
+    /// Votes per (angle, ρ) bin. `i16` halves what is cleared and touched per frame: a bin
+    /// collects the points of one 1-px strip across the image, at most its diagonal (checked in
+    /// `new`), far below `i16::MAX`.
+    accum: Vec<i16>,
     mask: Vec<u8>,
     points: Vec<(u16, u16)>,
 }
@@ -108,18 +118,21 @@ impl Hough {
         let theta = params.theta_rad as f32;
         let irho = 1.0f32 / rho;
         let num_angles = num_angles(theta as f64);
-        let mut trig = Vec::with_capacity(num_angles * 2);
-        for n in 0..num_angles {
-            let a = n as f64 * theta as f64;
-            trig.push((a.cos() * irho as f64) as f32);
-            trig.push((a.sin() * irho as f64) as f32);
-        }
+        let angle = |n: usize| n as f64 * theta as f64;
+        let cos = (0..num_angles).map(|n| (angle(n).cos() * irho as f64) as f32).collect();
+        let sin = (0..num_angles).map(|n| (angle(n).sin() * irho as f64) as f32).collect();
         let max_rho = Self::num_rho(rho, max_width, max_height);
+        assert!(
+            (max_width + max_height) * 2 < i16::MAX as usize,
+            "Hough image {max_width}x{max_height} too large for 16-bit votes"
+        );
         Hough {
             params,
             rho,
             num_angles,
-            trig,
+            cos,
+            sin,
+            rs: vec![0; num_angles],
             accum: vec![0; num_angles * max_rho],
             mask: vec![0; max_width * max_height],
             points: Vec::with_capacity(max_width * max_height),
@@ -157,16 +170,22 @@ impl Hough {
         }
         let p = self.params;
         let max_lines = p.max_lines.min(MAX_SEGMENTS);
-        let trig = &self.trig;
         let rho_offset = (num_rho as i32 - 1) / 2;
-        let vote = |accum: &mut [i32], x: i32, y: i32, delta: i32, best: &mut (i32, usize)| {
-            for (n, (cs, row)) in trig.chunks_exact(2).zip(accum.chunks_exact_mut(num_rho)).enumerate()
-            {
-                let r = cv_round(x as f32 * cs[0] + y as f32 * cs[1]) + rho_offset;
+        // Vote (or un-vote) point (x, y) in every angle; track the best bin when voting. The ρ
+        // bins are computed first in a loop the compiler vectorises (separate cos and sin
+        // tables), then scattered.
+        let (cos, sin) = (&self.cos[..], &self.sin[..]);
+        let rs = &mut self.rs[..];
+        let vote = |accum: &mut [i16], rs: &mut [i32], x: i32, y: i32, delta: i16, best: &mut (i32, usize)| {
+            let (xf, yf) = (x as f32, y as f32);
+            for ((r, &c), &s) in rs.iter_mut().zip(cos).zip(sin) {
+                *r = cv_round(xf * c + yf * s) + rho_offset;
+            }
+            for (n, (&r, row)) in rs.iter().zip(accum.chunks_exact_mut(num_rho)).enumerate() {
                 let val = &mut row[r as usize];
                 *val += delta;
-                if best.0 < *val {
-                    *best = (*val, n);
+                if best.0 < *val as i32 {
+                    *best = (*val as i32, n);
                 }
             }
         };
@@ -183,12 +202,12 @@ impl Hough {
                 continue;
             }
             let mut best = (p.threshold - 1, 0usize);
-            vote(accum, j, i, 1, &mut best);
+            vote(accum, rs, j, i, 1, &mut best);
             if best.0 < p.threshold {
                 continue;
             }
-            let a = -trig[best.1 * 2 + 1];
-            let b = trig[best.1 * 2];
+            let a = -sin[best.1];
+            let b = cos[best.1];
             let (mut x0, mut y0, dx0, dy0, xflag);
             x0 = j;
             y0 = i;
@@ -237,7 +256,7 @@ impl Hough {
                     if *m != 0 {
                         if good {
                             let mut unused = (i32::MAX, 0);
-                            vote(accum, j1, i1, -1, &mut unused);
+                            vote(accum, rs, j1, i1, -1, &mut unused);
                         }
                         *m = 0;
                     }
@@ -267,6 +286,14 @@ impl Hough {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cv_round_rounds_half_to_even() {
+        for (v, r) in [(0.5, 0), (1.5, 2), (2.5, 2), (-0.5, 0), (-1.5, -2), (3.49, 3), (-7.6, -8)] {
+            assert_eq!(cv_round(v), r, "{v}");
+            assert_eq!(cv_round(v), v.round_ties_even() as i32);
+        }
+    }
 
     #[test]
     fn rng_matches_opencv_first_draws() {

@@ -1,0 +1,390 @@
+//! `ducklane bench`: how long each stage and the whole pipeline take per frame, beside the
+//! memory floor.
+//!
+//! One process, one pipeline, `--frames-count` frames (default 1000, cycling over the input
+//! frames) after 20 warm-up frames. Each stage is timed through the pipeline's
+//! [`StageTimer`] hook (so the loop's own `process` carries no timing code), the whole call
+//! separately with its own clock reads. The **memory floor** is the time to read the ROI's
+//! bytes of the frame once (a word-wise sum, measured the same way, per frame): no pipeline that
+//! looks at every ROI pixel can beat it, so `pipeline / floor` says how far from the memory
+//! bound the compute is.
+//!
+//! Frames: every PNG in `--frames DIR` (sorted by name, as RGB24), or rendered with the shared
+//! renderer (`hal::scene`) at the configured camera: a straight lane and left and right curves,
+//! at a few poses, encoded in the configured pixel format. `--save-frames DIR` writes the rendered
+//! frames as PNG (what `tools/bench-vs-opencv` feeds to both sides).
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+
+use super::inspect::read_png_rgb;
+use super::pipeline::{Pipeline, Stage, StageTimer};
+use crate::config::Config;
+use crate::hal::scene::{
+    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Pose2, Renderer, Scene, Shape, encode, frame_len,
+};
+use crate::hal::{Frame, PixelFormat};
+
+/// What `ducklane bench` was asked for.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    pub frames_dir: Option<PathBuf>,
+    pub save_frames: Option<PathBuf>,
+    pub config: Option<PathBuf>,
+    pub frames_count: usize,
+    pub json: bool,
+}
+
+/// Records the time of each stage of one `process_timed` call.
+struct ClockTimer {
+    last: Instant,
+    /// Nanoseconds per [`Stage`] of the current frame (summed over the two markings).
+    ns: [u64; 6],
+}
+
+impl StageTimer for ClockTimer {
+    fn start(&mut self) {
+        self.ns = [0; 6];
+        self.last = Instant::now();
+    }
+    fn done(&mut self, stage: Stage) {
+        let now = Instant::now();
+        self.ns[stage as usize] += (now - self.last).as_nanos() as u64;
+        self.last = now;
+    }
+}
+
+/// Median, 99th percentile and maximum of a sample [ns].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    pub median_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+}
+
+impl Summary {
+    pub fn of(samples: &mut [u64]) -> Summary {
+        samples.sort_unstable();
+        let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
+        Summary {
+            median_ns: at(0.5),
+            p99_ns: at(0.99),
+            max_ns: *samples.last().unwrap_or(&0),
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "median_ns": self.median_ns, "p99_ns": self.p99_ns, "max_ns": self.max_ns,
+        })
+    }
+}
+
+/// One input frame, owned.
+struct OwnedFrame {
+    data: Vec<u8>,
+    width: u32,
+    height: u32,
+    format: PixelFormat,
+}
+
+fn rendered_frames(config: &Config) -> Vec<(OwnedFrame, Vec<u8>)> {
+    let cam = config.camera.model();
+    let renderer = Renderer::new(&cam);
+    let line = |y, paint, width_m, dash_m| Marking {
+        shape: Shape::Segment {
+            a: (-1.0, y),
+            b: (3.0, y),
+        },
+        width_m,
+        paint,
+        dash_m,
+    };
+    let straight = Scene {
+        road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
+        markings: vec![
+            line(0.117, Paint::Yellow, 0.024, Some((0.05, 0.025))),
+            line(-0.129, Paint::White, 0.048, None),
+        ],
+    };
+    let curve = |left: bool| {
+        let s = if left { 1.0 } else { -1.0 };
+        let arc = |r: f64, paint, width_m, dash_m| Marking {
+            shape: Shape::Arc {
+                centre: (0.0, s * 0.6),
+                radius: r,
+                start_rad: -s * 1.9,
+                sweep_rad: s * 1.9,
+            },
+            width_m,
+            paint,
+            dash_m,
+        };
+        Scene {
+            road: vec![(-1.0, -2.0, 2.0, 2.0)],
+            markings: vec![
+                arc(0.6 - s * 0.117, Paint::Yellow, 0.024, Some((0.05, 0.025))),
+                arc(0.6 + s * 0.129, Paint::White, 0.048, None),
+            ],
+        }
+    };
+    let format = config.camera.pixel_format;
+    let mut out = Vec::new();
+    for scene in [straight, curve(true), curve(false)] {
+        let texture = FloorTexture::rasterize(&scene, 0.005, 0.2);
+        for (y_m, yaw_deg) in [(0.0, 0.0), (0.03, 8.0), (-0.03, -8.0)] {
+            let mut rgb = vec![0; (cam.width * cam.height * 3) as usize];
+            let pose = Pose2 {
+                x_m: 0.0,
+                y_m,
+                yaw_rad: f64::to_radians(yaw_deg),
+            };
+            renderer.render_rgb(&texture, pose, &DEFAULT_PALETTE, &mut rgb);
+            let mut data = vec![0; frame_len(format, cam.width, cam.height)];
+            encode(&rgb, cam.width, cam.height, format, &mut data);
+            out.push((
+                OwnedFrame {
+                    data,
+                    width: cam.width,
+                    height: cam.height,
+                    format,
+                },
+                rgb,
+            ));
+        }
+    }
+    out
+}
+
+fn png_frames(dir: &Path) -> anyhow::Result<Vec<OwnedFrame>> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read the frames directory {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        bail!("{} holds no .png frames", dir.display());
+    }
+    let mut frames = Vec::new();
+    for p in &paths {
+        let (width, height, data) = read_png_rgb(p)?;
+        if let Some(first) = frames.first().map(|f: &OwnedFrame| (f.width, f.height))
+            && first != (width, height)
+        {
+            bail!(
+                "{} is {width}x{height} but the first frame is {}x{}: one size per run",
+                p.display(),
+                first.0,
+                first.1
+            );
+        }
+        frames.push(OwnedFrame {
+            data,
+            width,
+            height,
+            format: PixelFormat::Rgb24,
+        });
+    }
+    Ok(frames)
+}
+
+/// What one benchmark run measured.
+#[derive(Clone, Debug)]
+pub struct BenchReport {
+    pub frames: usize,
+    pub width: u32,
+    pub height: u32,
+    pub format: PixelFormat,
+    pub roi_width: u32,
+    pub roi_height: u32,
+    pub stages: Vec<(Stage, Summary)>,
+    pub pipeline: Summary,
+    pub floor: Summary,
+    /// Frames in which any marking was found.
+    pub found: usize,
+}
+
+impl BenchReport {
+    /// Median pipeline time over median floor time.
+    pub fn floor_ratio(&self) -> f64 {
+        self.pipeline.median_ns as f64 / self.floor.median_ns.max(1) as f64
+    }
+
+    pub fn json(&self) -> serde_json::Value {
+        let stages: serde_json::Map<String, serde_json::Value> = self
+            .stages
+            .iter()
+            .map(|(s, sum)| (s.name().to_string(), sum.json()))
+            .collect();
+        serde_json::json!({
+            "frames": self.frames,
+            "width": self.width,
+            "height": self.height,
+            "pixel_format": self.format.config_name(),
+            "roi": [self.roi_width, self.roi_height],
+            "stages": stages,
+            "pipeline": self.pipeline.json(),
+            "memory_floor": self.floor.json(),
+            "pipeline_over_floor": self.floor_ratio(),
+            "frames_with_lines": self.found,
+        })
+    }
+
+    pub fn table(&self) -> String {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        let mut s = format!(
+            "{} frames of {}x{} {}, ROI {}x{} (median / p99 / max, us per frame)\n",
+            self.frames,
+            self.width,
+            self.height,
+            self.format,
+            self.roi_width,
+            self.roi_height
+        );
+        let mut row = |name: &str, m: &Summary| {
+            s.push_str(&format!(
+                "  {name:<12} {:>9.1} {:>9.1} {:>9.1}\n",
+                us(m.median_ns),
+                us(m.p99_ns),
+                us(m.max_ns)
+            ));
+        };
+        for (stage, m) in &self.stages {
+            row(stage.name(), m);
+        }
+        row("pipeline", &self.pipeline);
+        row("memory floor", &self.floor);
+        s.push_str(&format!(
+            "  pipeline / floor = {:.1}x (median); lines found in {} of {} frames\n",
+            self.floor_ratio(),
+            self.found,
+            self.frames
+        ));
+        s
+    }
+}
+
+/// Run the benchmark: `count` timed frames after 20 warm-up frames.
+pub fn measure(config: &Config, frames: &[(&[u8], u32, u32, PixelFormat)], count: usize) -> anyhow::Result<BenchReport> {
+    let (_, width, height, format) = frames[0];
+    let mut pipeline = Pipeline::for_frame(config, width, height, format)?;
+    let roi = *pipeline.roi();
+    let stride = format.min_stride(width);
+    let frame_at = |i: usize| -> anyhow::Result<Frame<'_>> {
+        let (data, w, h, f) = frames[i % frames.len()];
+        Ok(Frame::new(data, w, h, stride, f, i as u64, 0)?)
+    };
+    let mut timer = ClockTimer {
+        last: Instant::now(),
+        ns: [0; 6],
+    };
+    for i in 0..20 {
+        pipeline.process_timed(&frame_at(i)?, 0, &mut timer)?;
+    }
+    let count = count.max(1);
+    let mut per_stage: Vec<Vec<u64>> = vec![Vec::with_capacity(count); Stage::ALL.len()];
+    let mut total = Vec::with_capacity(count);
+    let mut floor = Vec::with_capacity(count);
+    let mut found = 0;
+    for i in 0..count {
+        let frame = frame_at(i)?;
+        let t0 = Instant::now();
+        let est = pipeline.process_timed(&frame, 0, &mut timer)?;
+        total.push(t0.elapsed().as_nanos() as u64);
+        found += est.found.any() as usize;
+        for (s, v) in per_stage.iter_mut().zip(timer.ns) {
+            s.push(v);
+        }
+        // The floor: read the ROI's rows of this frame once.
+        let bytes = &frame.data()[roi.top_row as usize * stride..height as usize * stride];
+        let t0 = Instant::now();
+        let sum = bytes
+            .chunks_exact(8)
+            .fold(0u64, |acc, c| acc.wrapping_add(u64::from_le_bytes(c.try_into().unwrap())));
+        black_box(sum);
+        floor.push(t0.elapsed().as_nanos() as u64);
+    }
+    Ok(BenchReport {
+        frames: count,
+        width,
+        height,
+        format,
+        roi_width: roi.width,
+        roi_height: roi.height,
+        stages: Stage::ALL
+            .iter()
+            .zip(per_stage.iter_mut())
+            .map(|(&s, v)| (s, Summary::of(v)))
+            .collect(),
+        pipeline: Summary::of(&mut total),
+        floor: Summary::of(&mut floor),
+        found,
+    })
+}
+
+/// The `bench` command.
+pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
+    let config = match &opts.config {
+        Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => Config::default(),
+    };
+    let owned: Vec<OwnedFrame> = match &opts.frames_dir {
+        Some(dir) => png_frames(dir)?,
+        None => {
+            let rendered = rendered_frames(&config);
+            if let Some(dir) = &opts.save_frames {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+                for (i, (f, rgb)) in rendered.iter().enumerate() {
+                    super::inspect::Canvas::new(f.width as usize, f.height as usize, rgb.clone())
+                        .save(&dir.join(format!("frame-{i:03}.png")))?;
+                }
+            }
+            rendered.into_iter().map(|(f, _)| f).collect()
+        }
+    };
+    let frames: Vec<(&[u8], u32, u32, PixelFormat)> = owned
+        .iter()
+        .map(|f| (f.data.as_slice(), f.width, f.height, f.format))
+        .collect();
+    let report = measure(&config, &frames, opts.frames_count)?;
+    if opts.json {
+        println!("{}", serde_json::to_string_pretty(&report.json())?);
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summaries_pick_the_right_ranks() {
+        let mut v: Vec<u64> = (1..=100).rev().collect();
+        let s = Summary::of(&mut v);
+        assert_eq!((s.median_ns, s.p99_ns, s.max_ns), (51, 99, 100));
+    }
+
+    #[test]
+    fn a_short_run_reports_every_stage_and_finds_lines() {
+        let config = Config::default();
+        let rendered = rendered_frames(&config);
+        let frames: Vec<_> = rendered
+            .iter()
+            .map(|(f, _)| (f.data.as_slice(), f.width, f.height, f.format))
+            .collect();
+        let report = measure(&config, &frames, 9).unwrap();
+        assert_eq!(report.stages.len(), 6);
+        assert_eq!(report.found, 9, "every rendered frame shows a lane");
+        assert!(report.pipeline.max_ns >= report.pipeline.median_ns);
+        let json = report.json();
+        assert!(json["stages"]["canny"]["median_ns"].is_u64());
+        assert_eq!(json["roi"], serde_json::json!([320, 120]));
+    }
+}
