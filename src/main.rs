@@ -96,9 +96,11 @@ fn main() -> ExitCode {
                 exit::USAGE
             }
         },
-        Command::Inspect { frame, config, out } => {
-            report(ducklane::vision::inspect::run(&frame, config.as_deref(), &out))
-        }
+        Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
+            &frame,
+            config.as_deref(),
+            &out,
+        )),
         Command::Bench {
             frames,
             frames_count,

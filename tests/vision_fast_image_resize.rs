@@ -45,6 +45,9 @@ fn fast_image_resize_allocates_per_call() {
     }
     println!("allocations on the second call: {counts:?}");
     for (alg, n) in counts {
-        assert!(n > 0, "{alg:?} no longer allocates per call: reconsider src/vision/roi.rs");
+        assert!(
+            n > 0,
+            "{alg:?} no longer allocates per call: reconsider src/vision/roi.rs"
+        );
     }
 }

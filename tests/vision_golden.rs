@@ -73,7 +73,12 @@ fn curve(radius_m: f64, left: bool) -> Scene {
     Scene {
         road: vec![(-1.0, -2.0, 2.0, 2.0)],
         markings: vec![
-            arc(radius_m - s * YELLOW_Y, Paint::Yellow, 0.024, Some((0.05, 0.025))),
+            arc(
+                radius_m - s * YELLOW_Y,
+                Paint::Yellow,
+                0.024,
+                Some((0.05, 0.025)),
+            ),
             arc(radius_m - s * WHITE_Y, Paint::White, 0.048, None),
         ],
     }
@@ -107,7 +112,8 @@ impl Rig {
     ) -> LaneEstimate {
         let texture = FloorTexture::rasterize(scene, 0.005, 0.2);
         let (w, h) = (self.renderer.width(), self.renderer.height());
-        self.renderer.render_rgb(&texture, pose, palette, &mut self.rgb);
+        self.renderer
+            .render_rgb(&texture, pose, palette, &mut self.rgb);
         self.raw.resize(frame_len(format, w, h), 0);
         encode(&self.rgb, w, h, format, &mut self.raw);
         let frame = Frame::new(&self.raw, w, h, format.min_stride(w), format, 42, 1_000).unwrap();
@@ -115,10 +121,16 @@ impl Rig {
         let e = p.process(&frame, 5_000).unwrap();
         // VISION_GOLDEN_DUMP=DIR writes every frame's stage images (for looking at a failure).
         if let Ok(dir) = std::env::var("VISION_GOLDEN_DUMP") {
-            let name = format!("{format:?}-y{:.3}-yaw{:.1}", pose.y_m, pose.yaw_rad.to_degrees());
+            let name = format!(
+                "{format:?}-y{:.3}-yaw{:.1}",
+                pose.y_m,
+                pose.yaw_rad.to_degrees()
+            );
             let dir = std::path::Path::new(&dir).join(name);
-            ducklane::vision::inspect::write_stage_images(&p, &e, &self.rgb, w as usize, h as usize, &dir)
-                .unwrap();
+            ducklane::vision::inspect::write_stage_images(
+                &p, &e, &self.rgb, w as usize, h as usize, &dir,
+            )
+            .unwrap();
         }
         e
     }
@@ -146,7 +158,14 @@ fn deg(rad: f32) -> f64 {
 
 /// Heading [deg] and offset [m] within tolerance of the truth.
 #[track_caller]
-fn assert_pose(e: &LaneEstimate, heading_deg: f64, offset_m: f64, tol_deg: f64, tol_m: f64, what: &str) {
+fn assert_pose(
+    e: &LaneEstimate,
+    heading_deg: f64,
+    offset_m: f64,
+    tol_deg: f64,
+    tol_m: f64,
+    what: &str,
+) {
     assert!(
         (deg(e.heading_rad) - heading_deg).abs() <= tol_deg
             && (e.offset_m as f64 - offset_m).abs() <= tol_m,
@@ -186,7 +205,10 @@ fn straight_lane_at_known_poses_in_every_colour_format() {
             // A straight road: no curvature, or a small one.
             let k = e.curvature_per_m.unwrap_or(0.0);
             assert!(k.abs() < 0.5, "{what}: straight road, curvature {k}");
-            assert_eq!((e.frame_seq, e.frame_timestamp_ns, e.frame_age_ns), (42, 1_000, 4_000));
+            assert_eq!(
+                (e.frame_seq, e.frame_timestamp_ns, e.frame_age_ns),
+                (42, 1_000, 4_000)
+            );
         }
     }
 }
@@ -212,7 +234,12 @@ fn the_papers_grey_mode_works_in_every_format_including_grey() {
 #[test]
 fn hsv_mode_on_a_grey_camera_finds_no_yellow() {
     // No colour, no yellow: the honest answer. (Use mask = "grey" with a GREY camera.)
-    let e = Rig::new().estimate(&straight(true, true), pose(0.0, 0.0), &DEFAULT_PALETTE, PixelFormat::Grey);
+    let e = Rig::new().estimate(
+        &straight(true, true),
+        pose(0.0, 0.0),
+        &DEFAULT_PALETTE,
+        PixelFormat::Grey,
+    );
     assert!(!e.found.yellow && e.paper_angle_rad.is_none(), "{e:?}");
 }
 
@@ -221,8 +248,16 @@ fn curves_left_and_right() {
     let mut rig = Rig::new();
     for (radius, left) in [(0.6, true), (0.6, false), (0.4, true), (0.4, false)] {
         for format in [PixelFormat::Rgb24, PixelFormat::BayerRggb10] {
-            let e = rig.estimate(&curve(radius, left), pose(0.0, 0.0), &DEFAULT_PALETTE, format);
-            let what = format!("{format} radius {radius} {}", if left { "left" } else { "right" });
+            let e = rig.estimate(
+                &curve(radius, left),
+                pose(0.0, 0.0),
+                &DEFAULT_PALETTE,
+                format,
+            );
+            let what = format!(
+                "{format} radius {radius} {}",
+                if left { "left" } else { "right" }
+            );
             // Each marking alone sees a different stretch of a tight curve, so the consistency
             // check may halve the confidence; the estimate itself must still be right.
             assert!(e.found.any() && e.confidence > 0.4, "{what}: {e:?}");
@@ -241,11 +276,27 @@ fn curves_left_and_right() {
 fn only_one_marking() {
     let mut rig = Rig::new();
     for (y, yaw) in [(0.0, 0.0), (0.03, 8.0), (-0.03, -8.0)] {
-        let e = rig.estimate(&straight(false, true), pose(y, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
-        assert!(!e.found.yellow && e.found.white && e.paper_angle_rad.is_none(), "{e:?}");
+        let e = rig.estimate(
+            &straight(false, true),
+            pose(y, yaw),
+            &DEFAULT_PALETTE,
+            PixelFormat::Rgb24,
+        );
+        assert!(
+            !e.found.yellow && e.found.white && e.paper_angle_rad.is_none(),
+            "{e:?}"
+        );
         assert_pose(&e, yaw, y, 4.0, 0.02, "only white");
-        let e = rig.estimate(&straight(true, false), pose(y, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
-        assert!(e.found.yellow && !e.found.white && e.paper_angle_rad.is_some(), "{e:?}");
+        let e = rig.estimate(
+            &straight(true, false),
+            pose(y, yaw),
+            &DEFAULT_PALETTE,
+            PixelFormat::Rgb24,
+        );
+        assert!(
+            e.found.yellow && !e.found.white && e.paper_angle_rad.is_some(),
+            "{e:?}"
+        );
         assert_pose(&e, yaw, y, 5.0, 0.025, "only yellow");
     }
 }
@@ -253,14 +304,27 @@ fn only_one_marking() {
 #[test]
 fn no_line_and_dark_frames_find_nothing() {
     let mut rig = Rig::new();
-    let none = rig.estimate(&straight(false, false), pose(0.0, 0.0), &DEFAULT_PALETTE, PixelFormat::Rgb24);
+    let none = rig.estimate(
+        &straight(false, false),
+        pose(0.0, 0.0),
+        &DEFAULT_PALETTE,
+        PixelFormat::Rgb24,
+    );
     let dark = scaled(&DEFAULT_PALETTE, 0.15, 0.0);
-    let dim = rig.estimate(&straight(true, true), pose(0.0, 0.0), &dark, PixelFormat::BayerRggb10);
+    let dim = rig.estimate(
+        &straight(true, true),
+        pose(0.0, 0.0),
+        &dark,
+        PixelFormat::BayerRggb10,
+    );
     for e in [none, dim] {
         assert!(!e.found.any(), "{e:?}");
         assert_eq!(e.confidence, 0.0);
         assert_eq!(e.paper_angle_rad, None);
-        assert_eq!((e.heading_rad, e.offset_m, e.curvature_per_m), (0.0, 0.0, None));
+        assert_eq!(
+            (e.heading_rad, e.offset_m, e.curvature_per_m),
+            (0.0, 0.0, None)
+        );
     }
 }
 
@@ -270,14 +334,26 @@ fn glare_overexposed_frames() {
     // Overexposed: everything brighter, the tapes clipped. Still the right answer.
     let bright = scaled(&DEFAULT_PALETTE, 1.5, 40.0);
     for (y, yaw) in [(0.0, 0.0), (0.03, -8.0)] {
-        let e = rig.estimate(&straight(true, true), pose(y, yaw), &bright, PixelFormat::Yuyv);
+        let e = rig.estimate(
+            &straight(true, true),
+            pose(y, yaw),
+            &bright,
+            PixelFormat::Yuyv,
+        );
         assert_pose(&e, yaw, y, 3.5, 0.02, "overexposed");
     }
     // Washed out: the floor itself reads as white. Whatever is found must not be trusted.
     let washed = scaled(&DEFAULT_PALETTE, 1.2, 170.0);
-    let e = rig.estimate(&straight(true, true), pose(0.0, 0.0), &washed, PixelFormat::Rgb24);
+    let e = rig.estimate(
+        &straight(true, true),
+        pose(0.0, 0.0),
+        &washed,
+        PixelFormat::Rgb24,
+    );
     assert!(
-        !e.found.white || e.confidence < 0.5 || (deg(e.heading_rad).abs() < 3.5 && e.offset_m.abs() < 0.02),
+        !e.found.white
+            || e.confidence < 0.5
+            || (deg(e.heading_rad).abs() < 3.5 && e.offset_m.abs() < 0.02),
         "washed out: a confident wrong answer {e:?}"
     );
 }
@@ -291,9 +367,20 @@ fn the_papers_angle_follows_the_sign_convention() {
     let road = straight(true, false);
     for yaw in [-5.0, 0.0, 5.0] {
         let left = rig.estimate(&road, pose(0.0, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
-        let right = rig.estimate(&road, pose(YELLOW_Y + 0.06, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
-        let (l, r) = (left.paper_angle_rad.map(deg), right.paper_angle_rad.map(deg));
-        assert!(l.unwrap() < -20.0 && r.unwrap() > 10.0, "yaw {yaw}: {l:?} {r:?}");
+        let right = rig.estimate(
+            &road,
+            pose(YELLOW_Y + 0.06, yaw),
+            &DEFAULT_PALETTE,
+            PixelFormat::Rgb24,
+        );
+        let (l, r) = (
+            left.paper_angle_rad.map(deg),
+            right.paper_angle_rad.map(deg),
+        );
+        assert!(
+            l.unwrap() < -20.0 && r.unwrap() > 10.0,
+            "yaw {yaw}: {l:?} {r:?}"
+        );
     }
 }
 
@@ -306,5 +393,3 @@ fn a_frame_of_another_size_is_refused() {
     let err = p.process(&frame, 0).unwrap_err();
     assert!(err.to_string().contains("320x240"), "{err}");
 }
-
-

@@ -102,10 +102,10 @@ fn the_pipeline_allocates_nothing_per_frame_in_any_format() {
     }
     let mut grey_mode = config.clone();
     grey_mode.vision.mask = MaskMode::Grey;
-    let runs = PixelFormat::ALL
-        .into_iter()
-        .map(|f| (f, &config))
-        .chain([(PixelFormat::Grey, &grey_mode), (PixelFormat::Rgb24, &grey_mode)]);
+    let runs = PixelFormat::ALL.into_iter().map(|f| (f, &config)).chain([
+        (PixelFormat::Grey, &grey_mode),
+        (PixelFormat::Rgb24, &grey_mode),
+    ]);
     for (format, cfg) in runs {
         let raws: Vec<Vec<u8>> = rgb_frames
             .iter()
@@ -117,12 +117,14 @@ fn the_pipeline_allocates_nothing_per_frame_in_any_format() {
             .collect();
         let mut pipeline = Pipeline::for_frame(cfg, w, h, format).unwrap();
         let mut found = 0u32;
-        let mut run = |n: u64, pipeline: &mut Pipeline, found: &mut u32| {
+        let run = |n: u64, pipeline: &mut Pipeline, found: &mut u32| {
             for i in 0..n {
                 let raw = &raws[(i % raws.len() as u64) as usize];
                 let frame =
                     Frame::new(raw, w, h, format.min_stride(w), format, i, i * 33_000_000).unwrap();
-                let e = pipeline.process(&frame, i * 33_000_000 + 5_000_000).unwrap();
+                let e = pipeline
+                    .process(&frame, i * 33_000_000 + 5_000_000)
+                    .unwrap();
                 *found += e.found.any() as u32;
             }
         };
@@ -132,7 +134,14 @@ fn the_pipeline_allocates_nothing_per_frame_in_any_format() {
         run(1000, &mut pipeline, &mut found);
         COUNTING.with(|c| c.set(false));
         let n = ALLOCATIONS.load(Ordering::Relaxed);
-        assert_eq!(n, 0, "{format} ({:?} masks): {n} allocations in 1000 frames", cfg.vision.mask);
-        assert!(found > 500, "{format}: the frames had lines to find ({found} of 1020)");
+        assert_eq!(
+            n, 0,
+            "{format} ({:?} masks): {n} allocations in 1000 frames",
+            cfg.vision.mask
+        );
+        assert!(
+            found > 500,
+            "{format}: the frames had lines to find ({found} of 1020)"
+        );
     }
 }

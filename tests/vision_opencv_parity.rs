@@ -7,14 +7,16 @@
 use std::path::PathBuf;
 
 use ducklane::config::Config;
-use ducklane::vision::colour::ColourMasks;
 use ducklane::vision::blur::Blur5;
 use ducklane::vision::canny::Canny;
+use ducklane::vision::colour::ColourMasks;
 use ducklane::vision::hough::{Hough, HoughParams, Segments};
 use ducklane::vision::{GreyView, GreyViewMut, Segment};
 
 fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/opencv").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/opencv")
+        .join(name)
 }
 
 struct Pgm {
@@ -166,6 +168,10 @@ fn hsv_conversion_is_exact() {
     let (rgb, hsv) = bytes.split_at(bytes.len() / 2);
     let masks = ColourMasks::new(&Config::default().vision);
     for (p, want) in rgb.chunks_exact(3).zip(hsv.chunks_exact(3)) {
-        assert_eq!(masks.hsv(p[0], p[1], p[2]), [want[0], want[1], want[2]], "rgb {p:?}");
+        assert_eq!(
+            masks.hsv(p[0], p[1], p[2]),
+            [want[0], want[1], want[2]],
+            "rgb {p:?}"
+        );
     }
 }

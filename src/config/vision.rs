@@ -105,3 +105,29 @@ impl VisionConfig {
         v.range("max_range_m", self.max_range_m, 0.1, 3.0);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use crate::config::Config;
+
+    fn error(text: &str) -> String {
+        Config::from_str_named(Path::new("v.toml"), text)
+            .expect_err("must be rejected")
+            .to_string()
+    }
+
+    #[test]
+    fn regions_and_segment_capacity_are_checked() {
+        let e = error("[vision]\nyellow_region = [0.6, 0.2]\n");
+        assert!(
+            e.contains("vision.yellow_region") && e.contains("left bound must be below"),
+            "{e}"
+        );
+        let e = error("[vision]\nwhite_region = [0.4, 1.5]\n");
+        assert!(e.contains("white_region[1]: 1.5 is out of range"), "{e}");
+        let e = error("[vision]\nmax_segments = 300\n");
+        assert!(e.contains("allowed 1..=256"), "{e}");
+    }
+}

@@ -238,12 +238,7 @@ impl BenchReport {
         let us = |ns: u64| ns as f64 / 1000.0;
         let mut s = format!(
             "{} frames of {}x{} {}, ROI {}x{} (median / p99 / max, us per frame)\n",
-            self.frames,
-            self.width,
-            self.height,
-            self.format,
-            self.roi_width,
-            self.roi_height
+            self.frames, self.width, self.height, self.format, self.roi_width, self.roi_height
         );
         let mut row = |name: &str, m: &Summary| {
             s.push_str(&format!(
@@ -269,7 +264,11 @@ impl BenchReport {
 }
 
 /// Run the benchmark: `count` timed frames after 20 warm-up frames.
-pub fn measure(config: &Config, frames: &[(&[u8], u32, u32, PixelFormat)], count: usize) -> anyhow::Result<BenchReport> {
+pub fn measure(
+    config: &Config,
+    frames: &[(&[u8], u32, u32, PixelFormat)],
+    count: usize,
+) -> anyhow::Result<BenchReport> {
     let (_, width, height, format) = frames[0];
     let mut pipeline = Pipeline::for_frame(config, width, height, format)?;
     let roi = *pipeline.roi();
@@ -302,9 +301,9 @@ pub fn measure(config: &Config, frames: &[(&[u8], u32, u32, PixelFormat)], count
         // The floor: read the ROI's rows of this frame once.
         let bytes = &frame.data()[roi.top_row as usize * stride..height as usize * stride];
         let t0 = Instant::now();
-        let sum = bytes
-            .chunks_exact(8)
-            .fold(0u64, |acc, c| acc.wrapping_add(u64::from_le_bytes(c.try_into().unwrap())));
+        let sum = bytes.chunks_exact(8).fold(0u64, |acc, c| {
+            acc.wrapping_add(u64::from_le_bytes(c.try_into().unwrap()))
+        });
         black_box(sum);
         floor.push(t0.elapsed().as_nanos() as u64);
     }

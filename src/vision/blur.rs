@@ -118,7 +118,7 @@ mod tests {
         // Centre weight 36/256 of 255 = 35.86 -> 36; corner of the 5x5 1/256 -> 1.
         assert_eq!(out[4 * 9 + 4], 36);
         assert_eq!(out[2 * 9 + 2], 1);
-        assert_eq!(out[1 * 9 + 1], 0);
+        assert_eq!(out[9 + 1], 0);
     }
 
     #[test]

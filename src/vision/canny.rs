@@ -159,8 +159,11 @@ impl Canny {
             let at = |r: &[u8], x: isize| r[x.clamp(0, w as isize - 1) as usize] as i16;
             let mut edge = |x: usize| {
                 let (l, c, rr) = (x as isize - 1, x as isize, x as isize + 1);
-                gx[x] = (at(r0, rr) - at(r0, l)) + 2 * (at(r1, rr) - at(r1, l)) + (at(r2, rr) - at(r2, l));
-                gy[x] = (at(r2, l) + 2 * at(r2, c) + at(r2, rr)) - (at(r0, l) + 2 * at(r0, c) + at(r0, rr));
+                gx[x] = (at(r0, rr) - at(r0, l))
+                    + 2 * (at(r1, rr) - at(r1, l))
+                    + (at(r2, rr) - at(r2, l));
+                gy[x] = (at(r2, l) + 2 * at(r2, c) + at(r2, rr))
+                    - (at(r0, l) + 2 * at(r0, c) + at(r0, rr));
             };
             edge(0);
             if w > 1 {
@@ -207,7 +210,9 @@ mod tests {
     #[test]
     fn a_vertical_step_gives_one_thin_edge_column() {
         let (w, h) = (10, 6);
-        let img: Vec<u8> = (0..w * h).map(|i| if i % w >= 5 { 200 } else { 0 }).collect();
+        let img: Vec<u8> = (0..w * h)
+            .map(|i| if i % w >= 5 { 200 } else { 0 })
+            .collect();
         let edges = canny(&img, w, h, 50, 100);
         for y in 0..h {
             let row = &edges[y * w..(y + 1) * w];
@@ -242,8 +247,10 @@ mod tests {
             assert_eq!(row, expect[y], "row {y}");
         }
         // Only the weak step: no strong seed above 170, so no edge at all; 150 lets it through.
-        let weak: Vec<u8> = (0..w * h).map(|i| if i / w >= 3 { 40 } else { 0 }).collect();
+        let weak: Vec<u8> = (0..w * h)
+            .map(|i| if i / w >= 3 { 40 } else { 0 })
+            .collect();
         assert!(canny(&weak, w, h, 100, 170).iter().all(|&v| v == 0));
-        assert!(canny(&weak, w, h, 100, 150).iter().any(|&v| v == 255));
+        assert!(canny(&weak, w, h, 100, 150).contains(&255));
     }
 }

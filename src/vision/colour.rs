@@ -109,7 +109,10 @@ impl ColourMasks {
         columns: Range<usize>,
         mask: &mut [u8],
     ) {
-        for (src, dst) in rgb.chunks_exact(width * 3).zip(mask.chunks_exact_mut(width)) {
+        for (src, dst) in rgb
+            .chunks_exact(width * 3)
+            .zip(mask.chunks_exact_mut(width))
+        {
             let src = &src[columns.start * 3..columns.end * 3];
             for (m, p) in dst[columns.clone()].iter_mut().zip(src.chunks_exact(3)) {
                 *m = if self.is_marking(kind, p[0], p[1], p[2]) {

@@ -119,8 +119,12 @@ impl Hough {
         let irho = 1.0f32 / rho;
         let num_angles = num_angles(theta as f64);
         let angle = |n: usize| n as f64 * theta as f64;
-        let cos = (0..num_angles).map(|n| (angle(n).cos() * irho as f64) as f32).collect();
-        let sin = (0..num_angles).map(|n| (angle(n).sin() * irho as f64) as f32).collect();
+        let cos = (0..num_angles)
+            .map(|n| (angle(n).cos() * irho as f64) as f32)
+            .collect();
+        let sin = (0..num_angles)
+            .map(|n| (angle(n).sin() * irho as f64) as f32)
+            .collect();
         let max_rho = Self::num_rho(rho, max_width, max_height);
         assert!(
             (max_width + max_height) * 2 < i16::MAX as usize,
@@ -176,7 +180,12 @@ impl Hough {
         // tables), then scattered.
         let (cos, sin) = (&self.cos[..], &self.sin[..]);
         let rs = &mut self.rs[..];
-        let vote = |accum: &mut [i16], rs: &mut [i32], x: i32, y: i32, delta: i16, best: &mut (i32, usize)| {
+        let vote = |accum: &mut [i16],
+                    rs: &mut [i32],
+                    x: i32,
+                    y: i32,
+                    delta: i16,
+                    best: &mut (i32, usize)| {
             let (xf, yf) = (x as f32, y as f32);
             for ((r, &c), &s) in rs.iter_mut().zip(cos).zip(sin) {
                 *r = cv_round(xf * c + yf * s) + rho_offset;
@@ -222,7 +231,13 @@ impl Hough {
                 dx0 = cv_round(a * (1 << SHIFT) as f32 / b.abs());
                 x0 = (x0 << SHIFT) + (1 << (SHIFT - 1));
             }
-            let at = |x: i32, y: i32| if xflag { (x, y >> SHIFT) } else { (x >> SHIFT, y) };
+            let at = |x: i32, y: i32| {
+                if xflag {
+                    (x, y >> SHIFT)
+                } else {
+                    (x >> SHIFT, y)
+                }
+            };
             let mut line_end = [(j, i); 2];
             for (k, end) in line_end.iter_mut().enumerate() {
                 let (mut x, mut y, mut gap) = (x0, y0, 0);
@@ -289,7 +304,15 @@ mod tests {
 
     #[test]
     fn cv_round_rounds_half_to_even() {
-        for (v, r) in [(0.5, 0), (1.5, 2), (2.5, 2), (-0.5, 0), (-1.5, -2), (3.49, 3), (-7.6, -8)] {
+        for (v, r) in [
+            (0.5, 0),
+            (1.5, 2),
+            (2.5, 2),
+            (-0.5, 0),
+            (-1.5, -2),
+            (3.49, 3),
+            (-7.6, -8),
+        ] {
             assert_eq!(cv_round(v), r, "{v}");
             assert_eq!(cv_round(v), v.round_ties_even() as i32);
         }
@@ -334,7 +357,10 @@ mod tests {
         );
         assert_eq!(segs.len(), 1, "{segs:?}");
         let s = segs[0];
-        let (lo, hi) = ((s.x1.min(s.x2), s.y1.min(s.y2)), (s.x1.max(s.x2), s.y1.max(s.y2)));
+        let (lo, hi) = (
+            (s.x1.min(s.x2), s.y1.min(s.y2)),
+            (s.x1.max(s.x2), s.y1.max(s.y2)),
+        );
         assert_eq!((lo, hi), ((5, 2), (29, 26)));
     }
 }

@@ -70,7 +70,11 @@ impl Canvas {
                     if bits & (0b100 >> col) != 0 {
                         for sy in 0..scale {
                             for sx in 0..scale {
-                                self.put(x0 + col * scale + sx, y + row as i64 * scale + sy, colour);
+                                self.put(
+                                    x0 + col * scale + sx,
+                                    y + row as i64 * scale + sy,
+                                    colour,
+                                );
                             }
                         }
                     }
@@ -80,7 +84,13 @@ impl Canvas {
     }
 
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
-        write_png(path, self.width, self.height, png::ColorType::Rgb, &self.rgb)
+        write_png(
+            path,
+            self.width,
+            self.height,
+            png::ColorType::Rgb,
+            &self.rgb,
+        )
     }
 }
 
@@ -133,9 +143,7 @@ pub fn read_png_rgb(path: &Path) -> anyhow::Result<(u32, u32, Vec<u8>)> {
     let mut reader = decoder
         .read_info()
         .with_context(|| format!("{} is not a PNG file", path.display()))?;
-    let size = reader
-        .output_buffer_size()
-        .context("PNG image too large")?;
+    let size = reader.output_buffer_size().context("PNG image too large")?;
     let mut buf = vec![0; size];
     let info = reader
         .next_frame(&mut buf)
@@ -180,7 +188,10 @@ pub fn write_stage_images(
     };
     for kind in LineKind::BOTH {
         save_grey(format!("mask-{}.png", kind.name()), pipeline.mask(kind))?;
-        save_grey(format!("blurred-{}.png", kind.name()), pipeline.blurred(kind))?;
+        save_grey(
+            format!("blurred-{}.png", kind.name()),
+            pipeline.blurred(kind),
+        )?;
         save_grey(format!("edges-{}.png", kind.name()), pipeline.edges(kind))?;
     }
     let roi_path = dir.join("roi.png");
@@ -229,7 +240,10 @@ pub fn write_stage_images(
         for i in 5..=40 {
             let x = i as f64 * 0.01;
             let y = o + h.tan() * x + 0.5 * k * x * x;
-            let p = pipeline.fitter().ground_to_roi(x, y).map(|(u, v)| to_frame(u, v));
+            let p = pipeline
+                .fitter()
+                .ground_to_roi(x, y)
+                .map(|(u, v)| to_frame(u, v));
             if let (Some(a), Some(b)) = (prev, p) {
                 lines.line(a, b, [40, 220, 40], 3);
             }
@@ -239,7 +253,13 @@ pub fn write_stage_images(
     let scale = (width / 160).max(2) as i64;
     let mut row = 2 * scale;
     if let Some(a) = estimate.paper_angle_rad {
-        lines.text(2 * scale, row, &format!("P{:.1}", a.to_degrees()), [255, 220, 0], scale);
+        lines.text(
+            2 * scale,
+            row,
+            &format!("P{:.1}", a.to_degrees()),
+            [255, 220, 0],
+            scale,
+        );
         row += 7 * scale;
     }
     if estimate.found.any() {
@@ -282,7 +302,10 @@ pub fn run(frame_png: &Path, config: Option<&Path>, out: &Path) -> anyhow::Resul
     let frame = Frame::new(&rgb, w, h, w as usize * 3, PixelFormat::Rgb24, 0, 0)?;
     let estimate = pipeline.process(&frame, 0)?;
     let files = write_stage_images(&pipeline, &estimate, &rgb, w as usize, h as usize, out)?;
-    println!("{}", serde_json::to_string_pretty(&estimate_json(&estimate))?);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&estimate_json(&estimate))?
+    );
     eprintln!("wrote {} images into {}", files.len(), out.display());
     Ok(())
 }

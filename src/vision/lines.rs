@@ -103,9 +103,9 @@ impl Poly {
         if points.len() < 3 {
             return None;
         }
-        let (x_min, x_max) = points
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
+        let (x_min, x_max) = points.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+            (lo.min(p.0), hi.max(p.0))
+        });
         // Each step solves y + 2c₀³x⁴ = a + b·x + c·(x² + 3c₀²x⁴) (the model linearised at c₀;
         // c₀ = 0 is the plain parabola, or the line when not curved).
         let solve = |c0: f64| -> Option<Vector3<f64>> {
@@ -296,7 +296,8 @@ impl LaneFitter {
             };
             let to_tape = self.toward_tape(seg, g1, g2, mask, mask_width, half_width);
             let direction = ((g2.1 - g1.1) / (g2.0 - g1.0)).atan();
-            let n = ((len / SAMPLE_SPACING_PX).ceil() as usize).clamp(1, MAX_SAMPLES_PER_SEGMENT - 1);
+            let n =
+                ((len / SAMPLE_SPACING_PX).ceil() as usize).clamp(1, MAX_SAMPLES_PER_SEGMENT - 1);
             for k in 0..=n {
                 let t = k as f64 / n as f64;
                 let (x, y) = (seg.x1 as f64 + t * dx, seg.y1 as f64 + t * dy);
@@ -346,8 +347,7 @@ impl LaneFitter {
         fit.poly = poly;
         fit.points = self.points.len();
         fit.found = true;
-        fit.confidence =
-            ((fit.points as f64 / 24.0).min(1.0) * (-poly.rms_m / 0.01).exp()) as f32;
+        fit.confidence = ((fit.points as f64 / 24.0).min(1.0) * (-poly.rms_m / 0.01).exp()) as f32;
         fit
     }
 

@@ -181,11 +181,7 @@ impl Pipeline {
     ///
     /// Budget at the default config (640×480 → 320×120): ≤ 2 ms on a Cortex-A57 core; see
     /// `ducklane bench` for the measured split. Never allocates.
-    pub fn process(
-        &mut self,
-        frame: &Frame<'_>,
-        now_ns: u64,
-    ) -> Result<LaneEstimate, VisionError> {
+    pub fn process(&mut self, frame: &Frame<'_>, now_ns: u64) -> Result<LaneEstimate, VisionError> {
         self.process_timed(frame, now_ns, &mut NoTimer)
     }
 
@@ -214,8 +210,13 @@ impl Pipeline {
         let (w, h) = (self.roi.width as usize, self.roi.height as usize);
         for kind in LineKind::BOTH {
             let i = kind.index();
-            self.colour
-                .apply(kind, &self.rgb, w, self.regions[i].clone(), &mut self.masks[i]);
+            self.colour.apply(
+                kind,
+                &self.rgb,
+                w,
+                self.regions[i].clone(),
+                &mut self.masks[i],
+            );
         }
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {

@@ -134,7 +134,11 @@ impl RoiGeometry {
                     for (x, o) in out.chunks_exact_mut(3).enumerate() {
                         let xc = (x * d) & !1;
                         let g = (sample(r0, xc + 1) + sample(r1, xc)).div_ceil(2);
-                        o.copy_from_slice(&[sample(r0, xc) as u8, g as u8, sample(r1, xc + 1) as u8]);
+                        o.copy_from_slice(&[
+                            sample(r0, xc) as u8,
+                            g as u8,
+                            sample(r1, xc + 1) as u8,
+                        ]);
                     }
                 }
             }
