@@ -101,8 +101,10 @@ pub struct Hough {
     /// cos·(1/ρ) and sin·(1/ρ) per angle.
     cos: Vec<f32>,
     sin: Vec<f32>,
-    /// ρ bin per angle of the point being voted.
+    /// Accumulator index per angle of the point being voted.
     rs: Vec<i32>,
+    /// Index of each angle's ρ bin 0 (set per image size).
+    bases: Vec<i32>,
     /// Votes per (angle, ρ) bin. `i16` halves what is cleared and touched per frame: a bin
     /// collects the points of one 1-px strip across the image, at most its diagonal (checked in
     /// `new`), far below `i16::MAX`.
@@ -137,6 +139,7 @@ impl Hough {
             cos,
             sin,
             rs: vec![0; num_angles],
+            bases: vec![0; num_angles],
             accum: vec![0; num_angles * max_rho],
             mask: vec![0; max_width * max_height],
             points: Vec::with_capacity(max_width * max_height),
@@ -180,22 +183,34 @@ impl Hough {
         // tables), then scattered.
         let (cos, sin) = (&self.cos[..], &self.sin[..]);
         let rs = &mut self.rs[..];
-        let vote = |accum: &mut [i16],
-                    rs: &mut [i32],
-                    x: i32,
-                    y: i32,
-                    delta: i16,
-                    best: &mut (i32, usize)| {
+        // Flat accumulator index of angle n's bin 0, for this image's ρ range.
+        for (n, b) in self.bases.iter_mut().enumerate() {
+            *b = (n * num_rho) as i32 + rho_offset;
+        }
+        let bases = &self.bases[..];
+        // The accumulator index of (x, y) in every angle, in a loop the compiler vectorises.
+        let bins = |rs: &mut [i32], x: i32, y: i32| {
             let (xf, yf) = (x as f32, y as f32);
-            for ((r, &c), &s) in rs.iter_mut().zip(cos).zip(sin) {
-                *r = cv_round(xf * c + yf * s) + rho_offset;
+            for (((r, &c), &s), &b) in rs.iter_mut().zip(cos).zip(sin).zip(bases) {
+                *r = cv_round(xf * c + yf * s) + b;
             }
-            for (n, (&r, row)) in rs.iter().zip(accum.chunks_exact_mut(num_rho)).enumerate() {
-                let val = &mut row[r as usize];
-                *val += delta;
+        };
+        // Vote for (x, y) in every angle and return the best (votes, angle).
+        let vote = |accum: &mut [i16], rs: &mut [i32], x: i32, y: i32, mut best: (i32, usize)| {
+            bins(rs, x, y);
+            for (n, &r) in rs.iter().enumerate() {
+                let val = &mut accum[r as usize];
+                *val += 1;
                 if best.0 < *val as i32 {
-                    *best = (*val as i32, n);
+                    best = (*val as i32, n);
                 }
+            }
+            best
+        };
+        let unvote = |accum: &mut [i16], rs: &mut [i32], x: i32, y: i32| {
+            bins(rs, x, y);
+            for &r in rs.iter() {
+                accum[r as usize] -= 1;
             }
         };
         const SHIFT: i32 = 16;
@@ -210,8 +225,7 @@ impl Hough {
             if mask[i as usize * width + j as usize] == 0 {
                 continue;
             }
-            let mut best = (p.threshold - 1, 0usize);
-            vote(accum, rs, j, i, 1, &mut best);
+            let best = vote(accum, rs, j, i, (p.threshold - 1, 0usize));
             if best.0 < p.threshold {
                 continue;
             }
@@ -270,8 +284,7 @@ impl Hough {
                     let m = &mut mask[i1 as usize * width + j1 as usize];
                     if *m != 0 {
                         if good {
-                            let mut unused = (i32::MAX, 0);
-                            vote(accum, rs, j1, i1, -1, &mut unused);
+                            unvote(accum, rs, j1, i1);
                         }
                         *m = 0;
                     }
