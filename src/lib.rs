@@ -20,6 +20,8 @@
 //! * [`logging`]: the `tracing` subscriber set-up.
 //! * [`robot`]: the DB21M brought up from the config (camera, motors, GPIO, encoders, LEDs),
 //!   `run --dry-run` and the `hw` checks.
+//! * [`vision`]: lane detection (the paper's image pipeline), zero-allocation, with `inspect` and
+//!   `bench`.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
@@ -34,5 +36,6 @@ pub mod logging;
 pub mod record;
 pub mod robot;
 pub mod sim;
+pub mod vision;
 
 pub use ducklane_hal as hal;

@@ -39,6 +39,34 @@ enum Command {
     /// Check the robot's hardware by hand (wheel polarity, LED order).
     #[command(subcommand)]
     Hw(HwCommand),
+    /// Run lane detection on one PNG frame: a PNG per stage into --out, the estimate as JSON.
+    Inspect {
+        frame: PathBuf,
+        /// Config file laid over the defaults (its [vision] and [camera] are used).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Directory for the stage images (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Time each lane-detection stage and the whole pipeline per frame, beside the memory floor.
+    Bench {
+        /// Directory of PNG frames (default: frames rendered at the configured camera).
+        #[arg(long)]
+        frames: Option<PathBuf>,
+        /// Number of timed frames (after 20 warm-up frames).
+        #[arg(long, default_value_t = 1000)]
+        frames_count: usize,
+        /// Config file laid over the defaults.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the rendered frames as PNG into this directory (for tools/bench-vs-opencv).
+        #[arg(long)]
+        save_frames: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -79,6 +107,37 @@ fn main() -> ExitCode {
         },
         Command::Run(args) => robot_cli::run(&args),
         Command::Hw(cmd) => robot_cli::hw(&cmd),
+        Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
+            &frame,
+            config.as_deref(),
+            &out,
+        )),
+        Command::Bench {
+            frames,
+            frames_count,
+            config,
+            save_frames,
+            json,
+        } => report(ducklane::vision::bench::run(
+            &ducklane::vision::bench::BenchOptions {
+                frames_dir: frames,
+                save_frames,
+                config,
+                frames_count,
+                json,
+            },
+        )),
     };
     ExitCode::from(code as u8)
+}
+
+/// Exit code of a tool command: OK, or the error chain on stderr and a usage failure.
+fn report(result: anyhow::Result<()>) -> i32 {
+    match result {
+        Ok(()) => exit::OK,
+        Err(e) => {
+            eprintln!("ducklane: {e:#}");
+            exit::USAGE
+        }
+    }
 }

@@ -142,7 +142,7 @@ impl Controller {
             actuation_delay_ns: (c.actuation_delay_s * 1e9) as u64,
             coast_ns: (c.coast_s * 1e9) as u64,
             min_confidence: c.min_confidence as f32,
-            lookahead_m: config.vision.lookahead_m,
+            lookahead_m: config.control.lookahead_m,
             last_good: None,
             last_pid_ns: None,
             history: History::new(capacity),

@@ -51,7 +51,7 @@ impl OraclePilot {
             drive: world.drive(),
             track: world.track(),
             oracle: OraclePerception {
-                lookahead_m: config.vision.lookahead_m,
+                lookahead_m: config.control.lookahead_m,
             },
             controller: Controller::new(config),
         }
