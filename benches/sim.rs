@@ -18,7 +18,7 @@ fn cpu_s() -> f64 {
 
 use ducklane::config::Config;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
-use ducklane::sim::{OraclePilot, load_map, run_series};
+use ducklane::sim::{Perception, load_map, run_series};
 use ducklane_hal::sim::world::START_NS;
 use ducklane_hal::sim::{SimWorld, Track};
 use ducklane_hal::{Camera, Clock, PixelFormat};
@@ -34,7 +34,7 @@ fn main() {
         realtime: false,
     };
     let t = cpu_s();
-    let runs = run_series(&track, &config, &spec, &*OraclePilot::factory(), &mut || {}).unwrap();
+    let runs = run_series(&track, &config, &spec, Perception::Oracle, &mut || {}).unwrap();
     let wall = cpu_s() - t;
     let simulated: f64 = runs.iter().map(|r| r.metrics.survival_s).sum();
     println!(

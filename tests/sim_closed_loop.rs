@@ -8,12 +8,12 @@
 use std::sync::Arc;
 
 use ducklane::config::{Config, ControlMode};
-use ducklane::sim::{BUILTIN_MAPS, OraclePilot, SeriesSpec, load_map, run_series};
+use ducklane::sim::{BUILTIN_MAPS, Perception, SeriesSpec, load_map, run_series};
 use ducklane_hal::sim::Track;
 
 fn series(map: &str, config: &Config, spec: &SeriesSpec) -> Vec<ducklane::sim::RunResult> {
     let track = Arc::new(Track::new(load_map(map).unwrap()));
-    run_series(&track, config, spec, &*OraclePilot::factory(), &mut || {}).unwrap()
+    run_series(&track, config, spec, Perception::Oracle, &mut || {}).unwrap()
 }
 
 fn spec(runs: usize, seconds: f64) -> SeriesSpec {

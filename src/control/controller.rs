@@ -310,6 +310,13 @@ impl Controller {
     }
 }
 
+/// The controller as the executor's control stage.
+impl crate::executor::Decide for Controller {
+    fn decide(&mut self, input: &crate::executor::ControlInput) -> WheelDuty {
+        self.update(input.estimate.as_ref(), input.now_ns)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

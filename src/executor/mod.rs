@@ -396,6 +396,11 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         &self.monitor
     }
 
+    /// The observer, taken out after the run (e.g. the recorder, to finish its log).
+    pub fn into_observer(self) -> O {
+        self.observer
+    }
+
     /// The observer (e.g. to take the recorder's state after a run).
     pub fn observer(&self) -> &O {
         &self.observer

@@ -1,76 +1,84 @@
 //! One simulated run and the paper's series of runs: building the world from the config, the
-//! start tiles, and the fixed-rate loop around one [`Pilot`] cycle.
-//!
-//! The loop here is deliberately small: sleep (advance virtual time) to the next period's
-//! deadline, run one cycle, stop when the run ended or time is up. The executor will replace it
-//! by plugging its own per-cycle step in as a [`Pilot`]; the world, the starts and the scoring
-//! stay the same.
+//! start tiles, and the run itself, which is the real [`Executor`] (the loop that drives the
+//! robot) against the simulated camera, drive and clock, in virtual time.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use ducklane_hal::scene::Pose2;
 use ducklane_hal::sim::map::TileKind;
 use ducklane_hal::sim::world::{START_NS, randomize_camera};
 use ducklane_hal::sim::{
     Appearance, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
 };
-use ducklane_hal::{Clock, Drive, HalError};
+use ducklane_hal::{Drive, Frame};
 
 use super::oracle::OraclePerception;
 use crate::config::Config;
 use crate::control::Controller;
+use crate::executor::{CycleRecord, Executor, Observer, Perceive, RunLimits, WatchdogMode};
+use crate::lane::LaneEstimate;
+use crate::record::RecordingObserver;
+use crate::vision::Pipeline;
 
-/// One control cycle against the simulated devices it owns.
-pub trait Pilot {
-    /// Perceive, decide, actuate, at loop time `now_ns`.
-    fn cycle(&mut self, now_ns: u64) -> Result<(), HalError>;
-    /// Cycles that missed their deadline (virtual time: only a pilot that measures its compute
-    /// time against a budget can miss).
-    fn deadline_misses(&self) -> u64 {
-        0
-    }
+/// Where the lane estimate of a simulated run comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Perception {
+    /// The real vision pipeline on rendered frames: what `ducklane sim` scores.
+    Vision,
+    /// Ground truth from the simulator (tests and controller tuning only; frames are blank).
+    Oracle,
 }
 
-/// Builds the pilot of one run from its world.
-pub type PilotFactory<'a> = dyn Fn(&SimWorld, &Config) -> Box<dyn Pilot> + 'a;
+/// The perception stage of a simulated run (boxed: both are large and built once per run).
+enum SimPerceive {
+    Vision(Box<Pipeline>),
+    Oracle(Box<OracleStage>),
+}
 
-/// The controller driven by [`OraclePerception`] (tests and tuning only; see its doc).
-pub struct OraclePilot {
-    camera: ducklane_hal::sim::SimCamera,
-    drive: ducklane_hal::sim::SimDrive,
+/// Ground truth of the capture whose (blank) frame the loop got.
+struct OracleStage {
+    world: SimWorld,
     track: Arc<Track>,
     oracle: OraclePerception,
-    controller: Controller,
 }
 
-impl OraclePilot {
-    pub fn new(world: &SimWorld, config: &Config) -> OraclePilot {
-        OraclePilot {
-            camera: world.camera(),
-            drive: world.drive(),
-            track: world.track(),
-            oracle: OraclePerception {
-                lookahead_m: config.control.lookahead_m,
+impl Perceive for SimPerceive {
+    fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
+        match self {
+            SimPerceive::Vision(p) => p.perceive(frame, now_ns),
+            SimPerceive::Oracle(o) => match o.world.delivered_capture() {
+                Some(c) if c.sequence == frame.sequence => o.oracle.estimate(&o.track, &c, now_ns),
+                // Cannot happen: the frame is the capture just delivered.
+                _ => LaneEstimate::default(),
             },
-            controller: Controller::new(config),
         }
     }
-
-    /// The factory for [`run_series`].
-    pub fn factory() -> Box<PilotFactory<'static>> {
-        Box::new(|w, c| Box::new(OraclePilot::new(w, c)))
-    }
 }
 
-impl Pilot for OraclePilot {
-    fn cycle(&mut self, now_ns: u64) -> Result<(), HalError> {
-        let estimate = self
-            .camera
-            .latest_capture()
-            .map(|c| self.oracle.estimate(&self.track, &c, now_ns));
-        let duty = self.controller.update(estimate.as_ref(), now_ns);
-        self.drive.set(duty)
+/// Ends the run when the robot has left its lane, reports progress each simulated second, and
+/// records the cycles when asked.
+struct EpisodeObserver<'a> {
+    world: SimWorld,
+    stop: Arc<AtomicBool>,
+    next_tick_ns: u64,
+    progress: &'a mut dyn FnMut(),
+    recorder: Option<RecordingObserver>,
+}
+
+impl Observer for EpisodeObserver<'_> {
+    fn on_cycle(&mut self, r: &CycleRecord<'_>) {
+        if let Some(rec) = &mut self.recorder {
+            rec.on_cycle(r);
+        }
+        while r.input.now_ns >= self.next_tick_ns {
+            (self.progress)();
+            self.next_tick_ns += 1_000_000_000;
+        }
+        if self.world.metrics().ended.is_some() {
+            self.stop.store(true, Ordering::Relaxed);
+        }
     }
 }
 
@@ -190,43 +198,77 @@ pub fn start_poses(
         .collect()
 }
 
-/// Run one episode: the pilot at `[executor] rate_hz` until the run ends or `seconds` pass.
-/// `progress` is called once per simulated second.
+/// What one episode produced besides its metrics.
+pub struct EpisodeOutcome {
+    pub metrics: RunMetrics,
+    pub report: crate::executor::RunReport,
+    /// The recorder, when the run was recorded (finish it to flush the log).
+    pub recorder: Option<RecordingObserver>,
+}
+
+/// Run one episode: the executor at `[executor] rate_hz` until the robot leaves its lane or
+/// `seconds` pass. `progress` is called once per simulated second.
 pub fn run_episode(
     world: &SimWorld,
-    pilot: &mut dyn Pilot,
+    perception: Perception,
     config: &Config,
     seconds: f64,
+    recorder: Option<RecordingObserver>,
     progress: &mut dyn FnMut(),
-) -> Result<(RunMetrics, u64)> {
-    let clock = world.clock();
-    let period_ns = (1e9 / config.executor.rate_hz).round() as u64;
+) -> Result<EpisodeOutcome> {
+    let (camera, perceive) = match perception {
+        Perception::Vision => (
+            world.camera(),
+            SimPerceive::Vision(Box::new(Pipeline::new(config).context("vision pipeline")?)),
+        ),
+        Perception::Oracle => (
+            world.camera_without_rendering(),
+            SimPerceive::Oracle(Box::new(OracleStage {
+                world: world.clone(),
+                track: world.track(),
+                oracle: OraclePerception {
+                    lookahead_m: config.control.lookahead_m,
+                },
+            })),
+        ),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let observer = EpisodeObserver {
+        world: world.clone(),
+        stop: Arc::clone(&stop),
+        next_tick_ns: START_NS + 1_000_000_000,
+        progress,
+        recorder,
+    };
+    // Virtual time: the watchdog (a wall-clock guard for the robot) has nothing to watch.
+    let mut ex = Executor::new(
+        config,
+        camera,
+        world.drive(),
+        world.clock(),
+        perceive,
+        Controller::new(config),
+    )
+    .with_watchdog(WatchdogMode::Off)
+    .with_stop_flag(stop)
+    .with_observer(observer);
     let end_ns = START_NS + (seconds * 1e9).round() as u64;
-    let second = 1_000_000_000u64;
-    let mut next_tick = START_NS + second;
-    let mut deadline = START_NS;
-    loop {
-        deadline += period_ns;
-        let target = deadline.min(end_ns);
-        clock.sleep_until_ns(target);
-        let now = clock.now_ns();
-        while now >= next_tick {
-            progress();
-            next_tick += second;
-        }
-        if world.metrics().ended.is_some() || target >= end_ns {
-            break;
-        }
-        pilot.cycle(now)?;
+    let report = ex.run(RunLimits::until_ns(end_ns));
+    if let crate::executor::StopReason::Fault { .. } = report.reason {
+        anyhow::bail!("simulated run failed: {}", report.reason);
     }
-    let mut drive = world.drive();
-    drive.stop()?;
-    let mut m = world.metrics();
-    if m.ended.is_none() {
+    world.drive().stop()?;
+    let mut metrics = world.metrics();
+    if metrics.ended.is_none() {
         // Survived until time ran out (the per-step sum may differ from it by rounding).
-        m.survival_s = seconds;
+        metrics.survival_s = seconds;
     }
-    Ok((m, pilot.deadline_misses()))
+    let recorder = ex.into_observer().recorder;
+    Ok(EpisodeOutcome {
+        metrics,
+        report,
+        recorder,
+    })
 }
 
 /// The paper's protocol: `spec.runs` runs from start tiles about 3 tiles apart.
@@ -234,7 +276,7 @@ pub fn run_series(
     track: &Arc<Track>,
     config: &Config,
     spec: &SeriesSpec,
-    factory: &PilotFactory<'_>,
+    perception: Perception,
     progress: &mut dyn FnMut(),
 ) -> Result<Vec<RunResult>> {
     let starts = start_poses(
@@ -246,14 +288,13 @@ pub fn run_series(
     let mut out = Vec::with_capacity(spec.runs);
     for (run, (pose, start_tile)) in starts.into_iter().enumerate() {
         let world = SimWorld::new(sim_params(config, spec, run), track.clone(), pose);
-        let mut pilot = factory(&world, config);
-        let (metrics, deadline_misses) =
-            run_episode(&world, pilot.as_mut(), config, spec.seconds, progress)?;
+        let outcome = run_episode(&world, perception, config, spec.seconds, None, progress)?;
+        let c = outcome.report.monitor.counters;
         out.push(RunResult {
             run: run + 1,
             start_tile,
-            metrics,
-            deadline_misses,
+            metrics: outcome.metrics,
+            deadline_misses: c.deadline_misses,
             frames_dropped: world.camera_stats().dropped,
             trajectory: world.trajectory(),
         });

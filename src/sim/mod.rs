@@ -1,7 +1,7 @@
 //! `ducklane sim`: the autopilot against the built-in simulator, scored like the paper and AIDO.
 //!
-//! * [`episode`]: the world from the config, the start tiles, the loop around one [`Pilot`]
-//!   cycle, the series of runs;
+//! * [`episode`]: the world from the config, the start tiles, one run through the real
+//!   executor, the series of runs;
 //! * [`oracle`]: ground-truth perception, **for tests and tuning only**;
 //! * [`report`]: the Figure 2 table and the JSON;
 //! * [`plot`]: trajectories over the map.
@@ -23,7 +23,7 @@ use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use ducklane_hal::sim::{Map, Track};
 
-pub use episode::{OraclePilot, Pilot, PilotFactory, RunResult, SeriesSpec, run_series};
+pub use episode::{Perception, RunResult, SeriesSpec, run_episode, run_series};
 
 use crate::config::{Config, ControlMode};
 use crate::exit;
@@ -64,6 +64,8 @@ pub enum ModeArg {
 /// Where the lane estimate comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PerceptionArg {
+    /// The vision pipeline on rendered frames (what the scores mean).
+    Vision,
     /// Ground truth from the simulator (tests and controller tuning only; no frames rendered).
     Oracle,
 }
@@ -103,7 +105,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub realtime: bool,
     /// Perception used to drive.
-    #[arg(long, value_enum, default_value = "oracle")]
+    #[arg(long, value_enum, default_value = "vision")]
     pub perception: PerceptionArg,
 }
 
@@ -166,8 +168,9 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
         delay_s: args.delay,
         realtime: args.realtime,
     };
-    let factory = match args.perception {
-        PerceptionArg::Oracle => OraclePilot::factory(),
+    let perception = match args.perception {
+        PerceptionArg::Vision => Perception::Vision,
+        PerceptionArg::Oracle => Perception::Oracle,
     };
     let bar = if std::io::stdout().is_terminal() && args.seconds * args.runs as f64 > 5.0 {
         indicatif::ProgressBar::new((args.seconds * args.runs as f64) as u64)
@@ -175,7 +178,7 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
         indicatif::ProgressBar::hidden()
     };
     let started = Instant::now();
-    let results = run_series(&track, &config, &spec, &*factory, &mut || bar.inc(1))?;
+    let results = run_series(&track, &config, &spec, perception, &mut || bar.inc(1))?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     let mut series = report::SeriesRecord {

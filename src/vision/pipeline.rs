@@ -21,6 +21,7 @@ use super::lines::{LaneFitter, LineFit};
 use super::roi::RoiGeometry;
 use super::{GreyView, GreyViewMut, LineKind, VisionError};
 use crate::config::Config;
+use crate::executor::Perceive;
 use crate::hal::{Frame, PixelFormat};
 use crate::lane::LaneEstimate;
 
@@ -102,6 +103,9 @@ pub struct Pipeline {
     segments: [Segments; 2],
     fitter: LaneFitter,
     fits: [LineFit; 2],
+    /// Frames refused because their size or format was not the one the pipeline was built for
+    /// (see [`Perceive`] below).
+    mismatched_frames: u64,
 }
 
 impl Pipeline {
@@ -174,6 +178,7 @@ impl Pipeline {
             segments: [Segments::new(), Segments::new()],
             fitter: LaneFitter::new(v, camera, roi),
             fits: [LineFit::default(); 2],
+            mismatched_frames: 0,
         })
     }
 
@@ -306,5 +311,30 @@ fn region_mut<'a>(buf: &'a mut [u8], cols: &Range<usize>, w: usize, h: usize) ->
         width: cols.len(),
         height: h,
         stride: w,
+    }
+}
+
+/// The pipeline as the executor's perception stage. Every world builds the pipeline for the
+/// frames it delivers (the robot checks the granted format at bring-up, the pipe bridge and
+/// replay size it from the first frame), so a mismatch is a bug upstream: the frame then counts
+/// as one in which nothing was found, and [`Pipeline::mismatched_frames`] says how often.
+impl Perceive for Pipeline {
+    fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
+        self.process(frame, now_ns).unwrap_or_else(|_| {
+            self.mismatched_frames += 1;
+            LaneEstimate {
+                frame_seq: frame.sequence,
+                frame_timestamp_ns: frame.timestamp_ns,
+                frame_age_ns: now_ns.saturating_sub(frame.timestamp_ns),
+                ..LaneEstimate::default()
+            }
+        })
+    }
+}
+
+impl Pipeline {
+    /// Frames refused for a size or format other than the pipeline's.
+    pub fn mismatched_frames(&self) -> u64 {
+        self.mismatched_frames
     }
 }

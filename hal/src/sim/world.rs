@@ -156,6 +156,8 @@ pub struct State {
     next_capture_ns: u64,
     captured: u64,
     pending: Option<Capture>,
+    /// The capture last handed to the loop (what its frame showed).
+    delivered: Option<Capture>,
     stats: CaptureStats,
     metrics: MetricsState,
     trajectory: Vec<Pose2>,
@@ -233,6 +235,7 @@ impl SimWorld {
             next_capture_ns: START_NS + capture_period_ns,
             captured: 0,
             pending: None,
+            delivered: None,
             stats: CaptureStats::default(),
             metrics: MetricsState::new(),
             trajectory: {
@@ -259,7 +262,20 @@ impl SimWorld {
     /// The camera: allocates its render and encode buffers now.
     pub fn camera(&self) -> SimCamera {
         let track = self.lock().track.clone();
-        SimCamera::new(self.state.clone(), track, &self.params)
+        SimCamera::new(self.state.clone(), track, &self.params, true)
+    }
+
+    /// A camera that keeps the capture accounting and timestamps but renders nothing: its
+    /// frames are blank. For the test-only oracle perception, which reads
+    /// [`SimWorld::delivered_capture`] instead of pixels.
+    pub fn camera_without_rendering(&self) -> SimCamera {
+        let track = self.lock().track.clone();
+        SimCamera::new(self.state.clone(), track, &self.params, false)
+    }
+
+    /// The capture whose frame the camera handed out last (ground truth of what it showed).
+    pub fn delivered_capture(&self) -> Option<Capture> {
+        self.lock().delivered
     }
     pub fn drive(&self) -> SimDrive {
         SimDrive {
@@ -419,10 +435,18 @@ pub struct SimCamera {
     out: Vec<u8>,
     noise: Vec<i8>,
     rng: SplitMix64,
+    /// Render frames (false: blank frames with the right timestamps, see
+    /// [`SimWorld::camera_without_rendering`]).
+    rendering: bool,
 }
 
 impl SimCamera {
-    fn new(state: Arc<Mutex<State>>, track: Arc<Track>, params: &SimParams) -> SimCamera {
+    fn new(
+        state: Arc<Mutex<State>>,
+        track: Arc<Track>,
+        params: &SimParams,
+        rendering: bool,
+    ) -> SimCamera {
         let renderer = Renderer::new(&params.camera);
         let (w, h) = (renderer.width(), renderer.height());
         let mut rng = SplitMix64::stream(params.seed, 0xCA3E4A);
@@ -444,6 +468,7 @@ impl SimCamera {
             out: vec![0; scene::frame_len(params.pixel_format, w, h)],
             noise,
             rng,
+            rendering,
         }
     }
 
@@ -454,6 +479,7 @@ impl SimCamera {
         let mut s = lock(&self.state);
         let c = s.pending.take()?;
         s.stats.delivered += 1;
+        s.delivered = Some(c);
         Some(c)
     }
 
@@ -530,9 +556,11 @@ impl crate::Camera for SimCamera {
         let Some(c) = self.latest_capture() else {
             return Ok(None);
         };
-        self.render(c.pose, (c.timestamp_ns - START_NS) as f64 * 1e-9);
         let (w, h) = (self.renderer.width(), self.renderer.height());
-        scene::encode(&self.rgb, w, h, self.format, &mut self.out);
+        if self.rendering {
+            self.render(c.pose, (c.timestamp_ns - START_NS) as f64 * 1e-9);
+            scene::encode(&self.rgb, w, h, self.format, &mut self.out);
+        }
         let frame = Frame::new(
             &self.out,
             w,
