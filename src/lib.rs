@@ -9,6 +9,7 @@
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
 //! * [`exit`]: the process exit codes, documented in one place.
+//! * [`hil_feed`]: the frame feeder of the hardware-in-the-loop VM (`tools/hil/`).
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //!
@@ -16,6 +17,7 @@
 
 pub mod config;
 pub mod exit;
+pub mod hil_feed;
 pub mod lane;
 pub mod logging;
 

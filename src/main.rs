@@ -31,6 +31,9 @@ enum Command {
     /// Check or print configuration files.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
+    #[command(hide = true)]
+    HilFeed(ducklane::hil_feed::FeedArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -68,6 +71,10 @@ fn main() -> ExitCode {
                 exit::USAGE
             }
         },
+        Command::HilFeed(args) => ducklane::hil_feed::run(&args).unwrap_or_else(|e| {
+            eprintln!("ducklane hil-feed: {e:#}");
+            exit::HARDWARE
+        }),
     };
     ExitCode::from(code as u8)
 }
