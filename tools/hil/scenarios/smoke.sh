@@ -1,0 +1,47 @@
+# Scenario 0, smoke: the VM, the kernel modules and both device round trips work, and the binary
+# under test runs in the guest. Needs nothing beyond `ducklane hil-feed` and `config check`.
+. /hil/lib.sh
+
+hil_step "modules and devices"
+hil_setup
+lsmod
+
+hil_step "the binary under test"
+hil_check "ducklane --version runs in the guest" ducklane --version
+hil_check "ducklane accepts the HIL configuration" ducklane config check /tmp/hil.toml
+
+hil_step "I2C round trip on i2c-stub (SMBus byte and I2C-block transfers)"
+i2cset -y "$BUS" $MOTOR 0x26 0x5a b
+hil_check "byte write then read of register 0x26 at 0x60" test "$(hil_reg $MOTOR 0x26)" = 0x5a
+# The driver writes a channel as one I2C-block write: register, then ON_L ON_H OFF_L OFF_H.
+i2cset -y "$BUS" $MOTOR 0x3a 0x00 0x00 0x00 0x08 i
+echo "channel 13 (ON OFF): $(hil_pca 13)"
+hil_check "I2C-block write of channel 13 (ON 0, OFF 2048) reads back as PWM 128" test "$(hil_pwm 13)" = 128
+i2cset -y "$BUS" $MOTOR 0x2e 0x00 0x10 0x00 0x00 i
+hil_check "channel 10 written full on reads back as level H" test "$(hil_level 10)" = H
+hil_check "the LED chip at 0x40 answers" i2cget -y "$BUS" 0x40 0x06 b
+hil_check "no chip answers at 0x41" sh -c "! i2cget -y $BUS 0x41 0x00 b 2>/dev/null"
+i2cdump -y "$BUS" $MOTOR b | head -n 5
+
+hil_step "V4L2 round trip on v4l2loopback: feeder -> output node -> capture"
+for fmt in yuyv rggb8; do
+  case $fmt in yuyv) fourcc=YUYV ;; rggb8) fourcc=RGGB ;; esac
+  hil_feed left --format $fmt --rate-hz 20 --frames 200 --dump /tmp/sent.$fmt
+  hil_check "$fmt: the loopback device offers $fourcc to readers" hil_wait_format $fourcc 20
+  v4l2-ctl -d "$VIDEO" --stream-mmap=3 --stream-skip=2 --stream-count=1 --stream-to=/tmp/got.$fmt
+  kill "$FEEDER" 2>/dev/null
+  wait "$FEEDER" 2>/dev/null
+  ls -l /tmp/sent.$fmt /tmp/got.$fmt
+  hil_check "$fmt: the captured frame is byte-identical to the rendered one" cmp /tmp/sent.$fmt /tmp/got.$fmt
+done
+
+hil_step "what the fault scenarios can and cannot do to the drivers"
+# A program holding a device node open pins its module: rmmod fails with EBUSY. Scenarios 2 and 3
+# rely on this: the module goes away only once ducklane has let go of the device.
+exec 3<>"/dev/i2c-$BUS"
+hil_check "i2c-stub cannot be removed while its bus is open" sh -c "! rmmod i2c_stub 2>/dev/null"
+exec 3>&-
+hil_check "i2c-stub is removed once the bus is closed" rmmod i2c_stub
+hil_check "and loads again" modprobe i2c-stub chip_addr=0x40,0x60
+
+hil_finish
