@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the hardware-in-the-loop VM: a Debian kernel and a small initramfs with the test drivers
-# (i2c-dev, i2c-stub, v4l2loopback), busybox, kmod, i2c-tools, v4l2-ctl, the static x86_64
+# (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector), busybox, kmod, i2c-tools, v4l2-ctl, the static x86_64
 # `ducklane` binary and the scenario scripts. Idempotent and non-interactive; downloads and
 # extracted kernels are cached under tools/hil/cache/ (gitignored).
 #
@@ -102,10 +102,22 @@ if [ ! -f "$kroot/vmlinux" ]; then
   python3 "$here/extract_vmlinux.py" "$kroot/boot/vmlinuz-$kver" "$kroot/vmlinux.tmp" >&2
   mv "$kroot/vmlinux.tmp" "$kroot/vmlinux"
 fi
-# The DKMS module joins the extracted tree so that modprobe resolves its dependencies there.
-mkdir -p "$kroot/lib/modules/$kver/updates/dkms"
-if ! cmp -s "$loopback_ko" "$kroot/lib/modules/$kver/updates/dkms/$(basename "$loopback_ko")"; then
+# The I2C fault injector (tools/hil/kmod), built with kbuild against the same headers.
+kmod_build=$cache/kmod-build/$kver
+if [ ! -f "$kmod_build/hil_i2c_fault.ko" ] || [ "$here/kmod/hil_i2c_fault.c" -nt "$kmod_build/hil_i2c_fault.ko" ]; then
+  say "building hil_i2c_fault.ko for $kver"
+  rm -rf "$cache/kmod-build"
+  mkdir -p "$kmod_build"
+  cp "$here/kmod/hil_i2c_fault.c" "$here/kmod/Kbuild" "$kmod_build/"
+  make -s -C "/lib/modules/$kver/build" M="$kmod_build" modules 2>&1 | grep -v 'Skipping BTF' >&2 || true
+  [ -f "$kmod_build/hil_i2c_fault.ko" ] || die "building tools/hil/kmod/hil_i2c_fault.c against linux-headers-$kver failed"
+fi
+# The out-of-tree modules join the extracted tree so that modprobe resolves their dependencies.
+mkdir -p "$kroot/lib/modules/$kver/updates/dkms" "$kroot/lib/modules/$kver/extra"
+if ! cmp -s "$loopback_ko" "$kroot/lib/modules/$kver/updates/dkms/$(basename "$loopback_ko")" ||
+  ! cmp -s "$kmod_build/hil_i2c_fault.ko" "$kroot/lib/modules/$kver/extra/hil_i2c_fault.ko"; then
   cp "$loopback_ko" "$kroot/lib/modules/$kver/updates/dkms/"
+  cp "$kmod_build/hil_i2c_fault.ko" "$kroot/lib/modules/$kver/extra/"
   depmod -b "$kroot" "$kver"
 fi
 
@@ -156,7 +168,7 @@ mknod -m 600 "$root/dev/console" c 5 1
 
 # The modules the scenarios load, with everything modules.dep says they need, in place so that
 # the guest's modprobe finds them.
-mods=(i2c-dev i2c-stub v4l2loopback)
+mods=(i2c-dev i2c-stub v4l2loopback hil_i2c_fault)
 for m in "${mods[@]}"; do
   modprobe -d "$kroot" -S "$kver" --show-depends "$m" ||
     die "module $m not found for $kver (is it in linux-image-$kver, or built by DKMS?)"

@@ -43,5 +43,15 @@ hil_check "i2c-stub cannot be removed while its bus is open" sh -c "! rmmod i2c_
 exec 3>&-
 hil_check "i2c-stub is removed once the bus is closed" rmmod i2c_stub
 hil_check "and loads again" modprobe i2c-stub chip_addr=0x40,0x60
+BUS=$(hil_stub_bus)
+
+hil_step "the I2C fault injector (scenario 3's 'device gone')"
+hil_check "hil_i2c_fault wraps the stub's bus" modprobe hil_i2c_fault bus="$BUS"
+echo 1 >/sys/module/hil_i2c_fault/parameters/fail
+hil_check "with fail=1 a read fails" sh -c "! /usr/sbin/i2cget -y $BUS $MOTOR 0x26 b"
+hil_check "with fail=1 an I2C-block write fails" sh -c "! /usr/sbin/i2cset -y $BUS $MOTOR 0x3a 0 0 0 0 i"
+echo 0 >/sys/module/hil_i2c_fault/parameters/fail
+hil_check "with fail=0 transfers pass again" test "$(hil_pwm 13)" = 0
+hil_check "the injector unloads" rmmod hil_i2c_fault
 
 hil_finish
