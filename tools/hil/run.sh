@@ -32,15 +32,16 @@ log=$out/console.log
 
 t0=$(date +%s.%N)
 set +e
-# -no-reboot: a guest reboot or panic ends qemu; stdin from /dev/null so CI (no terminal) and an
+# tb-size=64: TCG's translation cache in MiB (qemu's default, 1 GiB, would more than double its
+# memory for nothing at this guest's size). -no-reboot: a guest reboot or panic ends qemu; stdin from /dev/null so CI (no terminal) and an
 # interactive shell behave the same. /usr/bin/time records qemu's peak RSS.
 /usr/bin/time -f '%M' -o "$out/qemu-maxrss-kib" \
   timeout --kill-after=5 "$timeout_s" \
-  "$qemu" -accel tcg,thread=multi -smp 2 -m 512 \
+  "$qemu" -accel tcg,thread=multi,tb-size=64 -smp 2 -m 512 \
   -nographic -no-reboot -nic none \
   -kernel "$cache/vmlinux" -initrd "$cache/initramfs.cpio.gz" \
   -append "console=ttyS0 quiet loglevel=4 panic=-1 hil.scenario=$scenario" \
-  </dev/null 2>&1 | tr -d '\r' | tee "$log"
+  </dev/null 2>&1 | sed -u 's/\r$//' | tee "$log"
 rcs=("${PIPESTATUS[@]}")
 set -e
 t1=$(date +%s.%N)

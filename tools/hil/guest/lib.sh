@@ -104,13 +104,14 @@ hil_setup() {
 # hil_reg ADDR REG: one register of the stub chip at ADDR, as 0xNN.
 hil_reg() { i2cget -y "$BUS" "$1" "$2" b; }
 
-# hil_pca CH: "ON OFF" counts of PCA9685 channel CH of the motor chip.
+# hil_pca CH: "ON OFF" counts of PCA9685 channel CH of the motor chip, read as one I2C-block
+# read of its four registers (one process: under TCG every fork costs tens of milliseconds).
 hil_pca() {
-  local base=$((6 + 4 * $1))
-  local on_l on_h off_l off_h
-  on_l=$(hil_reg $MOTOR $base) && on_h=$(hil_reg $MOTOR $((base + 1))) &&
-    off_l=$(hil_reg $MOTOR $((base + 2))) && off_h=$(hil_reg $MOTOR $((base + 3))) || return 1
-  echo "$((on_l | (on_h << 8))) $((off_l | (off_h << 8)))"
+  local v
+  v=$(i2cget -y "$BUS" $MOTOR $((6 + 4 * $1)) i 4) || return 1
+  set -- $v
+  [ $# = 4 ] || return 1
+  echo "$(($1 | ($2 << 8))) $(($3 | ($4 << 8)))"
 }
 
 # hil_pwm CH: the 0..255 value the HUT firmware derives from channel CH (getI2CPWMValue):
@@ -134,10 +135,11 @@ hil_level() {
   esac
 }
 
-# hil_gpio LINE: the last level (0 or 1) the gpio_backend file records for LINE.
-# Assumed format: one "LINE LEVEL" or "LINE=LEVEL" record per line, later records win.
+# hil_gpio LINE: the level (0 or 1) the gpio_backend file holds for LINE. The file backend
+# (hal/src/gpio.rs) keeps one "LINE LEVEL" record per requested line, the offset right-aligned,
+# rewritten in place on every change.
 hil_gpio() {
-  sed -n "s/^$1[ =:]\{1,\}\([01]\)[[:space:]]*\$/\1/p" "$GPIO_FILE" 2>/dev/null | tail -n 1
+  awk -v line="$1" '$1 == line && ($2 == "0" || $2 == "1") { level = $2 } END { print level }' "$GPIO_FILE" 2>/dev/null
 }
 
 # Signed wheel commands, as the board would drive them: +PWM forward, -PWM backward, ? when the
@@ -163,17 +165,37 @@ hil_right_wheel() {
 
 hil_wheels_stopped() { [ "$(hil_pwm 8)" = 0 ] && [ "$(hil_pwm 13)" = 0 ]; }
 
+# Zero every register of the motor chip, so that a value left by an earlier run cannot pass a check.
+hil_reset_motor_chip() {
+  local reg=0
+  while [ $reg -lt 70 ]; do
+    i2cset -y "$BUS" $MOTOR $reg 0 0 0 0 i || return 1
+    reg=$((reg + 4))
+  done
+  rm -f "$GPIO_FILE"
+}
+
+# Uptime in tenths of a second: loops are bounded by time, not by a count of tries (a try can
+# take a long time under TCG on a loaded machine).
+hil_now_ds() { awk '{ printf "%d", $1 * 10 }' /proc/uptime; }
+
+# hil_within SECONDS COMMAND [ARGS...]: retry COMMAND every 0.1 s until it succeeds (0) or
+# SECONDS have passed (1).
+hil_within() {
+  local end=$(($(hil_now_ds) + $1 * 10))
+  shift
+  until "$@"; do
+    [ "$(hil_now_ds)" -ge "$end" ] && return 1
+    usleep 100000
+  done
+  return 0
+}
+
+hil_offers_format() { v4l2-ctl -d "$VIDEO" --get-fmt-video 2>/dev/null | grep -q "'$1'"; }
+
 # hil_wait_format FOURCC SECONDS: wait until the loopback device delivers FOURCC to readers
 # (v4l2loopback announces a capture format only after the feeder's first write).
-hil_wait_format() {
-  local n=$(($2 * 10))
-  while [ "$n" -gt 0 ]; do
-    v4l2-ctl -d "$VIDEO" --get-fmt-video 2>/dev/null | grep -q "'$1'" && return 0
-    usleep 100000
-    n=$((n - 1))
-  done
-  return 1
-}
+hil_wait_format() { hil_within "$2" hil_offers_format "$1"; }
 
 # hil_feed ROAD [ARGS...]: start the feeder in the background (FEEDER = its pid).
 hil_feed() {
@@ -191,30 +213,38 @@ hil_run_start() {
   RUN=$!
 }
 
-# hil_wait PID SECONDS: wait for PID to end; prints its exit status, or "timeout".
+hil_gone() { ! kill -0 "$1" 2>/dev/null; }
+
+# hil_wait PID SECONDS: wait for PID (a child of this shell) to end; sets HIL_STATUS to its exit
+# status, or to "timeout". Not to be called in $(...): a subshell cannot wait for the children
+# of its parent.
 hil_wait() {
-  local n=$(($2 * 10))
-  while kill -0 "$1" 2>/dev/null; do
-    if [ "$n" -le 0 ]; then
-      echo timeout
-      return 1
-    fi
-    usleep 100000
-    n=$((n - 1))
-  done
+  if ! hil_within "$2" hil_gone "$1"; then
+    HIL_STATUS=timeout
+    return 1
+  fi
   wait "$1"
-  echo $?
+  HIL_STATUS=$?
 }
 
-# hil_wheels_settle SECONDS: wait until ducklane has driven the wheels (PWM non-zero) or time out.
-hil_wheels_moving() {
-  local n=$(($1 * 10))
-  while [ "$n" -gt 0 ]; do
-    hil_wheels_stopped || return 0
-    usleep 100000
-    n=$((n - 1))
-  done
+hil_wheels_turning() { ! hil_wheels_stopped; }
+
+hil_drive_started() {
+  hil_wheels_turning && return 0
+  hil_gone "$RUN" && HIL_RUN_ENDED=1 && return 0
   return 1
+}
+
+# hil_wheels_moving SECONDS: wait until ducklane (RUN) drives the wheels (a PWM non-zero); fails
+# at once if ducklane ends first, and after SECONDS.
+hil_wheels_moving() {
+  HIL_RUN_ENDED=0
+  hil_within "$1" hil_drive_started || return 1
+  if [ "$HIL_RUN_ENDED" = 1 ]; then
+    echo "ducklane ended before it drove the wheels:"
+    tail -n 20 /tmp/run.log
+    return 1
+  fi
 }
 
 # Show ducklane's log and report on the console (and send the report to the host).

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# The hardware-in-the-loop step of .ci/run: build the VM (tools/hil/build.sh) and boot it once per
+# enabled scenario (tools/hil/run.sh). Fails if any scenario fails or qemu cannot start; never
+# skips.
+#
+# usage: tools/hil/ci.sh [DUCKLANE_BINARY]   (a static x86_64 ducklane; built if not given)
+# environment: HIL_SCENARIOS="smoke curves ..." to run another set.
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+
+# Enabled in CI: the scenarios that pass on main today.
+enabled=(smoke)
+# Written and waiting for `ducklane run` (branches hw + executor + perception); switch them on
+# here once the integrator has merged it:
+#   dry-run       `ducklane run --dry-run` brings up camera, HUT and GPIO file, moves nothing
+#   curves        1: straight/left/right frames turn the wheels the right way; SIGTERM -> PWM 0
+#   camera-gone   2: feeder stops, v4l2loopback removed -> PWM 0, exit 4
+#   i2c-gone      3: the HUT stops answering (hil_i2c_fault) -> bounded retries, exit 4
+#   latest-frame  4: feeder 30 Hz, loop 5 Hz -> drops counted, no frame older than a period
+# shellcheck disable=SC2206 # a space-separated list on purpose
+[ -n "${HIL_SCENARIOS:-}" ] && enabled=(${HIL_SCENARIOS})
+
+t0=$(date +%s)
+bash "$here/build.sh" "$@"
+t_build=$(($(date +%s) - t0))
+
+failed=()
+results=()
+for s in "${enabled[@]}"; do
+  ts=$(date +%s)
+  if bash "$here/run.sh" "$s" 180; then
+    results+=("PASS $s ($(($(date +%s) - ts)) s)")
+  else
+    results+=("FAIL $s ($(($(date +%s) - ts)) s)")
+    failed+=("$s")
+  fi
+done
+
+echo
+echo "hardware-in-the-loop: build ${t_build} s, total $(($(date +%s) - t0)) s"
+printf '  %s\n' "${results[@]}"
+if [ ${#failed[@]} -gt 0 ]; then
+  echo "hardware-in-the-loop: FAILED: ${failed[*]} (logs in tools/hil/cache/out/<scenario>/console.log)" >&2
+  exit 1
+fi
+echo "hardware-in-the-loop: all ${#enabled[@]} scenarios passed"

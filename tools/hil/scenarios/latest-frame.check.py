@@ -1,0 +1,32 @@
+"""Host check of scenario 4 (latest-frame): with the feeder at 30 Hz and the loop at 5 Hz, frames
+must have been dropped and counted, and no processed frame may be older than one loop period.
+usage: latest-frame.check.py OUT_DIR (with report.json from the guest)."""
+
+import json
+import sys
+from pathlib import Path
+
+path = Path(sys.argv[1]) / "report.json"
+if not path.is_file():
+    print(f"HOST-CHECK FAIL: the guest sent no report.json (no {path})")
+    sys.exit(1)
+report = json.loads(path.read_text())
+counters = report["counters"]
+period_ns = 1e9 / report["rate_hz"]
+age = report["stages"]["frame_age"]
+problems = []
+if counters.get("frames_processed", 0) < 10:
+    problems.append(f"only {counters.get('frames_processed')} frames processed")
+if counters.get("frames_dropped", 0) <= 0:
+    problems.append("no frame was dropped although the feeder is 6x faster than the loop")
+if age["count"] <= 0:
+    problems.append("no frame age was measured")
+if age["max_ns"] > period_ns:
+    problems.append(f"a processed frame was {age['max_ns'] / 1e6:.1f} ms old, more than one period ({period_ns / 1e6:.1f} ms)")
+print(
+    f"latest-frame: processed {counters.get('frames_processed')}, dropped {counters.get('frames_dropped')}, "
+    f"frame age p50 {age['p50_ns'] / 1e6:.1f} ms max {age['max_ns'] / 1e6:.1f} ms, period {period_ns / 1e6:.1f} ms"
+)
+for p in problems:
+    print(f"HOST-CHECK FAIL: {p}")
+sys.exit(1 if problems else 0)
