@@ -22,6 +22,7 @@ repo=$(cd "$here/../.." && pwd)
 cache=$here/cache
 say() { printf 'hil-build: %s\n' "$*" >&2; }
 die() { printf 'hil-build: error: %s\n' "$*" >&2; exit 1; }
+trap 'die "line $LINENO failed: $BASH_COMMAND"' ERR
 [ "$(id -u)" = 0 ] || die "run as root: it installs Debian packages and creates /dev/console in the initramfs"
 t_start=$(date +%s.%N)
 
@@ -66,7 +67,7 @@ say "kernel $kver"
 
 # ---- v4l2loopback for that kernel (DKMS) --------------------------------------------------------
 apt_need "linux-headers-$kver" v4l2loopback-dkms
-find_loopback() { find "/lib/modules/$kver/updates" -name 'v4l2loopback.ko*' 2>/dev/null | head -n1; }
+find_loopback() { find "/lib/modules/$kver/updates" -name 'v4l2loopback.ko*' 2>/dev/null | head -n1 || true; }
 loopback_ko=$(find_loopback)
 if [ -z "$loopback_ko" ]; then
   v4l2ver=$(dpkg-query -W -f='${Version}' v4l2loopback-dkms | sed 's/^[0-9]*://; s/-[^-]*$//')
@@ -146,7 +147,7 @@ ln -s lib "$root/usr/lib"
 copy_elf() {
   local src=$1 dst=$2 lib
   cp -L "$src" "$root$dst"
-  ldd "$src" 2>/dev/null | awk '{ for (i = 1; i <= NF; i++) if ($i ~ /^\//) print $i }' |
+  { ldd "$src" 2>/dev/null || true; } | awk '{ for (i = 1; i <= NF; i++) if ($i ~ /^\//) print $i }' |
     while read -r lib; do
       [ -e "$root$lib" ] && continue
       mkdir -p "$root$(dirname "$lib")"
