@@ -382,11 +382,8 @@ mod tests {
         let config = Config::default();
         let (w, h) = (config.camera.width as usize, config.camera.height as usize);
         let frame = |road| render_frame(&config, road, PixelFormat::Rgb24);
-        let (straight, left, right) = (
-            frame(Road::Straight),
-            frame(Road::Left),
-            frame(Road::Right),
-        );
+        let (straight, left, right) =
+            (frame(Road::Straight), frame(Road::Left), frame(Road::Right));
         // Further ahead (higher in the frame) the markings of a left bend lie left of the
         // straight road's, those of a right bend right of them.
         let near = h * 9 / 10..h;

@@ -2,7 +2,7 @@
 # Build the hardware-in-the-loop VM: a Debian kernel and a small initramfs with the test drivers
 # (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector), busybox, kmod, i2c-tools, v4l2-ctl, the static x86_64
 # `ducklane` binary and the scenario scripts. Idempotent and non-interactive; downloads and
-# extracted kernels are cached under tools/hil/cache/ (gitignored).
+# extracted kernels are cached under $HIL_CACHE (default tools/hil/cache/, gitignored).
 #
 # usage: tools/hil/build.sh [DUCKLANE_BINARY]
 #   DUCKLANE_BINARY  a statically linked x86_64 ducklane (CI passes the one it built). Without it,
@@ -12,14 +12,16 @@
 # environment:
 #   HIL_KERNEL       kernel version to use (e.g. 6.1.0-58-amd64) instead of the one
 #                    linux-image-amd64 depends on today.
+#   HIL_CACHE        cache folder (default tools/hil/cache); ci.sh points it outside the clone so
+#                    that downloads survive between CI runs.
 #
-# Outputs: tools/hil/cache/vmlinux (the uncompressed kernel, booted through PVH),
-# tools/hil/cache/initramfs.cpio.gz and tools/hil/cache/kernel.txt (the version). run.sh boots them.
+# Outputs: $HIL_CACHE/vmlinux (the uncompressed kernel, booted through PVH),
+# $HIL_CACHE/initramfs.cpio.gz and $HIL_CACHE/kernel.txt (the version). run.sh boots them.
 set -euo pipefail
 
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)
-cache=$here/cache
+cache=${HIL_CACHE:-$here/cache}
 say() { printf 'hil-build: %s\n' "$*" >&2; }
 die() { printf 'hil-build: error: %s\n' "$*" >&2; exit 1; }
 trap 'die "line $LINENO failed: $BASH_COMMAND"' ERR

@@ -4,9 +4,13 @@
 # skips.
 #
 # usage: tools/hil/ci.sh [DUCKLANE_BINARY]   (a static x86_64 ducklane; built if not given)
-# environment: HIL_SCENARIOS="smoke curves ..." to run another set.
+# environment: HIL_SCENARIOS="smoke curves ..." to run another set; HIL_CACHE (see build.sh):
+#   under CI (CI=true) it defaults to /var/cache/ducklane-hil, because CI works in a fresh clone
+#   and a cache inside it would be empty every time.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
+if [ -n "${CI:-}" ] && [ -z "${HIL_CACHE:-}" ]; then export HIL_CACHE=/var/cache/ducklane-hil; fi
+cache=${HIL_CACHE:-$here/cache}
 
 # Enabled in CI: the scenarios that pass on main today.
 enabled=(smoke)
@@ -40,7 +44,7 @@ echo
 echo "hardware-in-the-loop: build ${t_build} s, total $(($(date +%s) - t0)) s"
 printf '  %s\n' "${results[@]}"
 if [ ${#failed[@]} -gt 0 ]; then
-  echo "hardware-in-the-loop: FAILED: ${failed[*]} (logs in tools/hil/cache/out/<scenario>/console.log)" >&2
+  echo "hardware-in-the-loop: FAILED: ${failed[*]} (logs in $cache/out/<scenario>/console.log)" >&2
   exit 1
 fi
 echo "hardware-in-the-loop: all ${#enabled[@]} scenarios passed"

@@ -7,13 +7,14 @@
 #              the guest sent back.
 #   TIMEOUT_S  hard limit for the whole VM run (default 120): qemu is killed after it.
 #
-# Prints the guest's console as it runs, saves it to tools/hil/cache/out/SCENARIO/console.log
-# (with any files the guest sent), and exits 0 only if the guest reached its end marker with
+# Prints the guest's console as it runs, saves it to $HIL_CACHE/out/SCENARIO/console.log
+# (HIL_CACHE as for build.sh, default tools/hil/cache)
+# with any files the guest sent, and exits 0 only if the guest reached its end marker with
 # status 0 and the host check passed. qemu runs under TCG (no KVM: hil-vm.md), 2 vCPUs, 512 MB.
 set -euo pipefail
 
 here=$(cd "$(dirname "$0")" && pwd)
-cache=$here/cache
+cache=${HIL_CACHE:-$here/cache}
 scenario=${1:?usage: tools/hil/run.sh SCENARIO [TIMEOUT_S]}
 timeout_s=${2:-120}
 fail() { printf 'hil-run: %s: FAIL: %s\n' "$scenario" "$*" >&2; exit 1; }
