@@ -85,10 +85,13 @@ hil_video_device() {
 # hil_config [SED-EXPRESSION...]: the HIL config with this boot's bus and video node, edited by
 # the scenario's sed expressions (e.g. 's/^rate_hz = .*/rate_hz = 5.0/').
 hil_config() {
-  local args="-e s|@I2C_BUS@|/dev/i2c-$BUS| -e s|@VIDEO_DEVICE@|$VIDEO|" e
-  for e in "$@"; do args="$args -e $e"; done
-  # shellcheck disable=SC2086 # word splitting of the -e list is intended
-  sed $args /hil/hil.toml
+  local e
+  {
+    echo "s|@I2C_BUS@|/dev/i2c-$BUS|"
+    echo "s|@VIDEO_DEVICE@|$VIDEO|"
+    for e in "$@"; do echo "$e"; done
+  } >/tmp/hil-config.sed
+  sed -f /tmp/hil-config.sed /hil/hil.toml
 }
 
 # hil_setup: load the modules, find the devices, write /tmp/hil.toml. Sets BUS and VIDEO.

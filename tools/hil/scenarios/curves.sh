@@ -28,7 +28,7 @@ for road in straight left right; do
     left) hil_check "left: the right wheel is faster ($right > $left)" test "$right" -gt "$left" ;;
     right) hil_check "right: the left wheel is faster ($left > $right)" test "$left" -gt "$right" ;;
   esac
-  kill -TERM "$RUN"
+  kill -TERM "$RUN" 2>/dev/null
   hil_wait "$RUN" 15
   status=$HIL_STATUS
   hil_check "$road: ducklane exits 0 after SIGTERM ($status)" test "$status" = 0

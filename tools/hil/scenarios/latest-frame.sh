@@ -10,7 +10,7 @@ hil_check "the feeder's frames are offered to readers" hil_wait_format YUYV 20
 hil_run_start
 hil_check "ducklane drives the wheels within 30 s" hil_wheels_moving 30
 sleep 8
-kill -TERM "$RUN"
+kill -TERM "$RUN" 2>/dev/null
 hil_wait "$RUN" 15
 status=$HIL_STATUS
 hil_check "ducklane exits 0 after SIGTERM ($status)" test "$status" = 0

@@ -20,7 +20,7 @@ hil_check "I2C-block write of channel 13 (ON 0, OFF 2048) reads back as PWM 128"
 i2cset -y "$BUS" $MOTOR 0x2e 0x00 0x10 0x00 0x00 i
 hil_check "channel 10 written full on reads back as level H" test "$(hil_level 10)" = H
 hil_check "the LED chip at 0x40 answers" i2cget -y "$BUS" 0x40 0x06 b
-hil_check "no chip answers at 0x41" sh -c "! i2cget -y $BUS 0x41 0x00 b 2>/dev/null"
+hil_check "no chip answers at 0x41" sh -c "! /usr/sbin/i2cget -y $BUS 0x41 0x00 b 2>/dev/null"
 i2cdump -y "$BUS" $MOTOR b | head -n 5
 
 hil_step "V4L2 round trip on v4l2loopback: feeder -> output node -> capture"
@@ -39,11 +39,34 @@ hil_step "what the fault scenarios can and cannot do to the drivers"
 # A program holding a device node open pins its module: rmmod fails with EBUSY. Scenarios 2 and 3
 # rely on this: the module goes away only once ducklane has let go of the device.
 exec 3<>"/dev/i2c-$BUS"
-hil_check "i2c-stub cannot be removed while its bus is open" sh -c "! rmmod i2c_stub 2>/dev/null"
+hil_check "i2c-stub cannot be removed while its bus is open" sh -c "! /sbin/rmmod i2c_stub 2>/dev/null"
 exec 3>&-
 hil_check "i2c-stub is removed once the bus is closed" rmmod i2c_stub
 hil_check "and loads again" modprobe i2c-stub chip_addr=0x40,0x60
 BUS=$(hil_stub_bus)
+
+hil_step "the helpers the driving scenarios use"
+# What the HUT driver writes for the left wheel forward at PWM 100 (IN1 ch10 HIGH, IN2 ch9 LOW,
+# PWM ch8 ON 0 OFF 1600), and the right wheel backward at 40 (PWM ch13 OFF 640, GPIO IN1 0 IN2 1).
+hil_reset_motor_chip
+i2cset -y "$BUS" $MOTOR 0x2e 0x00 0x10 0x00 0x00 i
+i2cset -y "$BUS" $MOTOR 0x2a 0x00 0x00 0x00 0x10 i
+i2cset -y "$BUS" $MOTOR 0x26 0x00 0x00 0x40 0x06 i
+i2cset -y "$BUS" $MOTOR 0x3a 0x00 0x00 0x80 0x02 i
+printf '   38 0\n  200 1\n  149 1\n' >"$GPIO_FILE"
+hil_check "left wheel decodes as +100 ($(hil_left_wheel))" test "$(hil_left_wheel)" = 100
+hil_check "right wheel decodes as -40 ($(hil_right_wheel))" test "$(hil_right_wheel)" = -40
+hil_check "the wheels count as moving" hil_wheels_turning
+hil_reset_motor_chip
+hil_check "zeroed registers count as stopped" hil_wheels_stopped
+sh -c 'sleep 1; exit 4' &
+hil_wait $! 20
+hil_check "hil_wait returns a child's exit status ($HIL_STATUS)" test "$HIL_STATUS" = 4
+sleep 30 &
+sleeper=$!
+if hil_wait $sleeper 1; then waited=ended; else waited=$HIL_STATUS; fi
+hil_check "hil_wait gives up after its time limit ($waited)" test "$waited" = timeout
+kill $sleeper
 
 hil_step "the I2C fault injector (scenario 3's 'device gone')"
 hil_check "hil_i2c_fault wraps the stub's bus" modprobe hil_i2c_fault bus="$BUS"
