@@ -22,7 +22,7 @@ use std::io::Write as _;
 use std::os::fd::AsRawFd as _;
 use std::path::PathBuf;
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 
 use crate::config::Config;
@@ -160,16 +160,25 @@ pub fn render_frame(config: &Config, road: Road, format: PixelFormat) -> Vec<u8>
 }
 
 /// `ducklane hil-feed`: render, set the device's output format, then write the frame at the
-/// given rate until `frames` were written (or forever). Returns the process exit code.
+/// given rate until `frames` were written (or forever). Returns the process exit code: usage
+/// errors (a bad config or rate) are [`crate::exit::USAGE`]; the `Err` of a device that cannot be
+/// opened, refuses the format or fails a write is reported as a hardware fault by the caller.
 pub fn run(args: &FeedArgs) -> anyhow::Result<i32> {
     if !(0.1..=1000.0).contains(&args.rate_hz) {
-        bail!(
-            "--rate-hz {} is out of range; allowed 0.1..=1000",
+        eprintln!(
+            "ducklane hil-feed: --rate-hz {} is out of range; allowed 0.1..=1000",
             args.rate_hz
         );
+        return Ok(crate::exit::USAGE);
     }
     let config = match &args.config {
-        Some(path) => Config::load(path).map_err(|e| anyhow::anyhow!("{e}"))?,
+        Some(path) => match Config::load(path) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("{e}");
+                return Ok(crate::exit::USAGE);
+            }
+        },
         None => Config::default(),
     };
     let format = args.format.unwrap_or(config.camera.pixel_format);

@@ -35,6 +35,10 @@ for fmt in yuyv rggb8; do
   hil_check "$fmt: the captured frame is byte-identical to the rendered one" cmp /tmp/sent.$fmt /tmp/got.$fmt
 done
 
+# v4l2loopback 0.12 has no 10-bit Bayer: the feeder must refuse rather than write garbage.
+hil_check "rg10: v4l2loopback does not take it and the feeder says so" \
+  sh -c "! ducklane hil-feed --config /tmp/hil.toml --device $VIDEO --format rg10 --frames 1"
+
 hil_step "what the fault scenarios can and cannot do to the drivers"
 # A program holding a device node open pins its module: rmmod fails with EBUSY. Scenarios 2 and 3
 # rely on this: the module goes away only once ducklane has let go of the device.
