@@ -8,17 +8,23 @@
 //! The library is what the binary, the integration tests and the tools share:
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
+//! * [`executor`]: the fixed-rate loop Camera → perception → control → Drive, its monitor and
+//!   its safety stops (watchdog, signals, panic hook).
 //! * [`exit`]: the process exit codes, documented in one place.
 //! * [`hil_feed`]: the frame feeder of the hardware-in-the-loop VM (`tools/hil/`).
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`logging`]: the `tracing` subscriber set-up.
+//! * [`robot`]: the DB21M brought up from the config (camera, motors, GPIO, encoders, LEDs),
+//!   `run --dry-run` and the `hw` checks.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
 pub mod config;
+pub mod executor;
 pub mod exit;
 pub mod hil_feed;
 pub mod lane;
 pub mod logging;
+pub mod robot;
 
 pub use ducklane_hal as hal;

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use ducklane::config::{Config, DEFAULT_TOML};
 use ducklane::exit;
 use ducklane::logging::{self, LogFormat};
+use ducklane::robot::cli::{self as robot_cli, HwCommand, RunArgs};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -34,6 +35,11 @@ enum Command {
     /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
     #[command(hide = true)]
     HilFeed(ducklane::hil_feed::FeedArgs),
+    /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
+    Run(RunArgs),
+    /// Check the robot's hardware by hand (wheel polarity, LED order).
+    #[command(subcommand)]
+    Hw(HwCommand),
 }
 
 #[derive(Subcommand, Debug)]
@@ -75,6 +81,8 @@ fn main() -> ExitCode {
             eprintln!("ducklane hil-feed: {e:#}");
             exit::HARDWARE
         }),
+        Command::Run(args) => robot_cli::run(&args),
+        Command::Hw(cmd) => robot_cli::hw(&cmd),
     };
     ExitCode::from(code as u8)
 }
