@@ -17,14 +17,19 @@ age = report["stages"]["frame_age"]
 problems = []
 if counters.get("frames_processed", 0) < 10:
     problems.append(f"only {counters.get('frames_processed')} frames processed")
-if counters.get("frames_dropped", 0) <= 0:
-    problems.append("no frame was dropped although the feeder is 6x faster than the loop")
+# Frames the camera driver drained and threw away count as frames_dropped; frames v4l2loopback
+# itself skipped (a reader more than two frames behind jumps to the newest) show up as gaps in
+# the sequence numbers. Either way they were counted.
+dropped = counters.get("frames_dropped", 0) + counters.get("sequence_gaps", 0)
+if dropped <= 0:
+    problems.append("no frame was counted as dropped although the feeder is 6x faster than the loop")
 if age["count"] <= 0:
     problems.append("no frame age was measured")
 if age["max_ns"] > period_ns:
     problems.append(f"a processed frame was {age['max_ns'] / 1e6:.1f} ms old, more than one period ({period_ns / 1e6:.1f} ms)")
 print(
     f"latest-frame: processed {counters.get('frames_processed')}, dropped {counters.get('frames_dropped')}, "
+    f"sequence gaps {counters.get('sequence_gaps')}, "
     f"frame age p50 {age['p50_ns'] / 1e6:.1f} ms max {age['max_ns'] / 1e6:.1f} ms, period {period_ns / 1e6:.1f} ms"
 )
 for p in problems:
