@@ -9,6 +9,7 @@
 //! * [`bridge`]: pipe protocol v1 for external simulators.
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
+//! * [`control`]: the controller (direction memory, PID, kinematics; `paper` and `fused`).
 //! * [`executor`]: the fixed-rate loop Camera → perception → control → Drive, its monitor and
 //!   its safety stops (watchdog, signals, panic hook).
 //! * [`exit`]: the process exit codes, documented in one place.
@@ -16,6 +17,7 @@
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`record`]: the run log: format, background writer, reader.
 //! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
+//! * [`sim`]: `ducklane sim`, the runs against the built-in simulator and their scores.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //! * [`robot`]: the DB21M brought up from the config (camera, motors, GPIO, encoders, LEDs),
 //!   `run --dry-run` and the `hw` checks.
@@ -24,6 +26,7 @@
 
 pub mod bridge;
 pub mod config;
+pub mod control;
 pub mod executor;
 pub mod exit;
 pub mod hil_feed;
@@ -32,5 +35,6 @@ pub mod lockstep;
 pub mod logging;
 pub mod record;
 pub mod robot;
+pub mod sim;
 
 pub use ducklane_hal as hal;

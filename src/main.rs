@@ -35,6 +35,8 @@ enum Command {
     /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
     #[command(hide = true)]
     HilFeed(ducklane::hil_feed::FeedArgs),
+    /// Drive the built-in Duckietown simulator and score the runs like the paper and AIDO.
+    Sim(ducklane::sim::SimArgs),
     /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
     Run(RunArgs),
     /// Check the robot's hardware by hand (wheel polarity, LED order).
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         return ExitCode::from(exit::USAGE as u8);
     }
     let code = match cli.command {
+        Command::Sim(args) => ducklane::sim::main(args),
         Command::Config(ConfigCommand::Default) => {
             print!("{DEFAULT_TOML}");
             exit::OK
