@@ -13,6 +13,7 @@
 //! * [`executor`]: the fixed-rate loop Camera → perception → control → Drive, its monitor and
 //!   its safety stops (watchdog, signals, panic hook).
 //! * [`exit`]: the process exit codes, documented in one place.
+//! * [`hil_feed`]: the frame feeder of the hardware-in-the-loop VM (`tools/hil/`).
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`record`]: the run log: format, background writer, reader.
 //! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
@@ -30,6 +31,7 @@ pub mod config;
 pub mod control;
 pub mod executor;
 pub mod exit;
+pub mod hil_feed;
 pub mod lane;
 pub mod lockstep;
 pub mod logging;

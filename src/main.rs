@@ -32,6 +32,9 @@ enum Command {
     /// Check or print configuration files.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
+    #[command(hide = true)]
+    HilFeed(ducklane::hil_feed::FeedArgs),
     /// Drive the built-in Duckietown simulator and score the runs like the paper and AIDO.
     Sim(ducklane::sim::SimArgs),
     /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
@@ -105,6 +108,10 @@ fn main() -> ExitCode {
                 exit::USAGE
             }
         },
+        Command::HilFeed(args) => ducklane::hil_feed::run(&args).unwrap_or_else(|e| {
+            eprintln!("ducklane hil-feed: {e:#}");
+            exit::HARDWARE
+        }),
         Command::Run(args) => robot_cli::run(&args),
         Command::Hw(cmd) => robot_cli::hw(&cmd),
         Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
