@@ -27,7 +27,7 @@ mod vision;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, DeValue};
 
 pub use camera::CameraConfig;
@@ -44,7 +44,7 @@ pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 pub const DEFAULT_NAME: &str = "<built-in config/default.toml>";
 
 /// Every setting ducklane has. See `config/default.toml` for units and ranges.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     pub camera: CameraConfig,
@@ -177,6 +177,12 @@ impl Config {
                 .collect();
             Err(ConfigError { problems })
         }
+    }
+
+    /// The complete configuration as TOML (every key): what a log's header records, so a
+    /// replay runs with exactly the settings of the recorded run.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("every config value is representable in TOML")
     }
 
     fn validate(&self, v: &mut Validator) {

@@ -35,6 +35,17 @@ enum Command {
     /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
     #[command(hide = true)]
     HilFeed(ducklane::hil_feed::FeedArgs),
+    /// Run the pipeline and controller on a recorded log in its recorded cycle times and report
+    /// where the commands differ from the recorded ones.
+    Replay {
+        file: PathBuf,
+        /// Configuration overrides [default: the ones recorded in the log's header].
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the comparison as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Drive the built-in Duckietown simulator and score the runs like the paper and AIDO.
     Sim(ducklane::sim::SimArgs),
     /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
@@ -113,6 +124,9 @@ fn main() -> ExitCode {
             exit::HARDWARE
         }),
         Command::Run(args) => robot_cli::run(&args),
+        Command::Replay { file, config, json } => {
+            ducklane::record::replay::main(&file, config.as_deref(), json.as_deref())
+        }
         Command::Hw(cmd) => robot_cli::hw(&cmd),
         Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
             &frame,

@@ -13,7 +13,7 @@ use ducklane_hal::sim::Track;
 
 fn series(map: &str, config: &Config, spec: &SeriesSpec) -> Vec<ducklane::sim::RunResult> {
     let track = Arc::new(Track::new(load_map(map).unwrap()));
-    run_series(&track, config, spec, Perception::Oracle, &mut || {}).unwrap()
+    run_series(&track, config, spec, Perception::Oracle, None, &mut || {}).unwrap()
 }
 
 fn spec(runs: usize, seconds: f64) -> SeriesSpec {

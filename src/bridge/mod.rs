@@ -1,5 +1,80 @@
 //! The pipe bridge: ducklane driven by an external simulator (e.g. the Duckietown gym) over
 //! stdin/stdout, frame in, command out, in lockstep. See [`protocol`] for the wire format.
+//!
+//! The same executor, pipeline and controller as on the robot run against a
+//! [`Lockstep`](crate::lockstep::Lockstep) world whose items are the frames on stdin; time is
+//! the frames' timestamps. Logs go to stderr; stdout carries only commands.
 
 pub mod pipe;
 pub mod protocol;
+
+use std::io::{BufReader, BufWriter};
+
+use crate::config::Config;
+use crate::control::Controller;
+use crate::executor::{Executor, RunLimits, StopReason, WatchdogMode};
+use crate::exit;
+use crate::lockstep::Lockstep;
+use crate::vision::Pipeline;
+use pipe::{PipeSink, PipeSource};
+
+/// `ducklane run --world pipe`: returns the exit code (0 at EOF, `exit::INPUT` on bad input).
+/// The report goes to stderr (and to `report` as JSON when given).
+pub fn run(config: &Config, report: Option<&std::path::Path>) -> i32 {
+    let stdin = BufReader::with_capacity(1 << 20, std::io::stdin());
+    let stdout = BufWriter::new(std::io::stdout());
+    let mut source = PipeSource::new(stdin);
+    let mut sink = PipeSink::new(stdout);
+    let first = match source.prime() {
+        Ok(Some(h)) => h,
+        Ok(None) => {
+            eprintln!("ducklane: stdin ended before the first frame");
+            return exit::OK;
+        }
+        Err(e) => {
+            crate::lockstep::CommandSink::abort(&mut sink);
+            eprintln!("ducklane: {e}");
+            return exit::INPUT;
+        }
+    };
+    let pipeline = match Pipeline::for_frame(
+        config,
+        first.width as u32,
+        first.height as u32,
+        first.format,
+    ) {
+        Ok(p) => p,
+        Err(e) => {
+            crate::lockstep::CommandSink::abort(&mut sink);
+            eprintln!("ducklane: frames of {}x{}: {e}", first.width, first.height);
+            return exit::INPUT;
+        }
+    };
+    let world = Lockstep::new(source, sink);
+    let (camera, clock, drive) = world.parts(first.payload_len as usize);
+    // The external simulator sets the pace; a stalled simulator is not a stalled loop.
+    let mut ex = Executor::new(
+        config,
+        camera,
+        drive,
+        clock,
+        pipeline,
+        Controller::new(config),
+    )
+    .with_watchdog(WatchdogMode::Off);
+    let r = ex.run(RunLimits::forever());
+    eprint!("{}", r.to_text());
+    if let Some(path) = report
+        && let Err(e) = crate::executor::write_json_report(&r, path)
+    {
+        eprintln!("ducklane: {e:#}");
+    }
+    match (r.reason, world.error()) {
+        (_, Some(message)) => {
+            eprintln!("ducklane: {message}");
+            exit::INPUT
+        }
+        (StopReason::EndOfStream, None) => exit::OK,
+        (reason, None) => reason.exit_code(),
+    }
+}

@@ -11,6 +11,8 @@ use crate::lockstep::{CommandSink, Item, ItemSource};
 pub struct PipeSource<R> {
     reader: FrameReader<R>,
     current: Option<super::protocol::FrameHeader>,
+    /// The first frame was read ahead (to size the pipeline) and is the next item.
+    primed: bool,
 }
 
 impl<R: Read> PipeSource<R> {
@@ -18,16 +20,30 @@ impl<R: Read> PipeSource<R> {
         PipeSource {
             reader: FrameReader::new(input),
             current: None,
+            primed: false,
         }
+    }
+
+    /// Read the first frame ahead, so the pipeline can be sized from it before the loop starts;
+    /// it is still the first item the loop gets. `Ok(None)`: the stream is empty.
+    pub fn prime(&mut self) -> Result<Option<super::protocol::FrameHeader>, String> {
+        self.current = self
+            .reader
+            .next_frame()
+            .map_err(|e| format!("stdin: {e}"))?;
+        self.primed = self.current.is_some();
+        Ok(self.current)
     }
 }
 
 impl<R: Read + Send> ItemSource for PipeSource<R> {
     fn advance(&mut self) -> Result<Option<Item>, String> {
-        self.current = self
-            .reader
-            .next_frame()
-            .map_err(|e| format!("stdin: {e}"))?;
+        if !std::mem::take(&mut self.primed) {
+            self.current = self
+                .reader
+                .next_frame()
+                .map_err(|e| format!("stdin: {e}"))?;
+        }
         Ok(self.current.map(|h| Item {
             now_ns: h.t_ns,
             has_frame: true,

@@ -1,17 +1,20 @@
 //! `[camera]`: what the camera delivers and where it sits on the robot.
 
-use serde::{Deserialize, Deserializer};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::Validator;
 use crate::hal::{CameraModel, PixelFormat};
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraConfig {
     pub width: u32,
     pub height: u32,
     pub fps: u32,
-    #[serde(deserialize_with = "pixel_format")]
+    #[serde(
+        deserialize_with = "pixel_format",
+        serialize_with = "pixel_format_name"
+    )]
     pub pixel_format: PixelFormat,
     pub mount_height_m: f64,
     pub pitch_deg: f64,
@@ -19,6 +22,10 @@ pub struct CameraConfig {
     pub vertical_fov_deg: f64,
     pub distortion_k1: f64,
     pub distortion_k2: f64,
+}
+
+fn pixel_format_name<S: Serializer>(f: &PixelFormat, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(f.config_name())
 }
 
 fn pixel_format<'de, D: Deserializer<'de>>(d: D) -> Result<PixelFormat, D::Error> {

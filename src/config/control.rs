@@ -1,11 +1,11 @@
 //! `[control]`: the control half of the paper, and the fused controller.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
 /// Which controller drives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ControlMode {
     /// Faithful to the paper: centre line angle, one integer of direction memory, PID.
@@ -14,7 +14,7 @@ pub enum ControlMode {
     Fused,
 }
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControlConfig {
     pub mode: ControlMode,

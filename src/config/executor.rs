@@ -1,10 +1,10 @@
 //! `[executor]`: the fixed-rate loop, its budget, watchdog and real-time settings.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExecutorConfig {
     pub rate_hz: f64,

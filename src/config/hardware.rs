@@ -2,19 +2,28 @@
 
 use std::path::PathBuf;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
 /// Where the GPIO lines (right-motor direction, keep-alive, encoders) go.
-#[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
-#[serde(try_from = "String")]
+#[derive(Clone, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum GpioBackend {
     /// The GPIO character device (`hardware.gpio_chip`): the robot.
     Cdev,
     /// Line levels written to a file, for hardware-in-the-loop tests in a VM without GPIO.
     /// Never chosen silently: only by this setting.
     File(PathBuf),
+}
+
+impl From<GpioBackend> for String {
+    fn from(b: GpioBackend) -> String {
+        match b {
+            GpioBackend::Cdev => "cdev".into(),
+            GpioBackend::File(path) => format!("file:{}", path.display()),
+        }
+    }
 }
 
 impl TryFrom<String> for GpioBackend {
@@ -32,7 +41,7 @@ impl TryFrom<String> for GpioBackend {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct HardwareConfig {
     pub i2c_bus: PathBuf,

@@ -1,10 +1,10 @@
 //! `[kinematics]`: Duckietown's inverse kinematics constants (dt-car-interface).
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct KinematicsConfig {
     pub gain: f64,

@@ -1,10 +1,10 @@
 //! `[sim]`: the built-in simulator.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimConfig {
     pub map: String,

@@ -197,3 +197,13 @@ fn missing_and_unreadable_files() {
         "{e}"
     );
 }
+
+#[test]
+fn the_effective_config_round_trips_through_toml() {
+    let mut c =
+        load("[control]\nmode = \"paper\"\n[hardware]\ngpio_backend = \"file:/tmp/g.txt\"\n")
+            .unwrap();
+    c.camera.pixel_format = crate::hal::PixelFormat::Yuyv;
+    let again = load(&c.to_toml()).unwrap();
+    assert_eq!(again, c);
+}

@@ -1,11 +1,11 @@
 //! `[vision]`: the image-processing half of the paper.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
 /// Which colour masks find the markings.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MaskMode {
     /// The paper: greyscale, then a threshold, restricted to where the line can be.
@@ -14,7 +14,7 @@ pub enum MaskMode {
     Hsv,
 }
 
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct VisionConfig {
     pub roi_top_fraction: f64,

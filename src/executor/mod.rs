@@ -149,6 +149,15 @@ pub trait Observer {
 /// No observer.
 impl Observer for () {}
 
+/// An observer that may be absent (e.g. the recorder, when `--record` was not given).
+impl<O: Observer> Observer for Option<O> {
+    fn on_cycle(&mut self, record: &CycleRecord<'_>) {
+        if let Some(o) = self {
+            o.on_cycle(record);
+        }
+    }
+}
+
 /// Whether a camera fault is worth a reopen: a device that vanished, failed or timed out may
 /// come back; the end of a stream or malformed input will not.
 fn recoverable(error: &HalError) -> bool {

@@ -127,3 +127,135 @@ impl CommandSink for CompareSink {
     /// A damaged log ends the replay; there is no other side to tell.
     fn abort(&mut self) {}
 }
+
+/// The size and format of the first frame with pixels in the log at `path`.
+fn first_frame_geometry(path: &Path) -> Result<Option<(u32, u32, PixelFormat)>, LogError> {
+    let mut reader = LogReader::open(path)?;
+    while let Some(c) = reader.next_cycle()? {
+        if let Some(f) = c.frame
+            && !f.pixels.is_empty()
+        {
+            return Ok(Some((f.width, f.height, f.format)));
+        }
+    }
+    Ok(None)
+}
+
+/// What a replay found.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ReplayReport {
+    pub log: String,
+    /// "log header" or the --config path.
+    pub config: String,
+    pub cycles_read: u64,
+    pub frames_without_pixels: u64,
+    /// Byte offset where the log was cut short, if it was.
+    pub truncated_at: Option<u64>,
+    pub comparison: Comparison,
+}
+
+/// `ducklane replay FILE [--config F] [--json OUT]`: returns the exit code (0 when replayed,
+/// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
+/// `exit::USAGE` for a bad configuration).
+pub fn main(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
+    use crate::config::Config;
+    use crate::control::Controller;
+    use crate::executor::{Executor, RunLimits, WatchdogMode};
+    use crate::exit;
+    use crate::lockstep::Lockstep;
+    use crate::vision::Pipeline;
+
+    let source = match LogSource::open(file) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("ducklane replay: {e}");
+            return exit::INPUT;
+        }
+    };
+    let (c, config_name) = match config {
+        Some(p) => (Config::load(p), p.display().to_string()),
+        None => (
+            Config::from_str_named(&file.with_extension("header.toml"), source.config_text()),
+            "the log header".into(),
+        ),
+    };
+    let c = match c {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{e}");
+            return exit::USAGE;
+        }
+    };
+    let geometry = match first_frame_geometry(file) {
+        Ok(Some(g)) => g,
+        Ok(None) => {
+            eprintln!(
+                "ducklane replay: {}: no frame with pixels in the log",
+                file.display()
+            );
+            return exit::INPUT;
+        }
+        Err(e) => {
+            eprintln!("ducklane replay: {e}");
+            return exit::INPUT;
+        }
+    };
+    let (w, h, format) = geometry;
+    let pipeline = match Pipeline::for_frame(&c, w, h, format) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("ducklane replay: frames of {w}x{h}: {e}");
+            return exit::USAGE;
+        }
+    };
+    let world = Lockstep::new(source, CompareSink::default());
+    let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);
+    let mut ex = Executor::new(&c, camera, drive, clock, pipeline, Controller::new(&c))
+        .with_watchdog(WatchdogMode::Off);
+    let run = ex.run(RunLimits::forever());
+    if !matches!(run.reason, crate::executor::StopReason::EndOfStream) {
+        eprintln!("ducklane replay: the replay ended early: {}", run.reason);
+    }
+    let (cycles_read, frames_without_pixels, truncated) =
+        world.with_source(|s| (s.cycles, s.frames_without_pixels, s.truncated()));
+    let report = ReplayReport {
+        log: file.display().to_string(),
+        config: config_name,
+        cycles_read,
+        frames_without_pixels,
+        truncated_at: truncated.map(|t| t.offset),
+        comparison: world.with_sink(|s| s.comparison.clone()),
+    };
+    let cmp = &report.comparison;
+    println!(
+        "replayed {} cycles of {} with {}: {} identical, {} differ (max |difference| {:.6})",
+        cmp.cycles, report.log, report.config, cmp.identical, cmp.differing, cmp.max_abs_difference
+    );
+    for (cycle, rec, got) in &cmp.first_differences {
+        println!(
+            "  cycle {cycle}: recorded ({:.6}, {:.6}), replayed ({:.6}, {:.6})",
+            rec[0], rec[1], got[0], got[1]
+        );
+    }
+    if report.frames_without_pixels > 0 {
+        println!(
+            "  {} frames were logged without pixels (decimated): replayed as cycles without a frame",
+            report.frames_without_pixels
+        );
+    }
+    if let Some(at) = report.truncated_at {
+        println!("  the log was cut short at byte {at}: replayed up to its last whole record");
+    }
+    if let Some(err) = world.error() {
+        eprintln!("ducklane replay: {err}");
+        return exit::INPUT;
+    }
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&report).expect("serialisable") + "\n";
+        if let Err(e) = std::fs::write(path, text) {
+            eprintln!("ducklane replay: writing {}: {e}", path.display());
+            return exit::USAGE;
+        }
+    }
+    exit::OK
+}

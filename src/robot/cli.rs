@@ -7,15 +7,36 @@ use clap::{Args, Subcommand};
 use crate::config::Config;
 use crate::exit;
 
+/// What `ducklane run` drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum World {
+    /// The DB21M: V4L2 camera, HUT motor board over I2C, GPIO.
+    Robot,
+    /// An external simulator: frames on stdin, commands on stdout (pipe protocol v1).
+    Pipe,
+}
+
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// Configuration file laid over the defaults (e.g. config/db21m.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Open and check every device (camera frames, I2C, GPIO, encoders) without moving the
-    /// wheels. For now the only mode: the control loop is not wired in yet.
+    /// wheels, then exit.
     #[arg(long)]
     pub dry_run: bool,
+    /// What to drive.
+    #[arg(long, value_enum, default_value = "robot")]
+    pub world: World,
+    /// Write the run report (per-stage times, counters) as JSON to this file at exit.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Record every cycle (frame, estimate, command, counters) to this log file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// With --record: keep the pixels of every Nth frame only (metadata of all); 1..=1000.
+    #[arg(long, default_value_t = 1)]
+    pub record_every: u32,
 }
 
 #[derive(Subcommand, Debug)]
@@ -61,16 +82,46 @@ fn hardware_result(r: anyhow::Result<()>) -> i32 {
 
 /// `ducklane run`.
 pub fn run(args: &RunArgs) -> i32 {
-    if !args.dry_run {
-        eprintln!(
-            "ducklane run: only `--dry-run` is available in this build (the control loop is not \
-             wired to the robot yet)"
-        );
+    let c = match load(&args.config) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    if !(1..=1000).contains(&args.record_every) {
+        eprintln!("ducklane run: --record-every must be 1..=1000");
         return exit::USAGE;
     }
-    match load(&args.config) {
-        Ok(c) => hardware_result(super::checks::dry_run(&c)),
-        Err(code) => code,
+    match (args.world, args.dry_run) {
+        (World::Robot, true) => hardware_result(super::checks::dry_run(&c)),
+        (World::Pipe, true) => {
+            eprintln!("ducklane run: --dry-run checks the robot's devices; the pipe has none");
+            exit::USAGE
+        }
+        (World::Pipe, false) => {
+            if args.record.is_some() {
+                eprintln!("ducklane run: --record is for the robot and the simulator");
+                return exit::USAGE;
+            }
+            crate::bridge::run(&c, args.report.as_deref())
+        }
+        (World::Robot, false) => {
+            let recorder = match &args.record {
+                Some(path) => match crate::record::open_recorder(path, &c, args.record_every) {
+                    Ok(r) => Some(r),
+                    Err(e) => {
+                        eprintln!("ducklane run: {e:#}");
+                        return exit::USAGE;
+                    }
+                },
+                None => None,
+            };
+            match super::drive::drive(&c, args.report.as_deref(), recorder) {
+                Ok(code) => code,
+                Err(e) => {
+                    eprintln!("ducklane: {e:#}");
+                    exit::HARDWARE
+                }
+            }
+        }
     }
 }
 

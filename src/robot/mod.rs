@@ -15,6 +15,7 @@
 
 pub mod checks;
 pub mod cli;
+pub mod drive;
 
 use std::sync::Arc;
 use std::time::Duration;

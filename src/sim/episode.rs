@@ -271,12 +271,28 @@ pub fn run_episode(
     })
 }
 
-/// The paper's protocol: `spec.runs` runs from start tiles about 3 tiles apart.
+/// The path of run `run`'s log when recording to `path`: `path` itself for a single run, else
+/// `STEM.runK.EXT`.
+pub fn run_log_path(path: &std::path::Path, run: usize, runs: usize) -> std::path::PathBuf {
+    if runs <= 1 {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}.run{run}.{}", ext.to_string_lossy()),
+        None => format!("{stem}.run{run}"),
+    };
+    path.with_file_name(name)
+}
+
+/// The paper's protocol: `spec.runs` runs from start tiles about 3 tiles apart. With `record`,
+/// each run is recorded to its log ([`run_log_path`]).
 pub fn run_series(
     track: &Arc<Track>,
     config: &Config,
     spec: &SeriesSpec,
     perception: Perception,
+    record: Option<&std::path::Path>,
     progress: &mut dyn FnMut(),
 ) -> Result<Vec<RunResult>> {
     let starts = start_poses(
@@ -288,7 +304,18 @@ pub fn run_series(
     let mut out = Vec::with_capacity(spec.runs);
     for (run, (pose, start_tile)) in starts.into_iter().enumerate() {
         let world = SimWorld::new(sim_params(config, spec, run), track.clone(), pose);
-        let outcome = run_episode(&world, perception, config, spec.seconds, None, progress)?;
+        let recorder = match record {
+            Some(path) => Some(crate::record::open_recorder(
+                &run_log_path(path, run + 1, spec.runs),
+                config,
+                1,
+            )?),
+            None => None,
+        };
+        let outcome = run_episode(&world, perception, config, spec.seconds, recorder, progress)?;
+        if let Some(rec) = outcome.recorder {
+            rec.into_recorder().finish().context("finishing the log")?;
+        }
         let c = outcome.report.monitor.counters;
         out.push(RunResult {
             run: run + 1,

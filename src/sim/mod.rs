@@ -101,6 +101,9 @@ pub struct SimArgs {
     /// Configuration overrides (laid over the defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Record every cycle of each run to this log (`STEM.runK.EXT` when there are several runs).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Pace the simulation to the wall clock instead of running in virtual time.
     #[arg(long)]
     pub realtime: bool,
@@ -178,7 +181,14 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
         indicatif::ProgressBar::hidden()
     };
     let started = Instant::now();
-    let results = run_series(&track, &config, &spec, perception, &mut || bar.inc(1))?;
+    let results = run_series(
+        &track,
+        &config,
+        &spec,
+        perception,
+        args.record.as_deref(),
+        &mut || bar.inc(1),
+    )?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     let mut series = report::SeriesRecord {
