@@ -1,10 +1,10 @@
 //! `ducklane run` and `ducklane hw` as a user runs them, on a machine without the robot's
 //! devices: the exit codes and messages of the refusals and of a missing device.
 
-use std::process::Command;
+mod common;
 
 fn ducklane(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ducklane"))
+    let out = common::ducklane()
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
@@ -17,10 +17,13 @@ fn ducklane(args: &[&str]) -> (i32, String, String) {
 }
 
 #[test]
-fn run_without_dry_run_is_refused_with_exit_2() {
-    let (code, _, err) = ducklane(&["run"]);
+fn run_options_that_do_not_fit_the_world_are_refused_with_exit_2() {
+    let (code, _, err) = ducklane(&["run", "--world", "pipe", "--dry-run"]);
     assert_eq!(code, 2);
-    assert!(err.contains("only `--dry-run`"), "{err}");
+    assert!(err.contains("the pipe has none"), "{err}");
+    let (code, _, err) = ducklane(&["run", "--record-every", "0"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--record-every must be 1..=1000"), "{err}");
 }
 
 #[test]
@@ -44,6 +47,7 @@ fn a_missing_device_is_a_hardware_fault_naming_it() {
     )
     .unwrap();
     for args in [
+        &["run", "--config"][..],
         &["run", "--dry-run", "--config"][..],
         &["hw", "wheels", "--config"][..],
         &["hw", "leds", "--config"][..],

@@ -1,9 +1,9 @@
 //! `ducklane sim` as a user runs it: the table, the JSON, the plot, and errors.
 
-use std::process::Command;
+mod common;
 
 fn ducklane(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ducklane"))
+    let out = common::ducklane()
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
