@@ -1,9 +1,9 @@
 //! Closed-loop tests of the simulator: the controller drives the simulated DB21M on every shipped
 //! map, in virtual time, and must stay in its lane.
 //!
-//! Perception here is `OraclePerception` (ground truth; tests and tuning only), so these tests
-//! validate control, physics, map geometry and metrics on their own. The integrator switches the
-//! pilot to the real vision pipeline on rendered frames.
+//! Most tests here use `OraclePerception` (ground truth; tests and tuning only), which validates
+//! control, physics, map geometry and metrics on their own and runs far faster than rendering.
+//! `real_vision_*` drive with the vision pipeline on rendered frames, as `ducklane sim` does.
 
 use std::sync::Arc;
 
@@ -12,8 +12,17 @@ use ducklane::sim::{BUILTIN_MAPS, Perception, SeriesSpec, load_map, run_series};
 use ducklane_hal::sim::Track;
 
 fn series(map: &str, config: &Config, spec: &SeriesSpec) -> Vec<ducklane::sim::RunResult> {
+    series_with(map, config, spec, Perception::Oracle)
+}
+
+fn series_with(
+    map: &str,
+    config: &Config,
+    spec: &SeriesSpec,
+    perception: Perception,
+) -> Vec<ducklane::sim::RunResult> {
     let track = Arc::new(Track::new(load_map(map).unwrap()));
-    run_series(&track, config, spec, Perception::Oracle, None, &mut || {}).unwrap()
+    run_series(&track, config, spec, perception, None, &mut || {}).unwrap()
 }
 
 fn spec(runs: usize, seconds: f64) -> SeriesSpec {
@@ -54,6 +63,27 @@ fn fused_stays_in_its_lane_on_every_shipped_map() {
         let results = series(map, &config, &spec(3, 25.0));
         assert_stays_in_lane(map, &results, 25.0);
     }
+}
+
+#[test]
+fn real_vision_stays_in_its_lane_on_every_shipped_map() {
+    let config = Config::default();
+    for (map, _) in BUILTIN_MAPS {
+        let results = series_with(map, &config, &spec(1, 15.0), Perception::Vision);
+        assert_stays_in_lane(map, &results, 15.0);
+    }
+}
+
+#[test]
+fn real_vision_stays_in_lane_with_randomisation_and_the_gyms_delay() {
+    let config = Config::default();
+    let s = SeriesSpec {
+        randomize: true,
+        delay_s: Some(0.15),
+        ..spec(2, 12.0)
+    };
+    let results = series_with("zigzag", &config, &s, Perception::Vision);
+    assert_stays_in_lane("zigzag", &results, 12.0);
 }
 
 #[test]

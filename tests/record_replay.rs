@@ -1,0 +1,118 @@
+//! Record a simulated run, replay it: bit-exact with the recorded configuration, different
+//! with another, and a log cut short replays up to its last whole record.
+
+mod common;
+
+fn ducklane(args: &[&str]) -> (i32, String, String) {
+    let out = common::ducklane()
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run ducklane");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("ducklane-replay-{}-{name}", std::process::id()))
+}
+
+fn comparison(json: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+#[test]
+fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
+    let (log, json, other) = (temp("run.dlog"), temp("cmp.json"), temp("other.toml"));
+    // YUYV keeps the log small. The file says paper mode and the command line says fused: the
+    // log's header must carry the effective (fused) configuration.
+    std::fs::write(
+        &other,
+        "[camera]\npixel_format = \"yuyv\"\n[control]\nmode = \"paper\"\n",
+    )
+    .unwrap();
+    let (code, sim_out, err) = ducklane(&[
+        "sim",
+        "--map",
+        "zigzag",
+        "--runs",
+        "1",
+        "--seconds",
+        "3",
+        "--mode",
+        "fused",
+        "--config",
+        other.to_str().unwrap(),
+        "--record",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{sim_out}\n{err}");
+
+    let (code, out, err) = ducklane(&[
+        "replay",
+        log.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let c = comparison(&json);
+    let cycles = c["comparison"]["cycles"].as_u64().unwrap();
+    assert!(cycles >= 85, "3 s at 30 Hz: {out}");
+    assert_eq!(
+        c["comparison"]["identical"].as_u64().unwrap(),
+        cycles,
+        "{out}"
+    );
+    assert_eq!(c["comparison"]["differing"].as_u64().unwrap(), 0);
+    assert_eq!(c["config"], "the log header");
+
+    // Another controller (the file's paper mode, not the recorded fused mode): the commands
+    // must differ.
+    let (code, out, err) = ducklane(&[
+        "replay",
+        log.to_str().unwrap(),
+        "--config",
+        other.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let c = comparison(&json);
+    assert!(c["comparison"]["differing"].as_u64().unwrap() > 10, "{out}");
+    assert!(
+        out.contains("recorded ("),
+        "the first differences are listed: {out}"
+    );
+
+    // Cut the log in the middle of a record: replayed up to the last whole one.
+    let bytes = std::fs::read(&log).unwrap();
+    std::fs::write(&log, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let (code, out, err) = ducklane(&[
+        "replay",
+        log.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let c = comparison(&json);
+    let replayed = c["comparison"]["cycles"].as_u64().unwrap();
+    assert!(replayed < cycles && replayed > cycles / 2, "{out}");
+    assert_eq!(c["comparison"]["identical"].as_u64().unwrap(), replayed);
+    assert!(out.contains("cut short at byte"), "{out}");
+    for f in [&log, &json, &other] {
+        std::fs::remove_file(f).unwrap();
+    }
+}
+
+#[test]
+fn replaying_something_that_is_not_a_log_is_an_input_error() {
+    let path = temp("not-a-log");
+    std::fs::write(&path, "hello").unwrap();
+    let (code, _, err) = ducklane(&["replay", path.to_str().unwrap()]);
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(code, 3);
+    assert!(err.contains("not a ducklane log"), "{err}");
+}
