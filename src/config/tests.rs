@@ -46,9 +46,10 @@ fn shipped_robot_config_is_valid() {
     )))
     .expect("config/db21m.toml is valid");
     assert_eq!(c.camera.pixel_format, crate::hal::PixelFormat::BayerRggb10);
+    assert_eq!(c.vision.decimation, 4);
     assert_eq!(
-        c.vision,
-        Config::default().vision,
+        c.kinematics,
+        Config::default().kinematics,
         "untouched sections keep defaults"
     );
 }
