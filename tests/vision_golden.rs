@@ -359,29 +359,25 @@ fn glare_overexposed_frames() {
 }
 
 #[test]
-fn the_papers_angle_follows_the_sign_convention() {
-    // Perspective: a centre line left of the camera leans right going up the image (negative:
-    // heads right), one right of the camera leans left (positive).
+fn the_papers_angle_is_zero_on_a_straight_lane_and_follows_the_sign_convention() {
+    // The deviation of the centre line from how it looks when the robot drives straight down
+    // the lane centre: near 0 there (within the jitter the dash ends add to the fit); the robot
+    // yawed well left sees the lane head off to its right (negative), yawed right (positive).
     let mut rig = Rig::new();
-    rig.config.vision.yellow_region = [0.0, 1.0];
     let road = straight(true, false);
-    for yaw in [-5.0, 0.0, 5.0] {
-        let left = rig.estimate(&road, pose(0.0, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24);
-        let right = rig.estimate(
-            &road,
-            pose(YELLOW_Y + 0.06, yaw),
-            &DEFAULT_PALETTE,
-            PixelFormat::Rgb24,
-        );
-        let (l, r) = (
-            left.paper_angle_rad.map(deg),
-            right.paper_angle_rad.map(deg),
-        );
-        assert!(
-            l.unwrap() < -20.0 && r.unwrap() > 10.0,
-            "yaw {yaw}: {l:?} {r:?}"
-        );
-    }
+    let mut angle = |yaw: f64| {
+        rig.estimate(&road, pose(0.0, yaw), &DEFAULT_PALETTE, PixelFormat::Rgb24)
+            .paper_angle_rad
+            .map(deg)
+            .expect("the yellow line is seen")
+    };
+    let (straight_on, yawed_left, yawed_right) = (angle(0.0), angle(20.0), angle(-20.0));
+    // Uncorrected, perspective alone would make this about -25 degrees.
+    assert!(straight_on.abs() < 6.0, "{yawed_left} {straight_on} {yawed_right}");
+    assert!(
+        yawed_left < straight_on - 2.0 && yawed_right > straight_on + 2.0,
+        "{yawed_left} {straight_on} {yawed_right}"
+    );
 }
 
 #[test]

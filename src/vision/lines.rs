@@ -3,10 +3,13 @@
 //!
 //! ## The paper's angle (image space)
 //! As the paper does it, by trigonometry on the Hough segments of the centre line, in the image:
-//! the angle from straight up of the line fitted through their endpoints ([`paper_angle`]). A positive value
-//! means the line's top lies further left than its bottom: the line heads off to the left, as
-//! `lane.rs` defines. (Perspective makes even a straight lane's yellow line lean right, so this
-//! is negative on a straight road; it is the paper's steering signal, not a heading.)
+//! the angle from straight up of the line fitted through their endpoints ([`paper_angle`]), minus
+//! the angle the same line has when the robot drives straight down its lane centre (computed
+//! from the camera model at start-up). So it is the line's *deviation*: 0 on a straight lane
+//! driven well, positive when the line heads off further left than that (the road turns left, or
+//! the robot points right of it), as `lane.rs` defines. Without that zero, perspective alone
+//! makes a straight lane's yellow line lean right, and a controller steering on the raw angle
+//! drives off the road within about a second (measured in `ducklane sim --mode paper`).
 //!
 //! ## Heading, offset, curvature (floor)
 //! Each segment is sampled (endpoints and points ~4 px apart) and every sample projected onto
@@ -196,27 +199,59 @@ pub struct LaneFitter {
     /// Lane-centre floor points of both markings, yellow first.
     centre: Vec<(f64, f64)>,
     yellow_centre_points: usize,
+    /// The image angle (as [`paper_angle`] measures it) of each marking seen by a robot on its
+    /// lane centre heading straight down a straight lane: the zero of the paper's deviation.
+    straight_angle_rad: [f64; 2],
 }
 
 impl LaneFitter {
     /// `camera` is the model at the frame's size; `roi` maps ROI pixels into the frame.
     pub fn new(cfg: &VisionConfig, camera: CameraModel, roi: RoiGeometry) -> LaneFitter {
         let half_lane = cfg.lane_width_m / 2.0;
-        LaneFitter {
+        let centre_shift_m = [
+            -(half_lane + cfg.yellow_width_m / 2.0),
+            half_lane + cfg.white_width_m / 2.0,
+        ];
+        let mut fitter = LaneFitter {
             camera,
             roi,
             min_curve_span_m: cfg.min_curve_span_m,
             max_range_m: cfg.max_range_m,
-            centre_shift_m: [
-                -(half_lane + cfg.yellow_width_m / 2.0),
-                half_lane + cfg.white_width_m / 2.0,
-            ],
+            centre_shift_m,
             half_width_m: [cfg.yellow_width_m / 2.0, cfg.white_width_m / 2.0],
             points: Vec::with_capacity(MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             directions: Vec::with_capacity(MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             centre: Vec::with_capacity(2 * MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             yellow_centre_points: 0,
+            straight_angle_rad: [0.0; 2],
+        };
+        for (i, shift) in centre_shift_m.iter().enumerate() {
+            fitter.straight_angle_rad[i] = fitter.straight_image_angle(-shift);
         }
+        fitter
+    }
+
+    /// The image angle of a straight marking `y_m` left of the robot (negative: right) along
+    /// its heading, from floor points projected into the ROI between 0.1 m and `max_range_m`
+    /// ahead; 0 if fewer than two such points are visible. Start-up only.
+    fn straight_image_angle(&self, y_m: f64) -> f64 {
+        let (w, h) = (self.roi.width as f64, self.roi.height as f64);
+        let mut s = [0.0f64; 5]; // n, Σy, Σy², Σx, Σxy (x = p + q·y in ROI pixels)
+        let mut x_m = 0.1;
+        while x_m <= self.max_range_m {
+            if let Some((x, y)) = self.ground_to_roi(x_m, y_m)
+                && (0.0..w).contains(&x)
+                && (0.0..h).contains(&y)
+            {
+                s = [s[0] + 1.0, s[1] + y, s[2] + y * y, s[3] + x, s[4] + x * y];
+            }
+            x_m += 0.01;
+        }
+        let det = s[0] * s[2] - s[1] * s[1];
+        if s[0] < 2.0 || det.abs() < 1e-9 {
+            return 0.0;
+        }
+        ((s[0] * s[4] - s[1] * s[3]) / det).atan()
     }
 
     /// Where ROI point (x, y) lies on the floor, robot frame [m].
@@ -270,8 +305,9 @@ impl LaneFitter {
         mask: &[u8],
         mask_width: usize,
     ) -> LineFit {
+        let straight = self.straight_angle_rad[kind.index()] as f32;
         let mut fit = LineFit {
-            paper_angle_rad: paper_angle(segments),
+            paper_angle_rad: paper_angle(segments).map(|a| a - straight),
             ..LineFit::default()
         };
         if let Some((p, q, y_top, y_bottom)) = image_line(segments) {
