@@ -212,7 +212,9 @@ impl<B: I2cBus + 'static> HutDrive<B> {
         Arc::clone(&self.directions)
     }
 
-    pub fn stats(&self) -> DriveStats {
+    /// The board's own counters (writes, retries, failures); [`Drive::stats`] sums them up for
+    /// the executor's monitor.
+    pub fn bus_stats(&self) -> DriveStats {
         self.stats
     }
 
@@ -354,6 +356,14 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
 
     fn emergency_stop(&self) -> Arc<dyn EmergencyStop> {
         Arc::clone(&self.estop) as Arc<dyn EmergencyStop>
+    }
+
+    /// Every failed transaction (retried or not) is an I/O error for the monitor.
+    fn stats(&self) -> crate::DriveStats {
+        crate::DriveStats {
+            io_errors: self.stats.retries + self.stats.failed_writes,
+            retries: self.stats.retries,
+        }
     }
 }
 
@@ -681,7 +691,7 @@ mod tests {
             log[3..],
             cycle((Direction::Forward, 157), (Direction::Release, 0))[1..]
         );
-        let s = r.drive.stats();
+        let s = r.drive.bus_stats();
         assert_eq!((s.retries, s.failed_writes, s.failed_cycles), (2, 0, 0));
     }
 
@@ -717,8 +727,10 @@ mod tests {
             log[4..],
             cycle((Direction::Release, 0), (Direction::Backward, 157))[3..]
         );
-        let s = r.drive.stats();
+        let s = r.drive.bus_stats();
         assert_eq!((s.retries, s.failed_writes, s.failed_cycles), (2, 1, 1));
+        let monitor = Drive::stats(&r.drive);
+        assert_eq!((monitor.io_errors, monitor.retries), (3, 2), "3 failed attempts, 2 retried");
         // The next good cycle resets the consecutive count.
         r.drive.set(WheelDuty::new(0.5, 0.5)).unwrap();
         assert_eq!(r.drive.failed_in_a_row, 0);
@@ -750,7 +762,7 @@ mod tests {
                 gpio(IN2, true),
             ]
         );
-        assert_eq!(r.drive.stats().failed_cycles, 3);
+        assert_eq!(r.drive.bus_stats().failed_cycles, 3);
     }
 
     #[test]

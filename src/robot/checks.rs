@@ -167,7 +167,7 @@ pub fn wheels(c: &Config, duty: f32, seconds: f64) -> Result<()> {
          invert_right.",
         if done { "done" } else { "interrupted" }
     );
-    let s = robot_board.drive.stats();
+    let s = robot_board.drive.bus_stats();
     println!(
         "bus: {} writes, {} retries, {} failed",
         s.writes, s.retries, s.failed_writes

@@ -12,16 +12,14 @@ here=$(cd "$(dirname "$0")" && pwd)
 if [ -n "${CI:-}" ] && [ -z "${HIL_CACHE:-}" ]; then export HIL_CACHE=/var/cache/ducklane-hil; fi
 cache=${HIL_CACHE:-$here/cache}
 
-# Enabled in CI: the scenarios that pass on main today.
+# Enabled in CI: every scenario.
 #   smoke         modules, both device round trips, the fault injector, the scenario helpers
 #   dry-run       `ducklane run --dry-run` brings up camera, HUT and GPIO file, moves nothing
-enabled=(smoke dry-run)
-# Written and waiting for `ducklane run` to drive the loop (today it only has --dry-run); switch
-# them on here once it does:
 #   curves        1: straight/left/right frames turn the wheels the right way; SIGTERM -> PWM 0
 #   camera-gone   2: feeder stops, v4l2loopback removed -> PWM 0, exit 4
 #   i2c-gone      3: the HUT stops answering (hil_i2c_fault) -> bounded retries, exit 4
 #   latest-frame  4: feeder 30 Hz, loop 5 Hz -> drops counted, no frame older than a period
+enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame)
 # shellcheck disable=SC2206 # a space-separated list on purpose
 [ -n "${HIL_SCENARIOS:-}" ] && enabled=(${HIL_SCENARIOS})
 
