@@ -373,7 +373,10 @@ fn the_papers_angle_is_zero_on_a_straight_lane_and_follows_the_sign_convention()
     };
     let (straight_on, yawed_left, yawed_right) = (angle(0.0), angle(20.0), angle(-20.0));
     // Uncorrected, perspective alone would make this about -25 degrees.
-    assert!(straight_on.abs() < 6.0, "{yawed_left} {straight_on} {yawed_right}");
+    assert!(
+        straight_on.abs() < 6.0,
+        "{yawed_left} {straight_on} {yawed_right}"
+    );
     assert!(
         yawed_left < straight_on - 2.0 && yawed_right > straight_on + 2.0,
         "{yawed_left} {straight_on} {yawed_right}"

@@ -730,7 +730,11 @@ mod tests {
         let s = r.drive.bus_stats();
         assert_eq!((s.retries, s.failed_writes, s.failed_cycles), (2, 1, 1));
         let monitor = Drive::stats(&r.drive);
-        assert_eq!((monitor.io_errors, monitor.retries), (3, 2), "3 failed attempts, 2 retried");
+        assert_eq!(
+            (monitor.io_errors, monitor.retries),
+            (3, 2),
+            "3 failed attempts, 2 retried"
+        );
         // The next good cycle resets the consecutive count.
         r.drive.set(WheelDuty::new(0.5, 0.5)).unwrap();
         assert_eq!(r.drive.failed_in_a_row, 0);
