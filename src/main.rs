@@ -46,6 +46,19 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Export a log as a dataset: PNG frames in DIR/frames and their labels in DIR/labels.csv.
+    Export {
+        file: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Scale frames to WxH (e.g. 160x120; each side 1..=4096) [default: the frame size].
+        #[arg(long, value_parser = ducklane::record::export::parse_size)]
+        size: Option<ducklane::record::export::ExportSize>,
+        /// Export every Nth frame that has pixels (1 = all).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        every: u32,
+    },
     /// Drive the built-in Duckietown simulator and score the runs like the paper and AIDO.
     Sim(ducklane::sim::SimArgs),
     /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
@@ -126,6 +139,9 @@ fn main() -> ExitCode {
         Command::Run(args) => robot_cli::run(&args),
         Command::Replay { file, config, json } => {
             ducklane::record::replay::main(&file, config.as_deref(), json.as_deref())
+        }
+        Command::Export { file, out, size, every } => {
+            ducklane::record::export::main(&file, &out, size, every)
         }
         Command::Hw(cmd) => robot_cli::hw(&cmd),
         Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(

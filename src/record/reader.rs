@@ -152,6 +152,11 @@ impl LogReader {
             })
     }
 
+    /// Bytes of the log read so far: the header and every whole record returned (for progress).
+    pub fn offset(&self) -> u64 {
+        self.offset
+    }
+
     /// Where the log was cut short, once reading has reached that point.
     pub fn truncated(&self) -> Option<Truncation> {
         self.truncated
