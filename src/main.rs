@@ -140,9 +140,12 @@ fn main() -> ExitCode {
         Command::Replay { file, config, json } => {
             ducklane::record::replay::main(&file, config.as_deref(), json.as_deref())
         }
-        Command::Export { file, out, size, every } => {
-            ducklane::record::export::main(&file, &out, size, every)
-        }
+        Command::Export {
+            file,
+            out,
+            size,
+            every,
+        } => ducklane::record::export::main(&file, &out, size, every),
         Command::Hw(cmd) => robot_cli::hw(&cmd),
         Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
             &frame,

@@ -203,10 +203,11 @@ impl Exporter {
         };
         let name = format!("{:06}.png", c.cycle);
         write_png(&self.frames_dir.join(&name), out_w, out_h, image)?;
-        self.write_row(&name, c).map_err(|source| ExportError::Write {
-            path: self.csv_path.clone(),
-            source,
-        })?;
+        self.write_row(&name, c)
+            .map_err(|source| ExportError::Write {
+                path: self.csv_path.clone(),
+                source,
+            })?;
         self.report.frames_exported += 1;
         Ok(())
     }
@@ -385,7 +386,9 @@ mod tests {
             })
         );
         assert_eq!(parse_size("4096X1").map(|s| s.width_px), Ok(4096));
-        for bad in ["0x0", "0x10", "abc", "160", "160x", "x120", "4097x10", "-1x5", " 1x1"] {
+        for bad in [
+            "0x0", "0x10", "abc", "160", "160x", "x120", "4097x10", "-1x5", " 1x1",
+        ] {
             let e = parse_size(bad).unwrap_err();
             assert!(e.contains("WxH"), "{bad}: {e}");
         }
