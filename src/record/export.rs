@@ -166,7 +166,7 @@ impl Exporter {
         }
         let index = self.frames_with_pixels;
         self.frames_with_pixels += 1;
-        if index % self.every != 0 {
+        if !index.is_multiple_of(self.every) {
             self.report.frames_skipped += 1;
             return Ok(());
         }
