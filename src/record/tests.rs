@@ -54,6 +54,7 @@ fn a_recorded_run_reads_back_identically_with_its_config_text() {
     }
     assert_eq!(n, 20);
     assert_eq!(r.truncated(), None);
+    assert_eq!(r.offset(), std::fs::metadata(&path).unwrap().len());
     std::fs::remove_file(&path).unwrap();
 }
 
