@@ -17,6 +17,7 @@
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`record`]: the run log: format, background writer, reader.
 //! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
+//! * [`stream`]: reading whole records from streams that may end anywhere.
 //! * [`sim`]: `ducklane sim`, the runs against the built-in simulator and their scores.
 //! * [`logging`]: the `tracing` subscriber set-up.
 //! * [`robot`]: the DB21M brought up from the config (camera, motors, GPIO, encoders, LEDs),
@@ -38,6 +39,7 @@ pub mod logging;
 pub mod record;
 pub mod robot;
 pub mod sim;
+pub mod stream;
 pub mod vision;
 
 pub use ducklane_hal as hal;

@@ -3,18 +3,7 @@
 
 mod common;
 
-fn ducklane(args: &[&str]) -> (i32, String, String) {
-    let out = common::ducklane()
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run ducklane");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::run as ducklane;
 
 #[test]
 fn run_options_that_do_not_fit_the_world_are_refused_with_exit_2() {

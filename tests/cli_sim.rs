@@ -2,18 +2,7 @@
 
 mod common;
 
-fn ducklane(args: &[&str]) -> (i32, String, String) {
-    let out = common::ducklane()
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run ducklane");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::run as ducklane;
 
 fn temp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("ducklane-cli-sim-{}-{name}", std::process::id()))

@@ -25,6 +25,8 @@
 
 use std::io::{self, Read, Write};
 
+use crate::stream::read_full;
+
 use crate::hal::{PixelFormat, WheelDuty};
 
 pub const FRAME_MAGIC: [u8; 4] = *b"DLF1";
@@ -238,20 +240,6 @@ pub struct FrameReader<R> {
     first: Option<FrameHeader>,
     index: u64,
     offset: u64,
-}
-
-/// Fill `buf` from `input`; returns how many bytes were read before EOF (short only at EOF).
-fn read_full(input: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match input.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }
 
 impl<R: Read> FrameReader<R> {

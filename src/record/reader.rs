@@ -1,8 +1,10 @@
 //! Reading a log back, record by record, tolerating a cut-off tail.
 
 use std::fs::File;
-use std::io::{self, BufReader, Read};
+use std::io::{self, BufReader};
 use std::path::{Path, PathBuf};
+
+use crate::stream::read_full;
 
 use super::format::{BodyError, CycleLog, MAGIC, VERSION, decode_cycle};
 
@@ -44,19 +46,6 @@ pub struct LogReader {
     offset: u64,
     index: u64,
     truncated: Option<Truncation>,
-}
-
-fn read_full(input: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match input.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }
 
 impl LogReader {

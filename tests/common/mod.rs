@@ -18,3 +18,18 @@ pub fn ducklane() -> Command {
         _ => Command::new(bin),
     }
 }
+
+/// Run `ducklane ARGS` in the package directory: (exit code, stdout, stderr).
+#[allow(dead_code)] // each test crate compiles this module; not all of them call this
+pub fn run(args: &[&str]) -> (i32, String, String) {
+    let out = ducklane()
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run ducklane");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
