@@ -45,13 +45,16 @@ fn sim_prints_the_figure_2_table_and_writes_json_and_a_png() {
 
 #[test]
 fn a_run_that_leaves_its_lane_exits_1() {
-    // The paper's angle-only controller loses the small loop's tight curves.
+    // The paper's controller has no latency compensation: with half a second of actuation
+    // delay it loses the small loop's tight curves.
     let (code, out, err) = ducklane(&[
         "sim",
         "--map",
         "small_loop",
         "--mode",
         "paper",
+        "--delay",
+        "0.5",
         "--runs",
         "1",
         "--seconds",
