@@ -427,7 +427,12 @@ mod tests {
         let file = File::create(&path).unwrap();
         let err = set_output_format(&file, 64, 48, PixelFormat::Yuyv, 64 * 48 * 2).unwrap_err();
         std::fs::remove_file(&path).unwrap();
-        assert_eq!(err.raw_os_error(), Some(libc::ENOTTY), "{err}");
+        // The kernel says ENOTTY; qemu-user (CI's aarch64 pass) does not forward ioctls it does
+        // not know and says ENOSYS. Either way the format is refused with the OS's reason.
+        assert!(
+            matches!(err.raw_os_error(), Some(libc::ENOTTY) | Some(libc::ENOSYS)),
+            "{err}"
+        );
     }
 
     #[test]
