@@ -419,6 +419,9 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
 
     /// Run one cycle: wait for its release, capture, perceive (if there is a new frame), decide,
     /// actuate, observe, then advance the schedule (skipping missed periods). No allocation.
+    /// Budget: the stages' own time plus the executor's bookkeeping, a few microseconds
+    /// (3–5 µs of compute per cycle with stand-in stages in `benches/executor_realtime.rs`,
+    /// plus one copy of the ~30 KB monitor into the snapshot slot).
     ///
     /// On a device fault the wheels are stopped before this returns `Err`; on `EndOfStream` or
     /// a tripped watchdog no further command is sent. The caller ends the run on `Err`.
