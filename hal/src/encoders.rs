@@ -170,6 +170,11 @@ fn count_edges(mut handles: [LineEventHandle; 2], counter: &TickCounter, stop: &
             continue; // timeout or EINTR: check the stop flag
         }
         for i in 0..2 {
+            if fds[i].revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0 {
+                // The line went away (chip removed): stop instead of spinning on the error.
+                tracing::error!(line = i, "encoder line failed; encoder counting stopped");
+                return;
+            }
             if fds[i].revents & libc::POLLIN != 0 && handles[i].get_event().is_ok() {
                 counter.edge(wheels[i]);
             }

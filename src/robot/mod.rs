@@ -19,7 +19,7 @@ pub mod cli;
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 
 use crate::config::{Config, GpioBackend};
 use crate::hal::encoders::GpioEncoders;
@@ -215,9 +215,6 @@ pub fn bring_up(c: &Config) -> Result<Robot> {
         "camera (stop the Duckietown containers that hold it: see README \"On the robot\")",
     )?;
     report.push(format!("camera: {}", camera.info()));
-    if camera.info().geometry.format != c.camera.pixel_format {
-        bail!("the camera changed its pixel format");
-    }
     Ok(Robot {
         camera,
         drive,
