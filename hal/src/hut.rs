@@ -222,11 +222,14 @@ impl<B: I2cBus + 'static> HutDrive<B> {
         self.last_errno = e.raw_os_error();
     }
 
-    fn block(&mut self, ch: u8, data: [u8; 4]) -> Result<(), io::Error> {
-        let reg = channel_register(ch);
+    /// One write with up to `params.retries` immediate retries, counted in the stats.
+    fn retrying(
+        &mut self,
+        mut write: impl FnMut(&mut B) -> Result<(), io::Error>,
+    ) -> Result<(), io::Error> {
         let mut attempt = 0;
         loop {
-            match self.bus.write_block(reg, &data) {
+            match write(&mut self.bus) {
                 Ok(()) => {
                     self.stats.writes += 1;
                     return Ok(());
@@ -245,31 +248,18 @@ impl<B: I2cBus + 'static> HutDrive<B> {
         }
     }
 
+    fn block(&mut self, ch: u8, data: [u8; 4]) -> Result<(), io::Error> {
+        let reg = channel_register(ch);
+        self.retrying(|bus| bus.write_block(reg, &data))
+    }
+
     fn line(&mut self, right_in1: bool, high: bool) -> Result<(), io::Error> {
         let line = if right_in1 {
             Arc::clone(&self.right.in1)
         } else {
             Arc::clone(&self.right.in2)
         };
-        let mut attempt = 0;
-        loop {
-            match line.set_level(high) {
-                Ok(()) => {
-                    self.stats.writes += 1;
-                    return Ok(());
-                }
-                Err(e) if attempt < self.params.retries => {
-                    self.note_failure(&e);
-                    self.stats.retries += 1;
-                    attempt += 1;
-                }
-                Err(e) => {
-                    self.note_failure(&e);
-                    self.stats.failed_writes += 1;
-                    return Err(e);
-                }
-            }
-        }
+        self.retrying(|_| line.set_level(high))
     }
 
     fn command_left(&mut self, dir: Direction, pwm: u8) -> Result<(), io::Error> {
