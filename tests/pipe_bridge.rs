@@ -7,7 +7,7 @@ use std::process::Stdio;
 use ducklane::bridge::protocol::{COMMAND_LEN, FrameHeader, decode_command};
 use ducklane::config::Config;
 use ducklane::hal::scene::{
-    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Pose2, Renderer, Scene, Shape, encode, frame_len,
+    DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len,
 };
 use ducklane::hal::{PixelFormat, WheelDuty};
 
@@ -15,29 +15,7 @@ mod common;
 
 /// A straight lane along +x seen from its centre, `yaw_rad` off the lane direction.
 fn road_frame(format: PixelFormat, yaw_rad: f64) -> (u32, u32, Vec<u8>) {
-    let scene = Scene {
-        road: vec![(-1.0, -0.2925, 4.0, 0.2925)],
-        markings: vec![
-            Marking {
-                shape: Shape::Segment {
-                    a: (-1.0, 0.117),
-                    b: (4.0, 0.117),
-                },
-                width_m: 0.024,
-                paint: Paint::Yellow,
-                dash_m: Some((0.05, 0.025)),
-            },
-            Marking {
-                shape: Shape::Segment {
-                    a: (-1.0, -0.129),
-                    b: (4.0, -0.129),
-                },
-                width_m: 0.048,
-                paint: Paint::White,
-                dash_m: None,
-            },
-        ],
-    };
+    let scene = Scene::straight_lane(-1.0, 4.0);
     let cam = Config::default().camera.model();
     let texture = FloorTexture::rasterize(&scene, 0.005, 0.2);
     let mut rgb = vec![0; (cam.width * cam.height * 3) as usize];

@@ -145,6 +145,36 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// A straight right-hand lane along +x from `x0_m` to `x1_m`, its centre on y = 0 (a robot at
+    /// the origin heading +x drives on it): dashed yellow centre line (2.4 cm, 5 cm dashes,
+    /// 2.5 cm gaps) at y = 0.117, solid white edge (4.8 cm) at y = −0.129, a 21 cm lane between
+    /// their inner edges, on a tile-wide road (db21m-hardware.md §7.1).
+    pub fn straight_lane(x0_m: f64, x1_m: f64) -> Scene {
+        Scene {
+            road: vec![(x0_m, -0.2925, x1_m, 0.2925)],
+            markings: vec![
+                Marking {
+                    shape: Shape::Segment {
+                        a: (x0_m, 0.117),
+                        b: (x1_m, 0.117),
+                    },
+                    width_m: 0.024,
+                    paint: Paint::Yellow,
+                    dash_m: Some((0.05, 0.025)),
+                },
+                Marking {
+                    shape: Shape::Segment {
+                        a: (x0_m, -0.129),
+                        b: (x1_m, -0.129),
+                    },
+                    width_m: 0.048,
+                    paint: Paint::White,
+                    dash_m: None,
+                },
+            ],
+        }
+    }
+
     /// The paint at world point `p`. For rasterising; too slow per pixel per frame.
     pub fn paint_at(&self, p: (f64, f64)) -> Paint {
         self.markings
@@ -428,31 +458,7 @@ mod tests {
     use super::*;
 
     fn straight_road() -> Scene {
-        // A road along +x: yellow dashed centre at y = 0.117, white edge at y = -0.129
-        // (lane centre at y = 0), road from y = -0.2925 to 0.2925.
-        Scene {
-            road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
-            markings: vec![
-                Marking {
-                    shape: Shape::Segment {
-                        a: (-1.0, 0.117),
-                        b: (3.0, 0.117),
-                    },
-                    width_m: 0.024,
-                    paint: Paint::Yellow,
-                    dash_m: Some((0.05, 0.025)),
-                },
-                Marking {
-                    shape: Shape::Segment {
-                        a: (-1.0, -0.129),
-                        b: (3.0, -0.129),
-                    },
-                    width_m: 0.048,
-                    paint: Paint::White,
-                    dash_m: None,
-                },
-            ],
-        }
+        Scene::straight_lane(-1.0, 3.0)
     }
 
     #[test]
