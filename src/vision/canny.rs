@@ -13,7 +13,12 @@
 //! The magnitude and the state map carry a one-pixel border (magnitude 0, state "not an edge")
 //! so the inner loops never test for the image edge. Every buffer is sized at start-up; the
 //! stack cannot overflow because a pixel is pushed only when its state changes to "edge".
+//! Only pixels next to a non-zero input are computed ([`super::spans`]); at the markings' masks
+//! that is ~15 % of the image.
 
+use std::ops::Range;
+
+use super::spans::{Span, reach_of, row_spans};
 use super::{GreyView, GreyViewMut};
 
 /// `tan(22.5°)` in Q15, as OpenCV's `TG22`.
@@ -33,6 +38,14 @@ pub struct Canny {
     /// (w+2)·(h+2) states with a NOT_EDGE border.
     map: Vec<u8>,
     stack: Vec<u32>,
+    /// Per row of the input, where it is non-zero; and where the gradient can be (one more
+    /// pixel each way).
+    spans: Vec<Span>,
+    active: Vec<Span>,
+    /// Flat ranges of `mag` and `map` the last call wrote: set back to 0 and NOT_EDGE at the
+    /// start of the next call, so both are "no gradient, not an edge" everywhere else without
+    /// clearing the whole buffers.
+    written: Vec<Range<usize>>,
 }
 
 impl Canny {
@@ -44,78 +57,104 @@ impl Canny {
             dx: vec![0; n],
             dy: vec![0; n],
             mag: vec![0; padded],
-            map: vec![0; padded],
+            map: vec![NOT_EDGE; padded],
             stack: Vec::with_capacity(n),
+            spans: vec![Span::EMPTY; max_height],
+            active: vec![Span::EMPTY; max_height],
+            written: Vec::with_capacity(max_height),
         }
     }
 
     /// Edges of `src` into `dst` (255 edge, 0 not). `low <= high` in L1 Sobel units.
-    /// Panics if the image is larger than the buffers. Budget: ~3 ns per pixel plus ~2 ns per
-    /// candidate pixel in hysteresis.
+    /// Panics if the image is larger than the buffers.
+    ///
+    /// The gradient is computed only within one pixel of a non-zero input ([`super::spans`]):
+    /// elsewhere it is exactly 0, below any threshold, so those pixels are not edges. Budget:
+    /// ~0.2 ns per pixel to find the spans and write `dst`, ~3 ns per pixel inside them, ~2 ns
+    /// per candidate pixel in hysteresis.
     pub fn run(&mut self, src: GreyView<'_>, low: i32, high: i32, dst: &mut GreyViewMut<'_>) {
         let (w, h) = (src.width, src.height);
         assert_eq!((dst.width, dst.height), (w, h));
-        assert!(w >= 1 && h >= 1 && w * h <= self.dx.len());
+        assert!(w >= 1 && h >= 1 && w * h <= self.dx.len() && h <= self.spans.len());
         let mw = w + 2;
-        self.sobel(src);
-        let (dx, dy) = (&self.dx[..w * h], &self.dy[..w * h]);
+        for r in self.written.drain(..) {
+            self.mag[r.clone()].fill(0);
+            self.map[r].fill(NOT_EDGE);
+        }
+        let spans = &mut self.spans[..h];
+        row_spans(src, spans);
+        let active = &mut self.active[..h];
+        for (y, a) in active.iter_mut().enumerate() {
+            *a = reach_of(spans, y, 1, 1, w);
+        }
+        let active = &self.active[..h];
         let mag = &mut self.mag[..mw * (h + 2)];
         let map = &mut self.map[..mw * (h + 2)];
-        mag[..mw].fill(0);
-        mag[mw * (h + 1)..].fill(0);
-        for y in 0..h {
-            let row = &mut mag[(y + 1) * mw..(y + 2) * mw];
-            row[0] = 0;
-            row[w + 1] = 0;
-            for ((m, &gx), &gy) in row[1..=w]
+        for (y, cols) in active.iter().enumerate() {
+            let cols = cols.range();
+            if cols.is_empty() {
+                continue;
+            }
+            let base = (y + 1) * mw + 1;
+            let (gx, gy) = (
+                &mut self.dx[y * w..(y + 1) * w],
+                &mut self.dy[y * w..(y + 1) * w],
+            );
+            sobel_row(src, y, cols.clone(), gx, gy);
+            for ((m, &gx), &gy) in mag[base + cols.start..base + cols.end]
                 .iter_mut()
-                .zip(&dx[y * w..(y + 1) * w])
-                .zip(&dy[y * w..(y + 1) * w])
+                .zip(&gx[cols.clone()])
+                .zip(&gy[cols.clone()])
             {
                 *m = (gx as i32).abs() + (gy as i32).abs();
             }
+            self.written.push(base + cols.start..base + cols.end);
         }
+        let (dx, dy) = (&self.dx[..w * h], &self.dy[..w * h]);
 
-        // Non-maximum suppression.
-        map[..mw].fill(NOT_EDGE);
-        map[mw * (h + 1)..].fill(NOT_EDGE);
+        // Non-maximum suppression, without branches on the pixel data (the sector and the
+        // comparisons are selects; a blurred mask's ramps make them unpredictable). `map` is
+        // NOT_EDGE wherever it is not written here.
         self.stack.clear();
-        for y in 0..h {
+        let mwi = mw as isize;
+        for (y, cols) in active.iter().enumerate() {
             let base = (y + 1) * mw;
-            map[base] = NOT_EDGE;
-            map[base + w + 1] = NOT_EDGE;
-            for x in 0..w {
+            for x in cols.range() {
                 let p = base + x + 1;
                 let m = mag[p];
-                let mut state = NOT_EDGE;
-                if m > low {
-                    let (xs, ys) = (dx[y * w + x] as i32, dy[y * w + x] as i32);
-                    let ax = xs.abs();
-                    let ay = ys.abs() << 15;
-                    let tg22x = ax * TG22;
-                    let is_max = if ay < tg22x {
-                        m > mag[p - 1] && m >= mag[p + 1]
-                    } else {
-                        let tg67x = tg22x + (ax << 16);
-                        if ay > tg67x {
-                            m > mag[p - mw] && m >= mag[p + mw]
-                        } else {
-                            let s: isize = if (xs ^ ys) < 0 { -1 } else { 1 };
-                            let p = p as isize;
-                            m > mag[(p - mw as isize - s) as usize]
-                                && m > mag[(p + mw as isize + s) as usize]
-                        }
-                    };
-                    if is_max {
-                        if m > high {
-                            state = EDGE;
-                            self.stack.push(p as u32);
-                        } else {
-                            state = MAYBE;
-                        }
-                    }
+                let (xs, ys) = (dx[y * w + x] as i32, dy[y * w + x] as i32);
+                let ax = xs.abs();
+                let ay = ys.abs() << 15;
+                let tg22x = ax * TG22;
+                let tg67x = tg22x + (ax << 16);
+                let horizontal = ay < tg22x;
+                let vertical = !horizontal && ay > tg67x;
+                let diagonal = if (xs ^ ys) < 0 { -1 } else { 1 };
+                // The neighbour the gradient points away from (must be strictly smaller) and
+                // the one it points to (smaller or equal across a horizontal or vertical
+                // gradient, strictly smaller across a diagonal one).
+                let step = if horizontal {
+                    1
+                } else if vertical {
+                    mwi
+                } else {
+                    mwi + diagonal
+                };
+                let before = mag[(p as isize - step) as usize];
+                let after = mag[(p as isize + step) as usize];
+                let is_max =
+                    (m > low) & (m > before) & (m + (horizontal | vertical) as i32 > after);
+                let strong = is_max & (m > high);
+                map[p] = if strong {
+                    EDGE
+                } else if is_max {
+                    MAYBE
+                } else {
+                    NOT_EDGE
+                };
+                if strong {
+                    self.stack.push(p as u32);
                 }
-                map[p] = state;
             }
         }
 
@@ -139,46 +178,41 @@ impl Canny {
                 }
             }
         }
-        for y in 0..h {
-            let states = &map[(y + 1) * mw + 1..(y + 1) * mw + 1 + w];
-            for (o, &s) in dst.row_mut(y).iter_mut().zip(states) {
+        for (y, cols) in active.iter().enumerate() {
+            let out = dst.row_mut(y);
+            out.fill(0);
+            let cols = cols.range();
+            let states = &map[(y + 1) * mw + 1 + cols.start..(y + 1) * mw + 1 + cols.end];
+            for (o, &s) in out[cols].iter_mut().zip(states) {
                 *o = if s == EDGE { 255 } else { 0 };
             }
         }
     }
+}
 
-    /// 3×3 Sobel with REPLICATE border into `dx`, `dy`.
-    fn sobel(&mut self, src: GreyView<'_>) {
-        let (w, h) = (src.width, src.height);
-        for y in 0..h {
-            let r0 = src.row(y.saturating_sub(1));
-            let r1 = src.row(y);
-            let r2 = src.row((y + 1).min(h - 1));
-            let gx = &mut self.dx[y * w..(y + 1) * w];
-            let gy = &mut self.dy[y * w..(y + 1) * w];
-            let at = |r: &[u8], x: isize| r[x.clamp(0, w as isize - 1) as usize] as i16;
-            let mut edge = |x: usize| {
-                let (l, c, rr) = (x as isize - 1, x as isize, x as isize + 1);
-                gx[x] = (at(r0, rr) - at(r0, l))
-                    + 2 * (at(r1, rr) - at(r1, l))
-                    + (at(r2, rr) - at(r2, l));
-                gy[x] = (at(r2, l) + 2 * at(r2, c) + at(r2, rr))
-                    - (at(r0, l) + 2 * at(r0, c) + at(r0, rr));
-            };
-            edge(0);
-            if w > 1 {
-                edge(w - 1);
-            }
-            if w > 2 {
-                for x in 1..w - 1 {
-                    let (a0, b0, c0) = (r0[x - 1] as i16, r0[x] as i16, r0[x + 1] as i16);
-                    let (a1, c1) = (r1[x - 1] as i16, r1[x + 1] as i16);
-                    let (a2, b2, c2) = (r2[x - 1] as i16, r2[x] as i16, r2[x + 1] as i16);
-                    gx[x] = (c0 - a0) + 2 * (c1 - a1) + (c2 - a2);
-                    gy[x] = (a2 + 2 * b2 + c2) - (a0 + 2 * b0 + c0);
-                }
-            }
-        }
+/// Row `y` of the 3×3 Sobel with REPLICATE border, on columns `cols`, into `gx`, `gy` (that
+/// row's slices).
+fn sobel_row(src: GreyView<'_>, y: usize, cols: Range<usize>, gx: &mut [i16], gy: &mut [i16]) {
+    let (w, h) = (src.width, src.height);
+    let r0 = src.row(y.saturating_sub(1));
+    let r1 = src.row(y);
+    let r2 = src.row((y + 1).min(h - 1));
+    let at = |r: &[u8], x: isize| r[x.clamp(0, w as isize - 1) as usize] as i16;
+    let mut edge = |x: usize| {
+        let (l, c, rr) = (x as isize - 1, x as isize, x as isize + 1);
+        gx[x] = (at(r0, rr) - at(r0, l)) + 2 * (at(r1, rr) - at(r1, l)) + (at(r2, rr) - at(r2, l));
+        gy[x] = (at(r2, l) + 2 * at(r2, c) + at(r2, rr)) - (at(r0, l) + 2 * at(r0, c) + at(r0, rr));
+    };
+    let inner = cols.start.max(1)..cols.end.min(w.saturating_sub(1)).max(cols.start.max(1));
+    for x in (cols.start..inner.start).chain(inner.end..cols.end) {
+        edge(x);
+    }
+    for x in inner {
+        let (a0, b0, c0) = (r0[x - 1] as i16, r0[x] as i16, r0[x + 1] as i16);
+        let (a1, c1) = (r1[x - 1] as i16, r1[x + 1] as i16);
+        let (a2, b2, c2) = (r2[x - 1] as i16, r2[x] as i16, r2[x + 1] as i16);
+        gx[x] = (c0 - a0) + 2 * (c1 - a1) + (c2 - a2);
+        gy[x] = (a2 + 2 * b2 + c2) - (a0 + 2 * b0 + c0);
     }
 }
 

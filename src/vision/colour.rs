@@ -18,6 +18,16 @@ use crate::config::{MaskMode, VisionConfig};
 /// OpenCV's `hsv_shift`: the division tables are Q12.
 const HSV_SHIFT: u32 = 12;
 
+/// Per value V = max(R, G, B): the inclusive range of `V − min(R, G, B)` whose OpenCV
+/// saturation lies in a marking's S band (`lo > hi`: none, also when V is outside the V band).
+/// S is `(diff · sdiv[V] + 2^11) >> 12`, monotonic in `diff` for a fixed V, so its band is one
+/// range of `diff`: two compares replace the multiply and the V compares per pixel.
+#[derive(Clone, Copy, Debug)]
+struct DiffBand {
+    lo: u8,
+    hi: u8,
+}
+
 /// The mask classifier, with OpenCV's HSV division tables built once.
 #[derive(Clone, Debug)]
 pub struct ColourMasks {
@@ -25,6 +35,13 @@ pub struct ColourMasks {
     grey_threshold: u8,
     /// [low, high] HSV bands per [`LineKind::index`].
     bands: [[[u8; 3]; 2]; 2],
+    /// [`DiffBand`] per V, per marking.
+    diff_bands: [[DiffBand; 256]; 2],
+    /// No pixel darker than this (V = max(R, G, B)) is any marking: the lowest V band, or the
+    /// grey threshold (grey ≤ V). The dark floor, most of every frame, is rejected on it alone.
+    v_floor: u8,
+    /// Whether a marking's hue band is all hues (dt-core's white), so the hue is never needed.
+    any_hue: [bool; 2],
     sdiv: [i32; 256],
     hdiv: [i32; 256],
 }
@@ -38,13 +55,38 @@ impl ColourMasks {
             sdiv[i] = ((255u32 << HSV_SHIFT) as f64 / i as f64).round_ties_even() as i32;
             hdiv[i] = ((180u32 << HSV_SHIFT) as f64 / (6.0 * i as f64)).round_ties_even() as i32;
         }
+        let bands = [
+            [cfg.yellow_hsv_low, cfg.yellow_hsv_high],
+            [cfg.white_hsv_low, cfg.white_hsv_high],
+        ];
+        let saturation =
+            |diff: i32, v: usize| ((diff * sdiv[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT) as i64;
+        let diff_bands = bands.map(|[low, high]| {
+            std::array::from_fn(|v| {
+                let in_band = |diff: &i32| {
+                    let s = saturation(*diff, v);
+                    s >= low[1] as i64 && s <= high[1] as i64
+                };
+                let v_ok = (low[2] as usize..=high[2] as usize).contains(&v);
+                match (0..=v as i32).find(in_band) {
+                    Some(lo) if v_ok => DiffBand {
+                        lo: lo as u8,
+                        hi: (lo..=v as i32).take_while(in_band).last().unwrap_or(lo) as u8,
+                    },
+                    _ => DiffBand { lo: 1, hi: 0 },
+                }
+            })
+        });
         ColourMasks {
             mode: cfg.mask,
             grey_threshold: cfg.grey_threshold,
-            bands: [
-                [cfg.yellow_hsv_low, cfg.yellow_hsv_high],
-                [cfg.white_hsv_low, cfg.white_hsv_high],
-            ],
+            v_floor: match cfg.mask {
+                MaskMode::Grey => cfg.grey_threshold,
+                MaskMode::Hsv => bands[0][0][2].min(bands[1][0][2]),
+            },
+            bands,
+            diff_bands,
+            any_hue: bands.map(|[low, high]| low[0] == 0 && high[0] >= 180),
             sdiv,
             hdiv,
         }
@@ -56,16 +98,23 @@ impl ColourMasks {
         let (r, g, b) = (r as i32, g as i32, b as i32);
         let v = r.max(g).max(b);
         let diff = v - r.min(g).min(b);
+        let half = 1 << (HSV_SHIFT - 1);
+        let s = (diff * self.sdiv[v as usize] + half) >> HSV_SHIFT;
+        [self.hue(r, g, b, v, diff), s as u8, v as u8]
+    }
+
+    /// OpenCV's 8-bit hue, from V and `diff = V − min`.
+    #[inline]
+    fn hue(&self, r: i32, g: i32, b: i32, v: i32, diff: i32) -> u8 {
         let vr = if v == r { -1 } else { 0 };
         let vg = if v == g { -1 } else { 0 };
         let half = 1 << (HSV_SHIFT - 1);
-        let s = (diff * self.sdiv[v as usize] + half) >> HSV_SHIFT;
         let h = (vr & (g - b)) + (!vr & ((vg & (b - r + 2 * diff)) + (!vg & (r - g + 4 * diff))));
         let mut h = (h * self.hdiv[diff as usize] + half) >> HSV_SHIFT;
         if h < 0 {
             h += 180;
         }
-        [h as u8, s as u8, v as u8]
+        h as u8
     }
 
     /// OpenCV `COLOR_RGB2GRAY` of one pixel.
@@ -74,52 +123,89 @@ impl ColourMasks {
         ((r as u32 * 4899 + g as u32 * 9617 + b as u32 * 1868 + (1 << 13)) >> 14) as u8
     }
 
-    /// Whether a pixel is `kind` marking. The V and S bands are checked before the hue is
-    /// computed: most of a road is dark floor, rejected by V alone. Same result as converting
-    /// and then `inRange`.
+    /// Which markings a pixel can be: bit [`LineKind::index`] set for each. In HSV mode, V and
+    /// S are checked through the per-V [`DiffBand`] and the hue only for a pixel that passed
+    /// them (most of a road is dark floor, out of both V bands). Same result as converting and
+    /// then `inRange` (tested against exactly that).
     #[inline]
-    pub fn is_marking(&self, kind: LineKind, r: u8, g: u8, b: u8) -> bool {
+    pub fn classify(&self, r: u8, g: u8, b: u8) -> u8 {
         match self.mode {
-            MaskMode::Grey => Self::grey(r, g, b) >= self.grey_threshold,
+            MaskMode::Grey => {
+                if Self::grey(r, g, b) >= self.grey_threshold {
+                    0b11
+                } else {
+                    0
+                }
+            }
             MaskMode::Hsv => {
-                let [low, high] = &self.bands[kind.index()];
                 let v = r.max(g).max(b);
-                if v < low[2] || v > high[2] {
-                    return false;
+                let diff = v - r.min(g).min(b);
+                let mut kinds = 0;
+                for k in 0..2 {
+                    let band = self.diff_bands[k][v as usize];
+                    if diff < band.lo || diff > band.hi {
+                        continue;
+                    }
+                    let [low, high] = &self.bands[k];
+                    if self.any_hue[k] || {
+                        let h = self.hue(r as i32, g as i32, b as i32, v as i32, diff as i32);
+                        h >= low[0] && h <= high[0]
+                    } {
+                        kinds |= 1 << k;
+                    }
                 }
-                let diff = (v - r.min(g).min(b)) as i32;
-                let half = 1 << (HSV_SHIFT - 1);
-                let s = ((diff * self.sdiv[v as usize] + half) >> HSV_SHIFT) as u8;
-                if s < low[1] || s > high[1] {
-                    return false;
-                }
-                let h = self.hsv(r, g, b)[0];
-                h >= low[0] && h <= high[0]
+                kinds
             }
         }
     }
 
-    /// Write the `kind` mask of the `columns` of an RGB image (`width` px per row) into `mask`
-    /// (`width` bytes per row). Budget: ~3 ns per pixel of the region (one HSV conversion).
+    /// Whether a pixel is `kind` marking.
+    #[inline]
+    pub fn is_marking(&self, kind: LineKind, r: u8, g: u8, b: u8) -> bool {
+        self.classify(r, g, b) & (1 << kind.index()) != 0
+    }
+
+    /// Write both markings' masks of an RGB image (`width` px per row): each mask gets its
+    /// marking's `regions` columns (255 marking, 0 not; `width` bytes per row), and `kinds`
+    /// (`width` bytes) is the row buffer of [`ColourMasks::classify`] results. One pass over
+    /// the union of the regions classifies each pixel once for both markings. Budget: ~1 ns per
+    /// pixel of that union.
     pub fn apply(
         &self,
-        kind: LineKind,
         rgb: &[u8],
         width: usize,
-        columns: Range<usize>,
-        mask: &mut [u8],
+        regions: [Range<usize>; 2],
+        masks: [&mut [u8]; 2],
+        kinds: &mut [u8],
     ) {
-        for (src, dst) in rgb
-            .chunks_exact(width * 3)
-            .zip(mask.chunks_exact_mut(width))
-        {
-            let src = &src[columns.start * 3..columns.end * 3];
-            for (m, p) in dst[columns.clone()].iter_mut().zip(src.chunks_exact(3)) {
-                *m = if self.is_marking(kind, p[0], p[1], p[2]) {
-                    255
-                } else {
-                    0
-                };
+        let union = regions[0].start.min(regions[1].start)..regions[0].end.max(regions[1].end);
+        let [yellow, white] = masks;
+        let rows = rgb.chunks_exact(width * 3).zip(
+            yellow
+                .chunks_exact_mut(width)
+                .zip(white.chunks_exact_mut(width)),
+        );
+        for (src, (y_row, w_row)) in rows {
+            let src = &src[union.start * 3..union.end * 3];
+            // Only the 8-pixel groups holding a byte bright enough for some marking are
+            // classified: the brightest byte bounds every pixel's V, and its max over 24
+            // contiguous bytes is vectorised. On a dark floor that leaves the tape and little else.
+            for (group, px) in kinds[union.clone()].chunks_mut(8).zip(src.chunks(24)) {
+                if px.iter().fold(0, |a, &v| a.max(v)) < self.v_floor {
+                    group.fill(0);
+                    continue;
+                }
+                for (k, p) in group.iter_mut().zip(px.chunks_exact(3)) {
+                    *k = self.classify(p[0], p[1], p[2]);
+                }
+            }
+            for (bit, (row, cols)) in [(y_row, &regions[0]), (w_row, &regions[1])]
+                .into_iter()
+                .enumerate()
+            {
+                for (m, &k) in row[cols.clone()].iter_mut().zip(&kinds[cols.clone()]) {
+                    *m = ((k >> bit) & 1).wrapping_neg();
+                }
             }
         }
     }
@@ -153,29 +239,43 @@ mod tests {
     }
 
     #[test]
-    fn the_early_exits_agree_with_convert_then_in_range() {
-        let m = ColourMasks::new(&Config::default().vision);
-        let mut seed = 12345u32;
-        for _ in 0..20000 {
-            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            let [r, g, b, _] = seed.to_le_bytes();
-            let hsv = m.hsv(r, g, b);
-            for kind in LineKind::BOTH {
-                let [low, high] = &m.bands[kind.index()];
-                let expect = (0..3).all(|c| hsv[c] >= low[c] && hsv[c] <= high[c]);
-                assert_eq!(m.is_marking(kind, r, g, b), expect, "{:?}", (r, g, b));
+    fn classify_agrees_with_convert_then_in_range() {
+        // The default bands and dt-core's default.yaml yellow (S and V bands that do not start
+        // at 0), over every colour on a 3-level-step grid (5.6 M colours) plus the extremes.
+        let mut tight = Config::default().vision;
+        tight.yellow_hsv_low = [25, 140, 100];
+        tight.yellow_hsv_high = [45, 255, 255];
+        tight.white_hsv_low = [0, 0, 150];
+        tight.white_hsv_high = [180, 60, 250];
+        for cfg in [Config::default().vision, tight] {
+            let m = ColourMasks::new(&cfg);
+            let levels = (0..=255u8).step_by(3).chain([254, 255]);
+            for r in levels.clone() {
+                for g in levels.clone() {
+                    for b in levels.clone() {
+                        let hsv = m.hsv(r, g, b);
+                        for kind in LineKind::BOTH {
+                            let [low, high] = &m.bands[kind.index()];
+                            let expect = (0..3).all(|c| hsv[c] >= low[c] && hsv[c] <= high[c]);
+                            assert_eq!(m.is_marking(kind, r, g, b), expect, "{:?}", (r, g, b));
+                        }
+                    }
+                }
             }
         }
     }
 
     #[test]
-    fn apply_writes_only_the_region() {
+    fn apply_writes_only_each_region() {
         let mut cfg = Config::default().vision;
         cfg.mask = MaskMode::Grey;
         let m = ColourMasks::new(&cfg);
-        let rgb = [255u8; 4 * 2 * 3];
-        let mut mask = [7u8; 8];
-        m.apply(LineKind::White, &rgb, 4, 1..3, &mut mask);
-        assert_eq!(mask, [7, 255, 255, 7, 7, 255, 255, 7]);
+        let mut rgb = [255u8; 4 * 2 * 3];
+        rgb[3..6].fill(0);
+        rgb[15..18].fill(0);
+        let (mut yellow, mut white, mut kinds) = ([7u8; 8], [7u8; 8], [0u8; 4]);
+        m.apply(&rgb, 4, [0..2, 1..3], [&mut yellow, &mut white], &mut kinds);
+        assert_eq!(yellow, [255, 0, 7, 7, 255, 0, 7, 7]);
+        assert_eq!(white, [7, 0, 255, 7, 7, 0, 255, 7]);
     }
 }

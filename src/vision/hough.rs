@@ -84,30 +84,37 @@ fn num_angles(theta: f64) -> usize {
 }
 
 /// `cvRound` of a float: round half to even, for |v| < 2^22 (every ρ bin and fixed-point step
-/// here is far smaller). Adding and subtracting 1.5·2^23 rounds in the FPU's default
-/// round-to-nearest-even mode with two plain adds, where `f32::round_ties_even` is a libm call
-/// on baseline x86-64 (no SSE4.1) and would dominate the voting loop.
+/// here is far smaller). Adding 1.5·2^23 puts `v` where the float's unit in the last place is 1,
+/// so the FPU's default round-to-nearest-even rounds it and the integer sits in the low mantissa
+/// bits: one add and one integer subtract, which the compiler vectorises. `f32::round_ties_even`
+/// is a libm call on baseline x86-64 (no SSE4.1), and `as i32` is a saturating conversion that
+/// keeps the voting loop scalar.
 #[inline(always)]
 fn cv_round(v: f32) -> i32 {
-    const MAGIC: f32 = 12_582_912.0;
-    ((v + MAGIC) - MAGIC) as i32
+    (v + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS
 }
+
+/// 1.5·2^23 and its bit pattern (see [`cv_round`]).
+const ROUND_MAGIC: f32 = 12_582_912.0;
+const ROUND_MAGIC_BITS: i32 = 0x4B40_0000;
 
 pub struct Hough {
     params: HoughParams,
-    /// OpenCV passes ρ and θ on as `float`.
-    rho: f32,
-    num_angles: usize,
     /// cos·(1/ρ) and sin·(1/ρ) per angle.
     cos: Vec<f32>,
     sin: Vec<f32>,
     /// Accumulator index per angle of the point being voted.
-    rs: Vec<i32>,
-    /// Index of each angle's ρ bin 0 (set per image size).
+    bins: Vec<u32>,
+    /// The count of each angle's bin after voting the current point.
+    counts: Vec<i16>,
+    /// Accumulator index of ρ bin 0 per angle, for the current image size, less
+    /// [`ROUND_MAGIC_BITS`] (so that one add turns the rounding's bits into the index).
     bases: Vec<i32>,
-    /// Votes per (angle, ρ) bin. `i16` halves what is cleared and touched per frame: a bin
-    /// collects the points of one 1-px strip across the image, at most its diagonal (checked in
-    /// `new`), far below `i16::MAX`.
+    /// Votes per (angle, ρ) bin, angle-major, each angle holding only the ρ range its image can
+    /// reach ([`Hough::layout`]): ~1/3 of OpenCV's `numangle × numrho` at the default ROI, so
+    /// the bins a point touches stay in L1/L2 and the per-frame clear is small. OpenCV's bin
+    /// values are unchanged; only where they are stored differs. `i16`: a bin collects the points
+    /// of one 1-px strip across the image, at most its diagonal (checked in `new`).
     accum: Vec<i16>,
     mask: Vec<u8>,
     points: Vec<(u16, u16)>,
@@ -116,101 +123,135 @@ pub struct Hough {
 impl Hough {
     /// Buffers for images up to `max_width`×`max_height`.
     pub fn new(params: HoughParams, max_width: usize, max_height: usize) -> Hough {
-        let rho = params.rho_px as f32;
+        // OpenCV passes ρ and θ on as `float`.
+        let irho = 1.0f32 / params.rho_px as f32;
         let theta = params.theta_rad as f32;
-        let irho = 1.0f32 / rho;
         let num_angles = num_angles(theta as f64);
         let angle = |n: usize| n as f64 * theta as f64;
-        let cos = (0..num_angles)
+        let cos: Vec<f32> = (0..num_angles)
             .map(|n| (angle(n).cos() * irho as f64) as f32)
             .collect();
-        let sin = (0..num_angles)
+        let sin: Vec<f32> = (0..num_angles)
             .map(|n| (angle(n).sin() * irho as f64) as f32)
             .collect();
-        let max_rho = Self::num_rho(rho, max_width, max_height);
         assert!(
             (max_width + max_height) * 2 < i16::MAX as usize,
             "Hough image {max_width}x{max_height} too large for 16-bit votes"
         );
+        let mut bases = vec![0; num_angles];
+        let bins_needed = Self::layout(&cos, &sin, max_width, max_height, &mut bases);
         Hough {
             params,
-            rho,
-            num_angles,
             cos,
             sin,
-            rs: vec![0; num_angles],
-            bases: vec![0; num_angles],
-            accum: vec![0; num_angles * max_rho],
+            bins: vec![0; num_angles],
+            counts: vec![0; num_angles],
+            bases,
+            accum: vec![0; bins_needed],
             mask: vec![0; max_width * max_height],
             points: Vec::with_capacity(max_width * max_height),
         }
     }
 
-    fn num_rho(rho: f32, width: usize, height: usize) -> usize {
-        cv_round(((width + height) * 2 + 1) as f32 / rho) as usize
+    /// Lay the accumulator out for a `width`×`height` image: angle `n`'s bins hold ρ from the
+    /// smallest to the largest `cv_round(x·cos + y·sin)` of the image's pixels, which are those
+    /// of its corners (the float products and sum are monotonic in x and y). Sets `bases`
+    /// (biased, see the field) and returns the number of bins.
+    fn layout(cos: &[f32], sin: &[f32], width: usize, height: usize, bases: &mut [i32]) -> usize {
+        let (xm, ym) = ((width.max(1) - 1) as f32, (height.max(1) - 1) as f32);
+        let mut next = 0i32;
+        for ((b, &c), &s) in bases.iter_mut().zip(cos).zip(sin) {
+            let corners = [0.0, xm * c, ym * s, xm * c + ym * s].map(cv_round);
+            let lo = corners.iter().min().copied().unwrap_or(0);
+            let hi = corners.iter().max().copied().unwrap_or(0);
+            *b = next - lo - ROUND_MAGIC_BITS;
+            next += hi - lo + 1;
+        }
+        next as usize
     }
 
     /// Find the segments of the non-zero pixels of `edges` and push them onto `out` (which is
-    /// cleared first). Budget: ~numangle (180) accumulator updates per edge point visited; a few
-    /// hundred µs for a few thousand edge points.
+    /// cleared first).
+    ///
+    /// Budget: OpenCV's algorithm visits every edge point once, votes it in all `numangle` (180)
+    /// angles unless a segment took it first, and un-votes every point of a kept segment in all
+    /// angles: ~1.5 × 180 accumulator updates per edge point. Each update is ~2 cycles here (bins
+    /// computed 4-8 wide, then a scatter of increments), ~0.15 µs per point on this machine's
+    /// cores, tens of µs for the few hundred edge points of a marking.
     pub fn run(&mut self, edges: GreyView<'_>, out: &mut Segments) {
         out.clear();
         let (width, height) = (edges.width, edges.height);
         assert!(width * height <= self.mask.len());
-        let num_rho = Self::num_rho(self.rho, width, height);
-        let accum = &mut self.accum[..self.num_angles * num_rho];
+        let bins_needed = Self::layout(&self.cos, &self.sin, width, height, &mut self.bases);
+        let accum = &mut self.accum[..bins_needed];
         accum.fill(0);
         let mask = &mut self.mask[..width * height];
         self.points.clear();
-        for y in 0..height {
-            for (x, (&e, m)) in edges
-                .row(y)
-                .iter()
-                .zip(&mut mask[y * width..(y + 1) * width])
-                .enumerate()
-            {
+        for (y, m) in mask.chunks_exact_mut(width).enumerate() {
+            let row = edges.row(y);
+            for (m, &e) in m.iter_mut().zip(row) {
                 *m = (e != 0) as u8;
-                if e != 0 {
-                    self.points.push((x as u16, y as u16));
+            }
+            // Edge maps are mostly zero: skip them eight bytes at a time.
+            let mut words = row.chunks_exact(8);
+            for (k, chunk) in words.by_ref().enumerate() {
+                if u64::from_ne_bytes(chunk.try_into().unwrap_or_default()) != 0 {
+                    self.points.extend(
+                        (0..8)
+                            .filter(|&i| chunk[i] != 0)
+                            .map(|i| ((k * 8 + i) as u16, y as u16)),
+                    );
                 }
             }
+            let tail = width - words.remainder().len();
+            self.points.extend(
+                (tail..width)
+                    .filter(|&x| row[x] != 0)
+                    .map(|x| (x as u16, y as u16)),
+            );
         }
         let p = self.params;
         let max_lines = p.max_lines.min(MAX_SEGMENTS);
-        let rho_offset = (num_rho as i32 - 1) / 2;
-        // Vote (or un-vote) point (x, y) in every angle; track the best bin when voting. The ρ
-        // bins are computed first in a loop the compiler vectorises (separate cos and sin
-        // tables), then scattered.
-        let (cos, sin) = (&self.cos[..], &self.sin[..]);
-        let rs = &mut self.rs[..];
-        // Flat accumulator index of angle n's bin 0, for this image's ρ range.
-        for (n, b) in self.bases.iter_mut().enumerate() {
-            *b = (n * num_rho) as i32 + rho_offset;
-        }
-        let bases = &self.bases[..];
-        // The accumulator index of (x, y) in every angle, in a loop the compiler vectorises.
-        let bins = |rs: &mut [i32], x: i32, y: i32| {
+        let (cos, sin, bases) = (&self.cos[..], &self.sin[..], &self.bases[..]);
+        let last = accum.len() as u32 - 1;
+        let bins = &mut self.bins[..];
+        let counts = &mut self.counts[..];
+        // The accumulator index of (x, y) in every angle: `cv_round` with the bias folded into
+        // `bases`, vectorised. The `min` never changes an index ([`Hough::layout`] covers every
+        // pixel, and a negative one would wrap to a huge `u32`) but makes the unchecked scatter
+        // below sound on its own.
+        let locate = |bins: &mut [u32], x: i32, y: i32| {
             let (xf, yf) = (x as f32, y as f32);
-            for (((r, &c), &s), &b) in rs.iter_mut().zip(cos).zip(sin).zip(bases) {
-                *r = cv_round(xf * c + yf * s) + b;
+            for ((o, &c), (&s, &b)) in bins.iter_mut().zip(cos).zip(sin.iter().zip(bases)) {
+                let i = ((xf * c + yf * s + ROUND_MAGIC).to_bits() as i32 + b) as u32;
+                debug_assert!(i <= last);
+                *o = i.min(last);
             }
         };
-        // Vote for (x, y) in every angle and return the best (votes, angle).
-        let vote = |accum: &mut [i16], rs: &mut [i32], x: i32, y: i32, mut best: (i32, usize)| {
-            bins(rs, x, y);
-            for (n, &r) in rs.iter().enumerate() {
-                let val = &mut accum[r as usize];
+        // Vote for (x, y) in every angle and return the best (votes, angle) if it reaches
+        // `threshold`: OpenCV's loop keeps the first angle reaching a new maximum, i.e. the first
+        // angle holding the largest count. The increments are independent (one bin per angle),
+        // and the new counts go to `counts` so that the maximum is found afterwards in a
+        // vectorised pass, rather than through a compare-and-select chain across all angles.
+        let vote = |accum: &mut [i16], bins: &mut [u32], counts: &mut [i16], x, y| {
+            locate(bins, x, y);
+            for (c, &i) in counts.iter_mut().zip(bins.iter()) {
+                // SAFETY: `locate` clamped every index to `0..accum.len()`.
+                let val = unsafe { accum.get_unchecked_mut(i as usize) };
                 *val += 1;
-                if best.0 < *val as i32 {
-                    best = (*val as i32, n);
-                }
+                *c = *val;
             }
-            best
+            let most = counts.iter().copied().fold(i16::MIN, i16::max);
+            if (most as i32) < p.threshold {
+                return None;
+            }
+            counts.iter().position(|&c| c == most).map(|n| (most, n))
         };
-        let unvote = |accum: &mut [i16], rs: &mut [i32], x: i32, y: i32| {
-            bins(rs, x, y);
-            for &r in rs.iter() {
-                accum[r as usize] -= 1;
+        let unvote = |accum: &mut [i16], bins: &mut [u32], x: i32, y: i32| {
+            locate(bins, x, y);
+            for &i in bins.iter() {
+                // SAFETY: as in `vote`.
+                unsafe { *accum.get_unchecked_mut(i as usize) -= 1 };
             }
         };
         const SHIFT: i32 = 16;
@@ -225,10 +266,9 @@ impl Hough {
             if mask[i as usize * width + j as usize] == 0 {
                 continue;
             }
-            let best = vote(accum, rs, j, i, (p.threshold - 1, 0usize));
-            if best.0 < p.threshold {
+            let Some(best) = vote(accum, bins, counts, j, i) else {
                 continue;
-            }
+            };
             let a = -sin[best.1];
             let b = cos[best.1];
             let (mut x0, mut y0, dx0, dy0, xflag);
@@ -284,7 +324,7 @@ impl Hough {
                     let m = &mut mask[i1 as usize * width + j1 as usize];
                     if *m != 0 {
                         if good {
-                            unvote(accum, rs, j1, i1);
+                            unvote(accum, bins, j1, i1);
                         }
                         *m = 0;
                     }

@@ -33,6 +33,7 @@ pub mod inspect;
 pub mod lines;
 pub mod pipeline;
 pub mod roi;
+pub mod spans;
 
 pub use hough::Segment;
 pub use pipeline::{NoTimer, Pipeline, Stage, StageTimer};

@@ -93,6 +93,8 @@ pub struct Pipeline {
     canny_low: i32,
     canny_high: i32,
     rgb: Vec<u8>,
+    /// One ROI row of [`ColourMasks::classify`] results.
+    kinds: Vec<u8>,
     masks: [Vec<u8>; 2],
     blurred: [Vec<u8>; 2],
     edges: [Vec<u8>; 2],
@@ -169,10 +171,11 @@ impl Pipeline {
             canny_low: v.canny_low as i32,
             canny_high: v.canny_high as i32,
             rgb: vec![0; w * h * 3],
+            kinds: vec![0; w],
             masks: [vec![0; w * h], vec![0; w * h]],
             blurred: [vec![0; w * h], vec![0; w * h]],
             edges: [vec![0; w * h], vec![0; w * h]],
-            blur: Blur5::new(widest * h),
+            blur: Blur5::new(widest * h, h),
             canny: Canny::new(widest, h),
             hough: Hough::new(params, widest, h),
             segments: [Segments::new(), Segments::new()],
@@ -213,16 +216,14 @@ impl Pipeline {
         self.roi.convert(frame, &mut self.rgb);
         timer.done(Stage::Roi);
         let (w, h) = (self.roi.width as usize, self.roi.height as usize);
-        for kind in LineKind::BOTH {
-            let i = kind.index();
-            self.colour.apply(
-                kind,
-                &self.rgb,
-                w,
-                self.regions[i].clone(),
-                &mut self.masks[i],
-            );
-        }
+        let [yellow, white] = &mut self.masks;
+        self.colour.apply(
+            &self.rgb,
+            w,
+            self.regions.clone(),
+            [yellow, white],
+            &mut self.kinds,
+        );
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
             let i = kind.index();

@@ -1,0 +1,127 @@
+//! Where each row of a mostly-empty image has non-zero pixels.
+//!
+//! The marking masks are zero except near the tape (a few percent of the ROI), and so are the
+//! blurred masks and the edge maps made from them. A 5×5 blur or a 3×3 Sobel of an all-zero
+//! neighbourhood is exactly zero, so blur and Canny only compute inside each row's span of
+//! non-zero input, widened by the kernel's reach, and write plain zeros elsewhere: the result is
+//! bit for bit what the full computation gives (`tests/vision_opencv_parity.rs` checks it
+//! against OpenCV), at a fraction of the cost.
+
+use super::GreyView;
+
+/// Columns `start..end` of one row (`start >= end` when the row has nothing).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Span {
+    pub start: u16,
+    pub end: u16,
+}
+
+impl Span {
+    pub const EMPTY: Span = Span { start: 0, end: 0 };
+
+    pub fn is_empty(self) -> bool {
+        self.start >= self.end
+    }
+
+    /// The smallest span holding both.
+    pub fn union(self, other: Span) -> Span {
+        match (self.is_empty(), other.is_empty()) {
+            (true, _) => other,
+            (_, true) => self,
+            _ => Span {
+                start: self.start.min(other.start),
+                end: self.end.max(other.end),
+            },
+        }
+    }
+
+    /// Widened by `reach` on both sides, within `0..width`.
+    pub fn widen(self, reach: u16, width: usize) -> Span {
+        if self.is_empty() {
+            return Span::EMPTY;
+        }
+        Span {
+            start: self.start.saturating_sub(reach),
+            end: (self.end as usize + reach as usize).min(width) as u16,
+        }
+    }
+
+    pub fn range(self) -> std::ops::Range<usize> {
+        self.start as usize..(self.end as usize).max(self.start as usize)
+    }
+}
+
+/// The span of the non-zero bytes of `row`. Budget: ~0.1 ns per byte (zero runs are skipped
+/// eight bytes at a time from both ends).
+pub fn nonzero_span(row: &[u8]) -> Span {
+    let zero = |c: &[u8]| u64::from_ne_bytes(c.try_into().unwrap_or_default()) == 0;
+    let lead = 8 * row.chunks_exact(8).take_while(|c| zero(c)).count();
+    let Some(start) = row[lead..].iter().position(|&b| b != 0).map(|i| lead + i) else {
+        return Span::EMPTY;
+    };
+    let trail = 8 * row.rchunks_exact(8).take_while(|c| zero(c)).count();
+    let end = row[..row.len() - trail]
+        .iter()
+        .rposition(|&b| b != 0)
+        .map_or(start + 1, |i| i + 1);
+    Span {
+        start: start as u16,
+        end: end as u16,
+    }
+}
+
+/// The spans of every row of `img` into `out` (`img.height` entries).
+pub fn row_spans(img: GreyView<'_>, out: &mut [Span]) {
+    for (y, s) in out.iter_mut().enumerate().take(img.height) {
+        *s = nonzero_span(img.row(y));
+    }
+}
+
+/// The union of `spans[y - rows ..= y + rows]` (clamped to the image), widened by `cols`:
+/// where a kernel reaching `rows` up and down and `cols` sideways can see a non-zero input when
+/// centred on row `y`.
+pub fn reach_of(spans: &[Span], y: usize, rows: usize, cols: u16, width: usize) -> Span {
+    let lo = y.saturating_sub(rows);
+    let hi = (y + rows).min(spans.len() - 1);
+    spans[lo..=hi]
+        .iter()
+        .fold(Span::EMPTY, |acc, &s| acc.union(s))
+        .widen(cols, width)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spans_cover_exactly_the_nonzero_bytes() {
+        assert!(nonzero_span(&[0; 20]).is_empty());
+        assert!(nonzero_span(&[]).is_empty());
+        for (row, want) in [
+            (vec![0, 0, 5, 0, 0, 0, 0, 0, 0, 0, 7, 0], (2, 11)),
+            (vec![1; 3], (0, 3)),
+            (vec![0, 0, 0, 0, 0, 0, 0, 0, 0, 9], (9, 10)),
+            (
+                vec![0, 0, 0, 0, 0, 0, 0, 0, 4, 0, 0, 0, 0, 0, 0, 0, 0],
+                (8, 9),
+            ),
+        ] {
+            let s = nonzero_span(&row);
+            assert_eq!((s.start, s.end), want, "{row:?}");
+        }
+    }
+
+    #[test]
+    fn reach_unions_neighbour_rows_and_widens_within_the_image() {
+        let spans = [
+            Span { start: 3, end: 5 },
+            Span::EMPTY,
+            Span { start: 8, end: 9 },
+        ];
+        assert_eq!(reach_of(&spans, 1, 1, 1, 10), Span { start: 2, end: 10 });
+        assert_eq!(reach_of(&spans, 0, 0, 0, 10), Span { start: 3, end: 5 });
+        assert!(reach_of(&spans, 1, 0, 3, 10).is_empty());
+        assert_eq!(reach_of(&spans, 2, 2, 2, 10), Span { start: 1, end: 10 });
+        assert_eq!(reach_of(&spans, 2, 0, 4, 10), Span { start: 4, end: 10 });
+    }
+}
