@@ -112,48 +112,43 @@ impl Canny {
         }
         let (dx, dy) = (&self.dx[..w * h], &self.dy[..w * h]);
 
-        // Non-maximum suppression, without branches on the pixel data (the sector and the
-        // comparisons are selects; a blurred mask's ramps make them unpredictable). `map` is
-        // NOT_EDGE wherever it is not written here.
+        // Non-maximum suppression. `map` is NOT_EDGE wherever it is not written here. Most
+        // active pixels fail `m > low`, and the branch skips them. (Sector and compares as
+        // selects instead of branches measured the same for the candidates, and 15 % slower
+        // when done for every active pixel.)
         self.stack.clear();
-        let mwi = mw as isize;
         for (y, cols) in active.iter().enumerate() {
             let base = (y + 1) * mw;
             for x in cols.range() {
                 let p = base + x + 1;
                 let m = mag[p];
+                if m <= low {
+                    continue;
+                }
                 let (xs, ys) = (dx[y * w + x] as i32, dy[y * w + x] as i32);
                 let ax = xs.abs();
                 let ay = ys.abs() << 15;
                 let tg22x = ax * TG22;
-                let tg67x = tg22x + (ax << 16);
-                let horizontal = ay < tg22x;
-                let vertical = !horizontal && ay > tg67x;
-                let diagonal = if (xs ^ ys) < 0 { -1 } else { 1 };
-                // The neighbour the gradient points away from (must be strictly smaller) and
-                // the one it points to (smaller or equal across a horizontal or vertical
-                // gradient, strictly smaller across a diagonal one).
-                let step = if horizontal {
-                    1
-                } else if vertical {
-                    mwi
+                let is_max = if ay < tg22x {
+                    m > mag[p - 1] && m >= mag[p + 1]
                 } else {
-                    mwi + diagonal
+                    let tg67x = tg22x + (ax << 16);
+                    if ay > tg67x {
+                        m > mag[p - mw] && m >= mag[p + mw]
+                    } else {
+                        let s: isize = if (xs ^ ys) < 0 { -1 } else { 1 };
+                        let p = p as isize;
+                        m > mag[(p - mw as isize - s) as usize]
+                            && m > mag[(p + mw as isize + s) as usize]
+                    }
                 };
-                let before = mag[(p as isize - step) as usize];
-                let after = mag[(p as isize + step) as usize];
-                let is_max =
-                    (m > low) & (m > before) & (m + (horizontal | vertical) as i32 > after);
-                let strong = is_max & (m > high);
-                map[p] = if strong {
-                    EDGE
-                } else if is_max {
-                    MAYBE
-                } else {
-                    NOT_EDGE
-                };
-                if strong {
-                    self.stack.push(p as u32);
+                if is_max {
+                    if m > high {
+                        map[p] = EDGE;
+                        self.stack.push(p as u32);
+                    } else {
+                        map[p] = MAYBE;
+                    }
                 }
             }
         }

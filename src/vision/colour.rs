@@ -190,13 +190,13 @@ impl ColourMasks {
             // Only the 8-pixel groups holding a byte bright enough for some marking are
             // classified: the brightest byte bounds every pixel's V, and its max over 24
             // contiguous bytes is vectorised. On a dark floor that leaves the tape and little else.
-            for (group, px) in kinds[union.clone()].chunks_mut(8).zip(src.chunks(24)) {
-                if px.iter().fold(0, |a, &v| a.max(v)) < self.v_floor {
-                    group.fill(0);
-                    continue;
-                }
-                for (k, p) in group.iter_mut().zip(px.chunks_exact(3)) {
-                    *k = self.classify(p[0], p[1], p[2]);
+            let in_union = &mut kinds[union.clone()];
+            in_union.fill(0);
+            for (group, px) in in_union.chunks_mut(8).zip(src.chunks(24)) {
+                if px.iter().fold(0, |a, &v| a.max(v)) >= self.v_floor {
+                    for (k, p) in group.iter_mut().zip(px.chunks_exact(3)) {
+                        *k = self.classify(p[0], p[1], p[2]);
+                    }
                 }
             }
             for (bit, (row, cols)) in [(y_row, &regions[0]), (w_row, &regions[1])]

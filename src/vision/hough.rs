@@ -113,7 +113,8 @@ pub struct Hough {
     /// Votes per (angle, ρ) bin, angle-major, each angle holding only the ρ range its image can
     /// reach ([`Hough::layout`]): ~1/3 of OpenCV's `numangle × numrho` at the default ROI, so
     /// the bins a point touches stay in L1/L2 and the per-frame clear is small. OpenCV's bin
-    /// values are unchanged; only where they are stored differs. `i16`: a bin collects the points
+    /// values are unchanged; only where they are stored differs. The length is rounded up to a
+    /// power of two (see `locate` in [`Hough::run`]). `i16`: a bin collects the points
     /// of one 1-px strip across the image, at most its diagonal (checked in `new`).
     accum: Vec<i16>,
     mask: Vec<u8>,
@@ -147,7 +148,7 @@ impl Hough {
             bins: vec![0; num_angles],
             counts: vec![0; num_angles],
             bases,
-            accum: vec![0; bins_needed],
+            accum: vec![0; bins_needed.next_power_of_two()],
             mask: vec![0; max_width * max_height],
             points: Vec::with_capacity(max_width * max_height),
         }
@@ -183,8 +184,8 @@ impl Hough {
         let (width, height) = (edges.width, edges.height);
         assert!(width * height <= self.mask.len());
         let bins_needed = Self::layout(&self.cos, &self.sin, width, height, &mut self.bases);
-        let accum = &mut self.accum[..bins_needed];
-        accum.fill(0);
+        self.accum[..bins_needed].fill(0);
+        let accum = &mut self.accum[..];
         let mask = &mut self.mask[..width * height];
         self.points.clear();
         for (y, m) in mask.chunks_exact_mut(width).enumerate() {
@@ -213,19 +214,22 @@ impl Hough {
         let p = self.params;
         let max_lines = p.max_lines.min(MAX_SEGMENTS);
         let (cos, sin, bases) = (&self.cos[..], &self.sin[..], &self.bases[..]);
-        let last = accum.len() as u32 - 1;
+        let index_mask = accum.len() as u32 - 1;
         let bins = &mut self.bins[..];
         let counts = &mut self.counts[..];
         // The accumulator index of (x, y) in every angle: `cv_round` with the bias folded into
-        // `bases`, vectorised. The `min` never changes an index ([`Hough::layout`] covers every
-        // pixel, and a negative one would wrap to a huge `u32`) but makes the unchecked scatter
-        // below sound on its own.
+        // `bases`, vectorised. The mask never changes an index ([`Hough::layout`] covers every
+        // pixel, and the accumulator's length is a power of two above that) but makes the
+        // unchecked scatter below sound on its own, for one AND per four or eight lanes.
         let locate = |bins: &mut [u32], x: i32, y: i32| {
             let (xf, yf) = (x as f32, y as f32);
-            for ((o, &c), (&s, &b)) in bins.iter_mut().zip(cos).zip(sin.iter().zip(bases)) {
-                let i = ((xf * c + yf * s + ROUND_MAGIC).to_bits() as i32 + b) as u32;
-                debug_assert!(i <= last);
-                *o = i.min(last);
+            let n = bins.len();
+            let (cos, sin, bases) = (&cos[..n], &sin[..n], &bases[..n]);
+            for k in 0..n {
+                let i =
+                    ((xf * cos[k] + yf * sin[k] + ROUND_MAGIC).to_bits() as i32 + bases[k]) as u32;
+                debug_assert!(i < bins_needed as u32);
+                bins[k] = i & index_mask;
             }
         };
         // Vote for (x, y) in every angle and return the best (votes, angle) if it reaches
@@ -236,7 +240,7 @@ impl Hough {
         let vote = |accum: &mut [i16], bins: &mut [u32], counts: &mut [i16], x, y| {
             locate(bins, x, y);
             for (c, &i) in counts.iter_mut().zip(bins.iter()) {
-                // SAFETY: `locate` clamped every index to `0..accum.len()`.
+                // SAFETY: `locate` masked every index to `0..accum.len()` (a power of two).
                 let val = unsafe { accum.get_unchecked_mut(i as usize) };
                 *val += 1;
                 *c = *val;
