@@ -293,6 +293,10 @@ pub struct CaptureStats {
     pub sequence_gaps: u64,
     /// Frames handed to the loop.
     pub delivered: u64,
+    /// Capture faults the camera saw: failed dequeue/queue ioctls, buffers the driver flagged as
+    /// bad (`V4L2_BUF_FLAG_ERROR`, short `bytesused`), capture timeouts, scripted faults. A
+    /// fault that reaches the loop is counted here as well as ending in a stop and a reopen.
+    pub errors: u64,
 }
 
 /// What kind of fault a device reported. Kept small and `Copy` so the loop can carry it by value.

@@ -127,6 +127,10 @@ impl crate::Camera for ScriptedCamera {
                     newest = Some((t, index));
                 }
                 CameraEvent::Fault(kind) => {
+                    // The end of a stream is how a log ends, not a fault of the camera.
+                    if kind != FaultKind::EndOfStream {
+                        self.stats.errors += 1;
+                    }
                     return Err(HalError::new(kind, "scripted camera", "scripted fault"));
                 }
             }
@@ -327,7 +331,8 @@ mod tests {
             CaptureStats {
                 dropped: 2,
                 sequence_gaps: 0,
-                delivered: 1
+                delivered: 1,
+                errors: 0,
             }
         );
     }
@@ -341,9 +346,11 @@ mod tests {
         clock.advance_to_ns(5);
         let err = cam.latest().unwrap_err();
         assert_eq!(err.kind, FaultKind::Disconnected);
+        assert_eq!(cam.stats().errors, 1, "the fault is counted");
         clock.advance_to_ns(6);
         assert!(cam.latest().unwrap().is_some());
         assert_eq!(cam.remaining(), 0);
+        assert_eq!(cam.stats().errors, 1, "a recovered camera adds no error");
     }
 
     #[test]

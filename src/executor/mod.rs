@@ -539,13 +539,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
             counters: c,
         });
         // The frame's borrow of the camera ends here.
-        let capture = self.camera.stats();
-        let drive = self.drive.stats();
-        let c = &mut self.monitor.counters;
-        c.frames_dropped = capture.dropped;
-        c.sequence_gaps = capture.sequence_gaps;
-        c.io_errors = drive.io_errors;
-        c.retries = drive.retries;
+        self.copy_device_counters();
         if let Err(error) = actuated {
             return Err(self.device_failed(Stage::Actuation, error));
         }
@@ -566,7 +560,19 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         Ok(())
     }
 
-    /// A device failed: wheels first, then the explanation.
+    /// The camera's and the drive's own counters into the monitor. Budget: two `stats()`
+    /// calls (a few atomic loads at most). No allocation.
+    fn copy_device_counters(&mut self) {
+        let capture = self.camera.stats();
+        let drive = self.drive.stats();
+        let c = &mut self.monitor.counters;
+        c.frames_dropped = capture.dropped;
+        c.sequence_gaps = capture.sequence_gaps;
+        c.camera_errors = capture.errors;
+        c.io_errors = drive.io_errors;
+        c.retries = drive.retries;
+    }
+
     /// After a recovery that took many periods, restart the schedule from now instead of
     /// counting every period spent reopening as missed.
     fn schedule_after_recovery(&mut self) {
@@ -574,6 +580,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         self.schedule = Some(Schedule::new(now, self.period_ns));
     }
 
+    /// A device failed: wheels first, then the explanation.
     fn device_failed(&mut self, stage: Stage, error: HalError) -> StopReason {
         if error.kind == FaultKind::EndOfStream && stage == Stage::Capture {
             return StopReason::EndOfStream;
@@ -644,6 +651,9 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         };
         let stopped_cleanly = self.stop_motors();
         self.heartbeat.finish();
+        // A fault that ended the run (or a recovery in its last cycle) left a cycle
+        // uncompleted: its errors are counted here.
+        self.copy_device_counters();
         if let Ok(mut slot) = self.snapshot.lock() {
             *slot = self.monitor;
         }

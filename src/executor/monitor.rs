@@ -43,6 +43,10 @@ pub struct Counters {
     pub cycles_without_line: u64,
     /// I/O errors counted by the drive (a fault that ends the run is the report's stop reason).
     pub io_errors: u64,
+    /// Capture errors counted by the camera: failed dequeue/queue ioctls, buffers the driver
+    /// flagged as bad, capture timeouts (each fault that reached the loop is also a reopen or
+    /// the stop reason).
+    pub camera_errors: u64,
     /// Retries the drive made internally.
     pub retries: u64,
     /// Times the camera failed and was reopened (the wheels were stopped each time).
@@ -106,7 +110,7 @@ impl Monitor {
         let s = &self.stages;
         format!(
             "cycles={} misses={} over_budget={} frames={} dropped={} no_frame={} no_line={} \
-             io_errors={} compute p99={:.2}ms max={:.2}ms jitter p99={:.3}ms max={:.3}ms \
+             io_errors={} camera_errors={} compute p99={:.2}ms max={:.2}ms jitter p99={:.3}ms max={:.3}ms \
              frame_age p50={:.1}ms",
             c.cycles,
             c.deadline_misses,
@@ -116,6 +120,7 @@ impl Monitor {
             c.cycles_without_frame,
             c.cycles_without_line,
             c.io_errors,
+            c.camera_errors,
             ms(s.compute.quantile_ns(0.99)),
             ms(s.compute.max_ns()),
             ms(s.jitter.quantile_ns(0.99)),

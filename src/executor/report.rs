@@ -86,8 +86,8 @@ impl RunReport {
         );
         let _ = writeln!(
             s,
-            "I/O errors {}, retries {}, camera reopened {} times",
-            c.io_errors, c.retries, c.camera_recoveries
+            "drive I/O errors {}, retries {}; camera errors {}, camera reopened {} times",
+            c.io_errors, c.retries, c.camera_errors, c.camera_recoveries
         );
         let r = &self.realtime;
         let _ = writeln!(

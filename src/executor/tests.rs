@@ -237,6 +237,10 @@ fn a_camera_fault_stops_the_motors_and_ends_the_run_as_a_hardware_fault() {
     );
     assert_eq!(log.lock().unwrap().last_duty(), Some(WheelDuty::STOP));
     assert!(report.to_text().contains("hardware fault in capture"));
+    assert_eq!(
+        report.monitor.counters.camera_errors, 1,
+        "the fault that ended the run is counted although its cycle never completed"
+    );
 }
 
 #[test]
@@ -277,6 +281,25 @@ fn a_camera_that_reopens_after_a_fault_is_driven_again_after_a_stop() {
     );
     assert_eq!(ev[3], fwd, "driving again after the reopen: {ev:?}");
     assert_eq!(log.lock().unwrap().last_duty(), Some(WheelDuty::STOP));
+    // The recovered fault is in every form of the report, beside the drive's counters.
+    let c = &report.monitor.counters;
+    assert_eq!((c.camera_errors, c.io_errors, c.retries), (1, 0, 0));
+    let text = report.to_text();
+    assert!(
+        text.contains("drive I/O errors 0, retries 0; camera errors 1, camera reopened 1 times"),
+        "{text}"
+    );
+    assert!(
+        report
+            .monitor
+            .one_line()
+            .contains(" io_errors=0 camera_errors=1 "),
+        "{}",
+        report.monitor.one_line()
+    );
+    let json: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+    assert_eq!(json["counters"]["camera_errors"], 1);
+    assert_eq!(json["counters"]["camera_recoveries"], 1);
 }
 
 #[test]

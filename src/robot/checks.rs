@@ -241,7 +241,7 @@ pub fn dry_run(c: &Config) -> Result<()> {
     let span_s = (last_ts - first_ts.unwrap_or(last_ts)) as f64 / 1e9;
     println!(
         "camera: {frames} frames in 1 s ({:.1} fps by timestamps), {} dropped (latest wins), {} \
-         sequence gaps, {} corrupt, max frame age {:.1} ms, timestamps {}",
+         sequence gaps, {} capture errors, max frame age {:.1} ms, timestamps {}",
         if span_s > 0.0 {
             (frames - 1) as f64 / span_s
         } else {
@@ -249,7 +249,7 @@ pub fn dry_run(c: &Config) -> Result<()> {
         },
         s.dropped,
         s.sequence_gaps,
-        robot.camera.corrupt_frames(),
+        s.errors,
         max_age_ns as f64 / 1e6,
         match robot.camera.monotonic_timestamps() {
             Some(true) => "monotonic (driver)",

@@ -73,11 +73,17 @@ impl Drain {
 
     /// Requeue the held buffer and return the newest filled one (now held), if any.
     /// Budget: one QBUF per buffer requeued plus one DQBUF per buffer filled plus one EAGAIN;
-    /// a few µs each. No allocation.
+    /// a few µs each. No allocation. A failed ioctl is counted in [`CaptureStats::errors`].
     pub fn next<Q: BufferQueue>(&mut self, q: &mut Q) -> Result<Option<Dequeued>, HalError> {
-        if let Some(index) = self.held.take() {
-            q.queue(index)?;
+        let r = self.drain(q);
+        if r.is_err() {
+            self.stats.errors += 1;
         }
+        r
+    }
+
+    fn drain<Q: BufferQueue>(&mut self, q: &mut Q) -> Result<Option<Dequeued>, HalError> {
+        self.requeue_held(q)?;
         let mut newest: Option<Dequeued> = None;
         while let Some(b) = q.dequeue()? {
             if let Some(last) = self.last_sequence {
@@ -90,6 +96,7 @@ impl Drain {
             self.last_sequence = Some(b.sequence);
             if b.flags & FLAG_ERROR != 0 || (b.bytesused as usize) < self.frame_bytes {
                 self.corrupt += 1;
+                self.stats.errors += 1;
                 q.queue(b.index)?;
                 continue;
             }
@@ -104,6 +111,30 @@ impl Drain {
             self.monotonic = Some(b.flags & FLAG_TIMESTAMP_MASK == FLAG_TIMESTAMP_MONOTONIC);
         }
         Ok(newest)
+    }
+
+    /// Queue the held buffer back now, if there is one: the capture thread has copied it out
+    /// and gives it straight back to the driver. Budget: one QBUF. No allocation. A failed
+    /// QBUF is counted in [`CaptureStats::errors`].
+    pub fn release<Q: BufferQueue>(&mut self, q: &mut Q) -> Result<(), HalError> {
+        let r = self.requeue_held(q);
+        if r.is_err() {
+            self.stats.errors += 1;
+        }
+        r
+    }
+
+    fn requeue_held<Q: BufferQueue>(&mut self, q: &mut Q) -> Result<(), HalError> {
+        match self.held.take() {
+            Some(index) => q.queue(index),
+            None => Ok(()),
+        }
+    }
+
+    /// Count a capture fault seen outside the queue (no frame for the configured time, a
+    /// failed `poll`) as an error.
+    pub fn count_error(&mut self) {
+        self.stats.errors += 1;
     }
 
     /// Forget the held buffer (the stream was torn down: every buffer went with it).
@@ -227,6 +258,21 @@ mod tests {
     }
 
     #[test]
+    fn release_gives_the_held_buffer_back_at_once_and_only_once() {
+        let mut q = FakeQueue::new(2);
+        let mut d = Drain::new(10);
+        q.capture(10, OK);
+        let b = d.next(&mut q).unwrap().unwrap();
+        assert_eq!(q.user, vec![b.index]);
+        d.release(&mut q).unwrap();
+        assert!(q.user.is_empty(), "the driver has both buffers again");
+        // Nothing held any more: the next drain queues nothing twice (the fake would panic).
+        d.release(&mut q).unwrap();
+        assert_eq!(d.next(&mut q).unwrap(), None);
+        assert_eq!(q.queued.len(), 2);
+    }
+
+    #[test]
     fn driver_drops_show_as_sequence_gaps() {
         // Two buffers, the loop holds one: the driver runs out and skips sequence numbers.
         let mut q = FakeQueue::new(2);
@@ -263,6 +309,11 @@ mod tests {
         let b = d.next(&mut q).unwrap().unwrap();
         assert_eq!(b.sequence, 0, "the newest *good* frame");
         assert_eq!(d.corrupt(), 2);
+        assert_eq!(
+            d.stats().errors,
+            2,
+            "flagged and short buffers are capture errors"
+        );
         assert_eq!(d.stats().dropped, 0);
         assert_eq!(q.user, vec![b.index]);
         // Only corrupt ones: None, all buffers back with the driver.
@@ -278,6 +329,11 @@ mod tests {
         q.fail = Some(FaultKind::Disconnected);
         let e = d.next(&mut q).unwrap_err();
         assert_eq!(e.kind, FaultKind::Disconnected);
+        assert_eq!(d.stats().errors, 1, "the failed DQBUF is counted");
+        q.fail = None;
+        q.capture(100, OK);
+        assert!(d.next(&mut q).unwrap().is_some());
+        assert_eq!(d.stats().errors, 1);
     }
 
     #[test]
