@@ -32,6 +32,7 @@ pub mod mock;
 pub mod recording;
 pub mod scene;
 pub mod sim;
+pub mod triple;
 pub mod v4l2;
 
 use core::fmt;
