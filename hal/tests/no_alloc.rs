@@ -1,5 +1,6 @@
 //! The hot paths of the DB21M drivers allocate nothing: the motor command, the V4L2 drain, the
-//! auto-exposure and the encoder counter, measured with a counting global allocator after a
+//! capture thread's copy into the triple buffer and the loop's fetch from it, the auto-exposure
+//! and the encoder counter, measured with a counting global allocator after a
 //! warm-up. One test function, because the allocator is global to this test binary.
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -11,6 +12,7 @@ use ducklane_hal::encoders::{TickCounter, Wheel, WheelDirections};
 use ducklane_hal::gpio::OutputLine;
 use ducklane_hal::hut::{HutDrive, HutParams, PwmMapping, RightLines};
 use ducklane_hal::i2c::I2cBus;
+use ducklane_hal::triple::triple;
 use ducklane_hal::v4l2::exposure::{AeParams, AutoExposure, roi_brightness};
 use ducklane_hal::v4l2::queue::{BufferQueue, Dequeued, Drain, FLAG_TIMESTAMP_MONOTONIC};
 use ducklane_hal::{Drive, Frame, HalError, PixelFormat, WheelDuty};
@@ -146,6 +148,9 @@ fn driver_hot_paths_do_not_allocate() {
         1000,
     );
     let image = vec![77u8; 32 * 16 * 2];
+    let (mut writer, mut reader) = triple(|| Vec::<u8>::with_capacity(image.len()));
+    let mut copy = Drain::new(64 * 16);
+    let mut fetched = 0u64;
 
     let mut cycle = |i: u32| {
         let d = (i % 21) as f32 / 10.0 - 1.0;
@@ -160,6 +165,18 @@ fn driver_hot_paths_do_not_allocate() {
             let f = Frame::new(&image, 32, 16, 64, PixelFormat::BayerRggb10, 0, 0).unwrap();
             let b = roi_brightness(&f, 0.5).unwrap();
             ae.update(b, u64::from(i) * 10);
+        }
+        // The capture thread's work (copy, requeue at once, publish) and the loop's fetch.
+        queue.fill(1);
+        if copy.next(&mut queue).unwrap().is_some() {
+            let slot = writer.input();
+            slot.clear();
+            slot.extend_from_slice(&image);
+            copy.release(&mut queue).unwrap();
+            writer.publish();
+        }
+        if let Some(slot) = reader.fetch() {
+            fetched += u64::from(slot.len() == image.len());
         }
         if i.is_multiple_of(100) {
             estop.stop_now();
@@ -178,5 +195,6 @@ fn driver_hot_paths_do_not_allocate() {
     assert_eq!(after - before, 0, "allocations in 2000 driver cycles");
     assert!(drain.stats().delivered > 1000);
     assert!(drain.stats().dropped > 0);
+    assert!(fetched > 1000, "the triple buffer passed frames: {fetched}");
     assert!(bus.0.load(Ordering::Relaxed) > 0);
 }

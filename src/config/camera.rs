@@ -3,6 +3,7 @@
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::Validator;
+use crate::hal::v4l2::CaptureMode;
 use crate::hal::{CameraModel, PixelFormat};
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -16,6 +17,12 @@ pub struct CameraConfig {
         serialize_with = "pixel_format_name"
     )]
     pub pixel_format: PixelFormat,
+    /// How the V4L2 camera hands frames to the loop: drain at the tick or a capture thread.
+    #[serde(
+        deserialize_with = "capture_mode",
+        serialize_with = "capture_mode_name"
+    )]
+    pub capture: CaptureMode,
     pub mount_height_m: f64,
     pub pitch_deg: f64,
     pub forward_offset_m: f64,
@@ -34,6 +41,21 @@ fn pixel_format<'de, D: Deserializer<'de>>(d: D) -> Result<PixelFormat, D::Error
         let allowed: Vec<&str> = PixelFormat::ALL.iter().map(|f| f.config_name()).collect();
         serde::de::Error::custom(format!(
             "unknown pixel format {name:?}; allowed: {}",
+            allowed.join(", ")
+        ))
+    })
+}
+
+fn capture_mode_name<S: Serializer>(m: &CaptureMode, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(m.config_name())
+}
+
+fn capture_mode<'de, D: Deserializer<'de>>(d: D) -> Result<CaptureMode, D::Error> {
+    let name = String::deserialize(d)?;
+    CaptureMode::from_config_name(&name).ok_or_else(|| {
+        let allowed: Vec<&str> = CaptureMode::ALL.iter().map(|m| m.config_name()).collect();
+        serde::de::Error::custom(format!(
+            "unknown capture mode {name:?}; allowed: {}",
             allowed.join(", ")
         ))
     })

@@ -144,6 +144,10 @@ fn unknown_enumeration_value_lists_the_choices() {
         error("[control]\nmode = \"turbo\"\n"),
         "robot.toml:2:8: control.mode: unknown variant `turbo`, expected `paper` or `fused`"
     );
+    assert_eq!(
+        error("[camera]\ncapture = \"polling\"\n"),
+        "robot.toml:2:11: camera.capture: unknown capture mode \"polling\"; allowed: drain, thread"
+    );
     let e = error("[camera]\npixel_format = \"mjpeg\"\n");
     assert!(e.starts_with("robot.toml:2:16: camera.pixel_format: unknown pixel format \"mjpeg\"; allowed: rgb24, yuyv, grey, rggb8, rg10"), "{e}");
 }

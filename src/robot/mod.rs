@@ -54,6 +54,7 @@ pub fn camera_params(c: &Config) -> V4l2Params {
             max_us: h.ae_max_exposure_us,
         }),
         ae_roi_top_fraction: c.vision.roi_top_fraction as f32,
+        capture: c.camera.capture,
     }
 }
 
@@ -229,6 +230,7 @@ pub fn bring_up(c: &Config) -> Result<Robot> {
 mod tests {
     use super::*;
     use crate::hal::PixelFormat;
+    use crate::hal::v4l2::CaptureMode;
     use std::path::{Path, PathBuf};
 
     #[test]
@@ -251,6 +253,7 @@ mod tests {
         assert_eq!(ae.interval_ns, 200_000_000);
         assert_eq!(ae.max_us, 20_000);
         assert_eq!(cp.ae_roi_top_fraction, 0.5);
+        assert_eq!(cp.capture, CaptureMode::Drain);
     }
 
     #[test]
@@ -258,12 +261,13 @@ mod tests {
         let c = Config::from_str_named(
             Path::new("t.toml"),
             "[hardware]\ninvert_right = true\nauto_exposure = false\ngpio_backend = \"file:/tmp/x\"\n\
-             i2c_bus = \"/dev/i2c-7\"\n[camera]\npixel_format = \"rg10\"\n",
+             i2c_bus = \"/dev/i2c-7\"\n[camera]\npixel_format = \"rg10\"\ncapture = \"thread\"\n",
         )
         .unwrap();
         assert!(hut_params(&c).invert_right);
         assert_eq!(camera_params(&c).auto_exposure, None);
         assert_eq!(camera_params(&c).format, PixelFormat::BayerRggb10);
+        assert_eq!(camera_params(&c).capture, CaptureMode::Thread);
         assert_eq!(
             gpio_params(&c),
             GpioParams::File {

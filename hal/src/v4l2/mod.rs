@@ -6,24 +6,31 @@
 //! * Opening, format, frame rate and controls go through the `v4l` crate (the setup path may
 //!   allocate). What the driver granted is checked against the configuration ([`format`]) and
 //!   reported in [`CameraInfo`].
-//! * Streaming is our own mmap code ([`stream`]) with 3–4 buffers, drained at each
-//!   [`Camera::latest`] to the newest complete frame ([`queue`]): latest frame wins, older ones
-//!   are requeued at once and counted. No capture thread: the loop drains at its own tick, which
-//!   is deterministic and needs no synchronisation. The fd is non-blocking; [`V4l2Camera::wait_frame`]
-//!   polls with a timeout for callers that want to wait.
+//! * Streaming is our own mmap code ([`stream`]) with 3–4 buffers, in one of two modes
+//!   ([`CaptureMode`], `camera.capture`):
+//!   - **drain** (the default): [`Camera::latest`] drains the queue to the newest complete frame
+//!     at the loop's tick ([`queue`]): latest frame wins, older ones are requeued at once and
+//!     counted. No thread, nothing to synchronise; the fd is non-blocking.
+//!   - **thread**: a capture thread blocks in `poll()`, copies each frame into a triple buffer
+//!     ([`crate::triple`]) and requeues it at once ([`thread`]); `latest` takes the newest copy.
+//!
+//!   [`V4l2Camera::wait_frame`] waits with a timeout for callers that want to (not the loop).
 //! * Timestamps are the driver's when it flags them `TIMESTAMP_MONOTONIC` (the same clock as
 //!   [`crate::MonotonicClock`]), else the dequeue time.
 //! * Raw Bayer has no ISP: [`exposure`] runs a bounded, rate-limited auto-exposure on the region
 //!   of interest, writing the exposure control with one `VIDIOC_S_CTRL` (no allocation).
 //! * Faults: a failed DQBUF/QBUF (ENODEV when the device goes away, EIO) or no frame for
-//!   `timeout_ms` closes the stream and returns a [`HalError`]. The loop stops the motors first,
-//!   then calls [`Camera::recover`], which reopens up to `reopen_attempts` times; if that fails
-//!   too, the fault is final (hardware-fault exit).
+//!   `timeout_ms` closes the stream and returns a [`HalError`] (in the thread mode the thread
+//!   publishes it as its last slot and ends). Each is counted in [`CaptureStats::errors`], as
+//!   are buffers the driver flagged `V4L2_BUF_FLAG_ERROR`. The loop stops the motors first,
+//!   then calls [`Camera::recover`], which reopens up to `reopen_attempts` times (and restarts
+//!   the thread); if that fails too, the fault is final (hardware-fault exit).
 
 pub mod exposure;
 pub mod format;
 pub mod queue;
 mod stream;
+pub mod thread;
 
 use std::fmt;
 use std::io;
@@ -40,6 +47,7 @@ use exposure::{AeParams, AutoExposure, roi_brightness};
 use format::{Geometry, Granted, Requested, negotiate};
 use queue::Drain;
 use stream::{DEVICE, MmapStream, xioctl};
+use thread::{ThreadCapture, ThreadParams};
 
 use crate::{Camera, CaptureStats, Clock, FaultKind, Frame, HalError, MonotonicClock, PixelFormat};
 
@@ -65,6 +73,8 @@ pub struct V4l2Params {
     pub auto_exposure: Option<AeParams>,
     /// Fraction of the frame height above the auto-exposure's region (the vision ROI's top).
     pub ae_roi_top_fraction: f32,
+    /// Drain at the loop's tick or copy on a capture thread.
+    pub capture: CaptureMode,
 }
 
 /// A control the camera offers.
@@ -177,7 +187,7 @@ impl OpenError {
 }
 
 /// An open, streaming device. Field order matters: the stream (STREAMOFF, munmap) is dropped
-/// before the device closes its fd.
+/// before the device closes its fd. `Send`: in the thread mode it lives on the capture thread.
 struct Open {
     stream: MmapStream,
     dev: Device,
@@ -185,14 +195,107 @@ struct Open {
     exposure: Option<ControlInfo>,
 }
 
+impl Open {
+    /// Wait up to `timeout_ms` until a frame is ready (`poll`); `Ok(false)` on timeout.
+    fn wait_frame(&self, timeout_ms: u32) -> Result<bool, HalError> {
+        match self
+            .dev
+            .handle()
+            .poll(libc::POLLIN, timeout_ms.min(i32::MAX as u32) as i32)
+        {
+            Ok(n) => Ok(n > 0),
+            Err(e) if e.raw_os_error() == Some(libc::EINTR) => Ok(false),
+            Err(e) => Err(HalError::from_io(DEVICE, "poll failed", &e)),
+        }
+    }
+
+    /// Feed `frame` to the auto-exposure, if it runs, and write the exposure it asks for.
+    /// Budget: ~600 samples and at most one VIDIOC_S_CTRL per `interval`. No allocation.
+    fn auto_expose(
+        ae: &mut Option<AutoExposure>,
+        exposure: Option<&ControlInfo>,
+        fd: i32,
+        frame: &Frame<'_>,
+        roi_top_fraction: f32,
+        now_ns: u64,
+    ) {
+        if let (Some(ae), Some(c)) = (ae.as_mut(), exposure)
+            && let Some(brightness) = roi_brightness(frame, roi_top_fraction)
+            && let Some(us) = ae.update(brightness, now_ns)
+        {
+            let v = ((f64::from(us) / c.unit_us).round() as i64).clamp(c.min, c.max);
+            // A failed exposure write is not worth stopping for: the next update retries.
+            let _ = set_control(fd, c.id, v);
+        }
+    }
+}
+
+/// A frame of `g` over `data` (a buffer's bytes or the capture thread's copy of them).
+fn frame_of<'a>(
+    g: &Geometry,
+    data: &'a [u8],
+    sequence: u64,
+    timestamp_ns: u64,
+) -> Result<Frame<'a>, HalError> {
+    Frame::new(
+        data,
+        g.width,
+        g.height,
+        g.stride,
+        g.format,
+        sequence,
+        timestamp_ns,
+    )
+    .map_err(|_| HalError::new(FaultKind::BadData, DEVICE, "buffer is not a frame"))
+}
+
+/// How frames get from the driver to the loop: `camera.capture` in the configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CaptureMode {
+    /// [`Camera::latest`] drains the queue to the newest buffer at the loop's tick ([`queue`]).
+    Drain,
+    /// A capture thread waits for each buffer, copies it into a triple buffer and requeues it
+    /// at once ([`thread`]); [`Camera::latest`] takes the newest copy.
+    Thread,
+}
+
+impl CaptureMode {
+    pub const ALL: [CaptureMode; 2] = [CaptureMode::Drain, CaptureMode::Thread];
+
+    /// The name used in configuration files (`capture = "drain"`).
+    pub const fn config_name(self) -> &'static str {
+        match self {
+            CaptureMode::Drain => "drain",
+            CaptureMode::Thread => "thread",
+        }
+    }
+
+    pub fn from_config_name(name: &str) -> Option<CaptureMode> {
+        CaptureMode::ALL
+            .into_iter()
+            .find(|m| m.config_name() == name)
+    }
+}
+
+/// The capture state of one mode.
+enum Mode {
+    Drain(DrainCapture),
+    Thread(ThreadCapture),
+}
+
+/// The drain mode: the loop's thread owns the stream and drains it in [`Camera::latest`].
+struct DrainCapture {
+    open: Option<Open>,
+    drain: Drain,
+    last_frame_ns: u64,
+}
+
 /// A V4L2 capture device, streaming.
 pub struct V4l2Camera {
     params: V4l2Params,
-    open: Option<Open>,
-    drain: Drain,
+    mode: Mode,
     info: CameraInfo,
     clock: MonotonicClock,
-    last_frame_ns: u64,
     reopens: u64,
 }
 
@@ -239,42 +342,34 @@ fn set_control(fd: i32, id: u32, value: i64) -> io::Result<()> {
 }
 
 impl V4l2Camera {
-    /// Open, configure and start streaming; wait up to `timeout_ms` for the first frame.
+    /// Open, configure and start streaming in `params.capture` mode; wait up to `timeout_ms`
+    /// for the first frame.
     pub fn open(params: V4l2Params) -> Result<V4l2Camera, OpenError> {
         let (open, info) = Self::open_device(&params)?;
-        let drain = Drain::new(info.geometry.frame_bytes);
-        let mut cam = V4l2Camera {
+        wait_first_frame(&open, &params)?;
+        let clock = MonotonicClock;
+        let g = info.geometry;
+        let mode = match params.capture {
+            CaptureMode::Drain => Mode::Drain(DrainCapture {
+                open: Some(open),
+                drain: Drain::new(g.frame_bytes),
+                last_frame_ns: clock.now_ns(),
+            }),
+            CaptureMode::Thread => Mode::Thread(
+                ThreadCapture::start(open, thread_params(&params, g)).map_err(|e| {
+                    OpenError::io(&params.device, "cannot start the capture thread", e)
+                })?,
+            ),
+        };
+        let cam = V4l2Camera {
             params,
-            open: Some(open),
-            drain,
+            mode,
             info,
-            clock: MonotonicClock,
-            last_frame_ns: 0,
+            clock,
             reopens: 0,
         };
-        cam.wait_first_frame()?;
-        tracing::info!(camera = %cam.info, "camera streaming");
+        tracing::info!(camera = %cam.info, capture = cam.params.capture.config_name(), "camera streaming");
         Ok(cam)
-    }
-
-    fn wait_first_frame(&mut self) -> Result<(), OpenError> {
-        let path = self.params.device.clone();
-        match self.wait_frame(self.params.timeout_ms) {
-            Ok(true) => {
-                self.last_frame_ns = self.clock.now_ns();
-                Ok(())
-            }
-            Ok(false) => Err(OpenError::io(
-                &path,
-                "no frame within hardware.video_timeout_ms of starting the stream",
-                io::Error::from_raw_os_error(libc::ETIMEDOUT),
-            )),
-            Err(e) => Err(OpenError::io(
-                &path,
-                "poll for the first frame failed",
-                io::Error::from_raw_os_error(e.errno.unwrap_or(libc::EIO)),
-            )),
-        }
     }
 
     fn open_device(p: &V4l2Params) -> Result<(Open, CameraInfo), OpenError> {
@@ -423,48 +518,105 @@ impl V4l2Camera {
         &self.info
     }
 
+    /// The capture mode it runs in.
+    pub fn capture_mode(&self) -> CaptureMode {
+        self.params.capture
+    }
+
+    /// Bytes of frame memory beyond the driver's mmap buffers: the capture thread's three
+    /// copies, 0 in the drain mode.
+    pub fn copy_bytes(&self) -> usize {
+        match &self.mode {
+            Mode::Drain(_) => 0,
+            Mode::Thread(_) => 3 * self.info.geometry.frame_bytes,
+        }
+    }
+
     /// Successful reopens so far.
     pub fn reopens(&self) -> u64 {
         self.reopens
     }
 
-    /// Buffers dropped for the error flag or a short `bytesused`.
-    pub fn corrupt_frames(&self) -> u64 {
-        self.drain.corrupt()
-    }
-
     /// Whether the driver stamps buffers on CLOCK_MONOTONIC (known after the first frame).
     pub fn monotonic_timestamps(&self) -> Option<bool> {
-        self.drain.monotonic_timestamps()
+        match &self.mode {
+            Mode::Drain(d) => d.drain.monotonic_timestamps(),
+            Mode::Thread(t) => t.monotonic_timestamps(),
+        }
     }
 
     /// The exposure the auto-exposure last set [µs], if it runs.
     pub fn auto_exposure_us(&self) -> Option<u32> {
-        self.open
-            .as_ref()
-            .and_then(|o| o.ae.as_ref())
-            .map(AutoExposure::exposure_us)
-    }
-
-    /// Wait up to `timeout_ms` until a frame is ready (`poll`); `Ok(false)` on timeout.
-    pub fn wait_frame(&self, timeout_ms: u32) -> Result<bool, HalError> {
-        let Some(open) = &self.open else {
-            return Err(closed());
-        };
-        match open
-            .dev
-            .handle()
-            .poll(libc::POLLIN, timeout_ms.min(i32::MAX as u32) as i32)
-        {
-            Ok(n) => Ok(n > 0),
-            Err(e) if e.raw_os_error() == Some(libc::EINTR) => Ok(false),
-            Err(e) => Err(HalError::from_io(DEVICE, "poll failed", &e)),
+        match &self.mode {
+            Mode::Drain(d) => d
+                .open
+                .as_ref()
+                .and_then(|o| o.ae.as_ref())
+                .map(AutoExposure::exposure_us),
+            Mode::Thread(t) => t.auto_exposure_us(),
         }
     }
 
+    /// Wait up to `timeout_ms` until a frame is ready for [`Camera::latest`]; `Ok(false)` on
+    /// timeout. Not for the loop (it blocks): for checks such as `run --dry-run`.
+    pub fn wait_frame(&self, timeout_ms: u32) -> Result<bool, HalError> {
+        match &self.mode {
+            Mode::Drain(d) => d.open.as_ref().ok_or_else(closed)?.wait_frame(timeout_ms),
+            Mode::Thread(t) => Ok(t.wait_frame(timeout_ms)),
+        }
+    }
+
+    /// Stop capturing (thread joined, stream off, device closed); counters are kept.
     fn close(&mut self) {
-        self.open = None;
-        self.drain.reset();
+        match &mut self.mode {
+            Mode::Drain(d) => {
+                d.open = None;
+                d.drain.reset();
+            }
+            Mode::Thread(t) => t.stop(),
+        }
+    }
+
+    /// Capture again on a freshly opened device whose first frame is ready.
+    fn restart(&mut self, open: Open) -> Result<(), HalError> {
+        let now = self.clock.now_ns();
+        let params = thread_params(&self.params, self.info.geometry);
+        match &mut self.mode {
+            Mode::Drain(d) => {
+                d.open = Some(open);
+                d.last_frame_ns = now;
+                Ok(())
+            }
+            Mode::Thread(t) => t
+                .restart(open, params)
+                .map_err(|e| HalError::from_io(DEVICE, "cannot restart the capture thread", &e)),
+        }
+    }
+}
+
+/// What the capture thread needs to know from the parameters.
+fn thread_params(p: &V4l2Params, geometry: Geometry) -> ThreadParams {
+    ThreadParams {
+        geometry,
+        timeout_ns: u64::from(p.timeout_ms) * 1_000_000,
+        ae_roi_top_fraction: p.ae_roi_top_fraction,
+    }
+}
+
+/// Wait up to `timeout_ms` for the first frame of a just opened stream.
+fn wait_first_frame(open: &Open, p: &V4l2Params) -> Result<(), OpenError> {
+    match open.wait_frame(p.timeout_ms) {
+        Ok(true) => Ok(()),
+        Ok(false) => Err(OpenError::io(
+            &p.device,
+            "no frame within hardware.video_timeout_ms of starting the stream",
+            io::Error::from_raw_os_error(libc::ETIMEDOUT),
+        )),
+        Err(e) => Err(OpenError::io(
+            &p.device,
+            "poll for the first frame failed",
+            io::Error::from_raw_os_error(e.errno.unwrap_or(libc::EIO)),
+        )),
     }
 }
 
@@ -476,11 +628,15 @@ fn closed() -> HalError {
     )
 }
 
-impl Camera for V4l2Camera {
+impl DrainCapture {
     /// Budget: the drain (a few ioctls) plus, when auto-exposure runs, ~600 samples and at most
     /// one VIDIOC_S_CTRL per `interval`. No allocation.
-    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
-        let now = self.clock.now_ns();
+    fn latest(
+        &mut self,
+        p: &V4l2Params,
+        g: &Geometry,
+        now: u64,
+    ) -> Result<Option<Frame<'_>>, HalError> {
         let newest = match self.open.as_mut() {
             Some(open) => self.drain.next(&mut open.stream.queue(now)),
             None => return Err(closed()),
@@ -488,11 +644,13 @@ impl Camera for V4l2Camera {
         let b = match newest {
             Ok(Some(b)) => b,
             Ok(None) => {
-                let timeout_ns = u64::from(self.params.timeout_ms) * 1_000_000;
+                let timeout_ns = u64::from(p.timeout_ms) * 1_000_000;
                 if now.saturating_sub(self.last_frame_ns) <= timeout_ns {
                     return Ok(None);
                 }
-                self.close();
+                self.drain.count_error();
+                self.open = None;
+                self.drain.reset();
                 return Err(HalError::new(
                     FaultKind::Timeout,
                     DEVICE,
@@ -500,7 +658,8 @@ impl Camera for V4l2Camera {
                 ));
             }
             Err(e) => {
-                self.close();
+                self.open = None;
+                self.drain.reset();
                 return Err(e);
             }
         };
@@ -508,35 +667,39 @@ impl Camera for V4l2Camera {
         let Some(open) = self.open.as_mut() else {
             return Err(closed());
         };
+        let data = open.stream.data(b.index, b.bytesused as usize);
+        let frame = frame_of(g, data, u64::from(b.sequence), b.timestamp_ns)?;
+        Open::auto_expose(
+            &mut open.ae,
+            open.exposure.as_ref(),
+            open.dev.handle().fd(),
+            &frame,
+            p.ae_roi_top_fraction,
+            now,
+        );
+        Ok(Some(frame))
+    }
+}
+
+impl Camera for V4l2Camera {
+    /// Drain mode: see [`DrainCapture::latest`] (a few ioctls, ~10–40 µs). Thread mode: one
+    /// atomic swap of the triple buffer (well under a microsecond). No allocation in either.
+    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
         let g = self.info.geometry;
-        let make = |data| {
-            Frame::new(
-                data,
-                g.width,
-                g.height,
-                g.stride,
-                g.format,
-                u64::from(b.sequence),
-                b.timestamp_ns,
-            )
-            .map_err(|_| HalError::new(FaultKind::BadData, DEVICE, "buffer is not a frame"))
-        };
-        if let (Some(ae), Some(c)) = (open.ae.as_mut(), open.exposure.as_ref())
-            && let Some(brightness) = roi_brightness(
-                &make(open.stream.data(b.index, b.bytesused as usize))?,
-                self.params.ae_roi_top_fraction,
-            )
-            && let Some(us) = ae.update(brightness, now)
-        {
-            let v = ((f64::from(us) / c.unit_us).round() as i64).clamp(c.min, c.max);
-            // A failed exposure write is not worth stopping for: the next update retries.
-            let _ = set_control(open.dev.handle().fd(), c.id, v);
+        match &mut self.mode {
+            Mode::Drain(d) => {
+                let now = self.clock.now_ns();
+                d.latest(&self.params, &g, now)
+            }
+            Mode::Thread(t) => t.latest(&g),
         }
-        Ok(Some(make(open.stream.data(b.index, b.bytesused as usize))?))
     }
 
     fn stats(&self) -> CaptureStats {
-        self.drain.stats()
+        match &self.mode {
+            Mode::Drain(d) => d.drain.stats(),
+            Mode::Thread(t) => t.stats(),
+        }
     }
 
     /// Reopen with the same parameters, up to `reopen_attempts` times, 200 ms·attempt apart.
@@ -545,31 +708,26 @@ impl Camera for V4l2Camera {
         let mut last = closed();
         for attempt in 1..=self.params.reopen_attempts {
             std::thread::sleep(std::time::Duration::from_millis(200 * u64::from(attempt)));
-            match Self::open_device(&self.params) {
-                Ok((open, info)) => {
-                    self.open = Some(open);
-                    if info.geometry != self.info.geometry {
-                        self.close();
-                        return Err(HalError::new(
-                            FaultKind::BadData,
-                            DEVICE,
-                            "the reopened camera grants another format",
-                        ));
-                    }
-                    self.info = info;
-                    match self.wait_first_frame() {
-                        Ok(()) => {
-                            self.reopens += 1;
-                            tracing::warn!(attempt, "camera reopened");
-                            return Ok(());
-                        }
-                        Err(e) => {
-                            tracing::warn!(attempt, error = %e, "camera reopen failed");
-                            last = e.to_hal();
-                            self.close();
-                        }
-                    }
+            let opened = Self::open_device(&self.params).and_then(|(open, info)| {
+                if info.geometry != self.info.geometry {
+                    return Ok(Err(HalError::new(
+                        FaultKind::BadData,
+                        DEVICE,
+                        "the reopened camera grants another format",
+                    )));
                 }
+                wait_first_frame(&open, &self.params)?;
+                Ok(Ok((open, info)))
+            });
+            match opened {
+                Ok(Ok((open, info))) => {
+                    self.info = info;
+                    self.restart(open)?;
+                    self.reopens += 1;
+                    tracing::warn!(attempt, "camera reopened");
+                    return Ok(());
+                }
+                Ok(Err(final_error)) => return Err(final_error),
                 Err(e) => {
                     tracing::warn!(attempt, error = %e, "camera reopen failed");
                     last = e.to_hal();
@@ -599,6 +757,7 @@ mod tests {
             analogue_gain: 0,
             auto_exposure: None,
             ae_roi_top_fraction: 0.5,
+            capture: CaptureMode::Drain,
         };
         let e = V4l2Camera::open(p).err().expect("must fail");
         assert!(
