@@ -66,6 +66,20 @@ pub struct FeedArgs {
     /// Also write the encoded frame to this file, to compare with what a capture reads back.
     #[arg(long)]
     pub dump: Option<PathBuf>,
+    /// Overwrite the first 8 bytes of every frame with the CLOCK_MONOTONIC time of its write
+    /// [ns, little-endian] (see [`write_stamp`]): the capture benchmark's true frame age, for
+    /// drivers that do not flag their timestamps monotonic (v4l2loopback).
+    #[arg(long)]
+    pub stamp: bool,
+}
+
+/// Bytes at the start of a frame that `--stamp` overwrites.
+pub const STAMP_BYTES: usize = 8;
+
+/// The write time `--stamp` put into `frame` [ns on CLOCK_MONOTONIC]; `None` if too short.
+pub fn write_stamp(frame: &[u8]) -> Option<u64> {
+    let bytes: [u8; STAMP_BYTES] = frame.get(..STAMP_BYTES)?.try_into().ok()?;
+    Some(u64::from_le_bytes(bytes))
 }
 
 fn parse_format(name: &str) -> Result<PixelFormat, String> {
@@ -183,7 +197,7 @@ pub fn run(args: &FeedArgs) -> anyhow::Result<i32> {
     };
     let format = args.format.unwrap_or(config.camera.pixel_format);
     let (w, h) = (config.camera.width, config.camera.height);
-    let frame = render_frame(&config, args.road, format);
+    let mut frame = render_frame(&config, args.road, format);
     if let Some(path) = &args.dump {
         std::fs::write(path, &frame)
             .with_context(|| format!("writing the frame to {}", path.display()))?;
@@ -217,19 +231,35 @@ pub fn run(args: &FeedArgs) -> anyhow::Result<i32> {
             args.frames.to_string()
         }
     );
-    let written = feed(&mut device, &frame, args.rate_hz, args.frames)
-        .with_context(|| format!("writing frames to {}", args.device.display()))?;
+    let written = feed(
+        &mut device,
+        &mut frame,
+        args.rate_hz,
+        args.frames,
+        args.stamp,
+    )
+    .with_context(|| format!("writing frames to {}", args.device.display()))?;
     eprintln!("hil-feed: wrote {written} frames");
     Ok(crate::exit::OK)
 }
 
 /// Write `frame` once per period on absolute `CLOCK_MONOTONIC` deadlines, skipping (not
-/// bursting) periods that were missed. No allocation per frame. Returns the frames written.
-fn feed(device: &mut File, frame: &[u8], rate_hz: f64, frames: u64) -> std::io::Result<u64> {
+/// bursting) periods that were missed; with `stamp`, each write carries its time in its first
+/// [`STAMP_BYTES`]. No allocation per frame. Returns the frames written.
+fn feed(
+    device: &mut File,
+    frame: &mut [u8],
+    rate_hz: f64,
+    frames: u64,
+    stamp: bool,
+) -> std::io::Result<u64> {
     let period_ns = (1e9 / rate_hz) as u64;
     let mut deadline_ns = monotonic_ns();
     let mut written = 0;
     while frames == 0 || written < frames {
+        if stamp && frame.len() >= STAMP_BYTES {
+            frame[..STAMP_BYTES].copy_from_slice(&monotonic_ns().to_le_bytes());
+        }
         device.write_all(frame)?;
         written += 1;
         deadline_ns += period_ns;
@@ -439,11 +469,33 @@ mod tests {
     fn the_feeder_writes_the_asked_number_of_frames() {
         let path = std::env::temp_dir().join(format!("ducklane-hil-frames-{}", std::process::id()));
         let mut file = File::create(&path).unwrap();
-        let n = feed(&mut file, &[1, 2, 3], 1000.0, 4).unwrap();
+        let n = feed(&mut file, &mut [1, 2, 3], 1000.0, 4, false).unwrap();
         drop(file);
         let written = std::fs::read(&path).unwrap();
         std::fs::remove_file(&path).unwrap();
         assert_eq!(n, 4);
         assert_eq!(written, [1, 2, 3].repeat(4));
+    }
+
+    #[test]
+    fn stamped_frames_carry_their_write_time_and_keep_the_rest() {
+        let path = std::env::temp_dir().join(format!("ducklane-hil-stamp-{}", std::process::id()));
+        let mut file = File::create(&path).unwrap();
+        let before = monotonic_ns();
+        let mut frame = [9u8; 12];
+        feed(&mut file, &mut frame, 1000.0, 2, true).unwrap();
+        let after = monotonic_ns();
+        drop(file);
+        let written = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let (first, second) = written.split_at(12);
+        let (t1, t2) = (write_stamp(first).unwrap(), write_stamp(second).unwrap());
+        assert!(
+            before <= t1 && t1 < t2 && t2 <= after,
+            "{before} {t1} {t2} {after}"
+        );
+        assert!(t2 - t1 >= 900_000, "one period (1 ms) apart: {}", t2 - t1);
+        assert_eq!(first[8..], [9; 4]);
+        assert_eq!(write_stamp(&[1, 2]), None);
     }
 }

@@ -7,6 +7,7 @@
 //!
 //! The library is what the binary, the integration tests and the tools share:
 //! * [`bridge`]: pipe protocol v1 for external simulators.
+//! * [`capture_bench`]: the two V4L2 capture modes measured side by side (HIL VM).
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
 //! * [`control`]: the controller (direction memory, PID, kinematics; `paper` and `fused`).
@@ -28,6 +29,7 @@
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
 pub mod bridge;
+pub mod capture_bench;
 pub mod config;
 pub mod control;
 pub mod executor;

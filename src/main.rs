@@ -35,6 +35,9 @@ enum Command {
     /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
     #[command(hide = true)]
     HilFeed(ducklane::hil_feed::FeedArgs),
+    /// Measure the V4L2 capture modes (drain, thread) side by side on a real device.
+    #[command(hide = true)]
+    HilCaptureBench(ducklane::capture_bench::CaptureBenchArgs),
     /// Run the pipeline and controller on a recorded log in its recorded cycle times and report
     /// where the commands differ from the recorded ones.
     Replay {
@@ -136,6 +139,13 @@ fn main() -> ExitCode {
             eprintln!("ducklane hil-feed: {e:#}");
             exit::HARDWARE
         }),
+        Command::HilCaptureBench(args) => ducklane::capture_bench::run(&args).map_or_else(
+            |e| {
+                eprintln!("ducklane hil-capture-bench: {e:#}");
+                exit::HARDWARE
+            },
+            |()| exit::OK,
+        ),
         Command::Run(args) => robot_cli::run(&args),
         Command::Replay { file, config, json } => {
             ducklane::record::replay::main(&file, config.as_deref(), json.as_deref())
