@@ -26,8 +26,10 @@
 //! frame, and then asks the controller anyway with `estimate: None` so it can coast on its
 //! prediction. The age of the newest frame (now − capture timestamp) is measured every cycle at
 //! control time and handed to the controller. The capture itself is the camera's concern: the
-//! trait demands a non-blocking drain at each tick, so the loop needs no capture thread and no
-//! triple buffer; a camera that nevertheless blocks is caught by the watchdog.
+//! trait demands that `latest` never blocks. The V4L2 camera either drains its queue at the
+//! tick (the default) or takes the newest copy a capture thread published through a triple
+//! buffer (`camera.capture`); `ducklane_hal::v4l2` has the measurement behind the default. A
+//! camera that nevertheless blocks is caught by the watchdog.
 //!
 //! ## Monitoring without allocation
 //! [`Monitor`] holds fixed-size histograms ([`histogram`]) of every stage, the compute time,

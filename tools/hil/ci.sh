@@ -19,7 +19,10 @@ cache=${HIL_CACHE:-$here/cache}
 #   camera-gone   2: feeder stops, v4l2loopback removed -> PWM 0, exit 4
 #   i2c-gone      3: the HUT stops answering (hil_i2c_fault) -> bounded retries, exit 4
 #   latest-frame  4: feeder 30 Hz, loop 5 Hz -> drops counted, no frame older than a period
-enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame)
+#   capture-bench 5: drain and thread capture side by side at 30 Hz (~50 s): frames, no errors,
+#                    none older than 2 periods; prints the comparison table
+#   camera-recover 6: feeder pauses in each capture mode -> stop, reopen, drive again, exit 0
+enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame capture-bench camera-recover)
 # shellcheck disable=SC2206 # a space-separated list on purpose
 [ -n "${HIL_SCENARIOS:-}" ] && enabled=(${HIL_SCENARIOS})
 

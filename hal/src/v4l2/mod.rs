@@ -15,8 +15,41 @@
 //!     ([`crate::triple`]) and requeues it at once ([`thread`]); `latest` takes the newest copy.
 //!
 //!   [`V4l2Camera::wait_frame`] waits with a timeout for callers that want to (not the loop).
+//!
+//!   **Drain is the default, by measurement.** `tools/hil/scenarios/capture-bench.sh` runs both
+//!   modes on the real v4l2loopback driver in the HIL VM (qemu TCG, 2 vCPUs: absolute times are
+//!   those of an emulated CPU, ratios are what carry over): feeder and loop at 30 Hz, 640×480
+//!   YUYV, 20 s per mode as 10 alternating 2 s runs at phases k/10 of a period (both are locked
+//!   to CLOCK_MONOTONIC, so one run alone measures one arbitrary phase); frame age is use time
+//!   minus the feeder's write time stamped into the frame.
+//!
+//!   | per mode, 600 cycles           | drain   | thread  | thread/drain |
+//!   |--------------------------------|---------|---------|--------------|
+//!   | `latest()` p50 / p99 / max (µs) | 129 / 639 / 4203 | 20 / 135 / 507 | 0.15 / 0.21 / 0.12 |
+//!   | frame age p50 / p99 / max (ms) | 17.3 / 33.3 / 33.3 | 17.3 / 35.7 / 39.0 | 1.00 / 1.07 / 1.17 |
+//!   | dropped / cycles without a new frame | 9 / 9 | 28 / 18 | 3.1 / 2.0 |
+//!   | CPU of the process (ms per s)  | 16.4    | 67.7    | 4.1          |
+//!   | frame memory beyond the 4 mmap buffers (2400 KiB) | 0 | 1800 KiB | – |
+//!
+//!   A second run gave the same picture (`latest()` p50 127 / 18 µs, frame age max 33.2 /
+//!   43.6 ms, drops 1 / 21, CPU 16.0 / 68.4 ms/s) except for the `latest()` maximum, which is
+//!   emulator noise (786 / 3593 µs that time).
+//!
+//!   The thread only shortens `latest()` (by ~0.1 ms typically, a few ms at worst under TCG),
+//!   which is small against the 33 ms period and the vision stage. It costs the copy of every
+//!   frame (4× the CPU here; ~0.1–0.2 ms per 600 KB frame on the Nano's A57), three frame
+//!   copies of memory, and freshness: a frame that completes just before the tick is still
+//!   being copied, so the loop gets the previous one (older by a period) or none, hence the
+//!   higher worst-case age, drops and empty cycles. The drain takes whatever the driver has
+//!   completed at the tick, with no thread to schedule or synchronise. The thread mode stays
+//!   selectable for drivers whose DQBUF is slow, and for drivers that do not flag monotonic
+//!   timestamps: its dequeue-time fallback is taken as the frame arrives, while the drain's is
+//!   taken at the tick and understates the age by up to a period (the bench's "camera-stamped
+//!   age": p50 0.11 ms for drain against 13.1 ms for thread on v4l2loopback, which does not
+//!   set `V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC`).
 //! * Timestamps are the driver's when it flags them `TIMESTAMP_MONOTONIC` (the same clock as
-//!   [`crate::MonotonicClock`]), else the dequeue time.
+//!   [`crate::MonotonicClock`]), else the dequeue time (at the tick in the drain mode, as the
+//!   frame arrives in the thread mode).
 //! * Raw Bayer has no ISP: [`exposure`] runs a bounded, rate-limited auto-exposure on the region
 //!   of interest, writing the exposure control with one `VIDIOC_S_CTRL` (no allocation).
 //! * Faults: a failed DQBUF/QBUF (ENODEV when the device goes away, EIO) or no frame for
