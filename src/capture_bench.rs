@@ -9,7 +9,9 @@
 //! capture alone. For each mode it reports:
 //! * the time spent in `Camera::latest` per cycle (the executor's capture stage histogram);
 //! * the frame age at use: perception time − the frame's capture timestamp, for new frames;
-//! * frames processed, dropped (latest wins), sequence gaps, cycles without a new frame, errors;
+//! * frames processed, dropped (latest wins), sequence gaps, cycles without a new frame, errors
+//!   (v4l2loopback 0.12.7 numbers its buffers non-consecutively once a capture device was closed
+//!   and reopened, so with more than one run per mode the gaps count that, not lost frames);
 //! * the process's CPU time (all threads, `getrusage`) per second of run;
 //! * the frame memory beyond the driver's mmap buffers (the thread's three copies).
 //!

@@ -31,17 +31,18 @@
 //!   | CPU of the process (ms per s)  | 16.4    | 67.7    | 4.1          |
 //!   | frame memory beyond the 4 mmap buffers (2400 KiB) | 0 | 1800 KiB | – |
 //!
-//!   A second run gave the same picture (`latest()` p50 127 / 18 µs, frame age max 33.2 /
-//!   43.6 ms, drops 1 / 21, CPU 16.0 / 68.4 ms/s) except for the `latest()` maximum, which is
-//!   emulator noise (786 / 3593 µs that time).
+//!   Two more runs (one in `tools/hil/ci.sh`) agreed on `latest()` p50 (127–129 / 18–21 µs),
+//!   frame age max (33.2–35.0 / 41.9–43.6 ms, p50 equal) and CPU (15.1–16.0 / 68.4–80.1 ms/s),
+//!   not on the `latest()` maximum (emulator noise: 786 / 3593 µs, 3136 / 880 µs) nor on drops
+//!   and empty cycles (1 / 21 and 1 / 15, then 14 / 16 and 14 / 9).
 //!
 //!   The thread only shortens `latest()` (by ~0.1 ms typically, a few ms at worst under TCG),
 //!   which is small against the 33 ms period and the vision stage. It costs the copy of every
-//!   frame (4× the CPU here; ~0.1–0.2 ms per 600 KB frame on the Nano's A57), three frame
-//!   copies of memory, and freshness: a frame that completes just before the tick is still
-//!   being copied, so the loop gets the previous one (older by a period) or none, hence the
-//!   higher worst-case age, drops and empty cycles. The drain takes whatever the driver has
-//!   completed at the tick, with no thread to schedule or synchronise. The thread mode stays
+//!   frame (4–5× the CPU here; on the Nano's A57 a 600 KB copy should take ~0.1–0.2 ms, an
+//!   estimate, not measured), three frame copies of memory, and freshness: a frame that
+//!   completes just before the tick is still being copied, so the loop gets the previous one
+//!   (older by a period) or none, hence the higher worst-case age. The drain takes whatever
+//!   the driver has completed at the tick, with no thread to schedule or synchronise. The thread mode stays
 //!   selectable for drivers whose DQBUF is slow, and for drivers that do not flag monotonic
 //!   timestamps: its dequeue-time fallback is taken as the frame arrives, while the drain's is
 //!   taken at the tick and understates the age by up to a period (the bench's "camera-stamped

@@ -130,10 +130,9 @@ impl ThreadCapture {
 
     /// Start a thread on `open` with the parked parts (after `stop`).
     pub(super) fn restart(&mut self, open: Open, p: ThreadParams) -> io::Result<()> {
-        let parts = self
-            .parked
-            .take()
-            .ok_or_else(|| io::Error::other("the capture thread is still running"))?;
+        let parts = self.parked.take().ok_or_else(|| {
+            io::Error::other("the capture thread is still running or its state was lost")
+        })?;
         // Whatever the old thread published last (its fault) is not a frame of the new stream.
         let _ = self.reader.fetch();
         self.failed = None;
