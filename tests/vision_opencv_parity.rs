@@ -84,7 +84,7 @@ fn gaussian_blur_is_bit_exact() {
         let src = read_pgm(&format!("{scene}.pgm"));
         let want = read_pgm(&format!("{scene}.blur.pgm"));
         let mut out = vec![0; src.width * src.height];
-        Blur5::new(src.width * src.height, src.height).run(
+        Blur5::new(src.width * src.height).run(
             view(&src),
             &mut GreyViewMut {
                 data: &mut out,

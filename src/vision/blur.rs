@@ -9,7 +9,6 @@
 //! so both passes run on 16-bit lanes that the compiler vectorises. Border: REFLECT_101
 //! (`gfedcb|abcdefgh|gfedcba`), OpenCV's default.
 
-use super::spans::{Span, reach_of, row_spans};
 use super::{GreyView, GreyViewMut};
 
 /// The binomial kernel.
@@ -27,79 +26,61 @@ fn reflect101(i: isize, n: usize) -> usize {
     }
 }
 
-/// A 5×5 blur with its own buffers, sized for images up to `max_pixels` and `max_height` rows.
+/// A 5×5 blur with its own intermediate buffer, sized for images up to `max_pixels`.
 #[derive(Clone, Debug)]
 pub struct Blur5 {
     tmp: Vec<u16>,
-    spans: Vec<Span>,
 }
 
 impl Blur5 {
-    pub fn new(max_pixels: usize, max_height: usize) -> Blur5 {
+    pub fn new(max_pixels: usize) -> Blur5 {
         Blur5 {
             tmp: vec![0; max_pixels],
-            spans: vec![Span::EMPTY; max_height],
         }
     }
 
     /// Blur `src` into `dst` (same width and height, both at least 3×3). Panics if the image is
-    /// larger than the buffers this was made for.
-    ///
-    /// Only the columns within reach of a non-zero pixel are computed ([`super::spans`]); the
-    /// rest of `dst` is set to 0, which is what the kernel gives there. Budget: ~0.1 ns per
-    /// pixel to find the spans and clear `dst`, plus ~1 ns per pixel inside them (two 5-tap
-    /// passes on 16-bit lanes).
+    /// larger than the buffer this was made for. Budget: ~1 ns per pixel (two 5-tap passes).
     pub fn run(&mut self, src: GreyView<'_>, dst: &mut GreyViewMut<'_>) {
         let (w, h) = (src.width, src.height);
         assert!(w >= 3 && h >= 3, "blur needs at least 3x3, got {w}x{h}");
         assert_eq!((dst.width, dst.height), (w, h));
-        let spans = &mut self.spans[..h];
-        row_spans(src, spans);
         let tmp = &mut self.tmp[..w * h];
-        // Horizontal pass, on every column the vertical pass below will read: within two rows
-        // of an output row, which is within two columns and two rows of a non-zero input.
+        // Horizontal pass: interior without index arithmetic, the two columns at each border
+        // reflected.
         for (y, t) in tmp.chunks_exact_mut(w).enumerate() {
-            let cols = reach_of(spans, y, 4, 2, w).range();
-            if cols.is_empty() {
-                continue;
-            }
             let s = src.row(y);
             let edge = |x: usize| -> u16 {
                 (0..5)
                     .map(|k| K[k] * s[reflect101(x as isize + k as isize - 2, w)] as u16)
                     .sum()
             };
-            let inner = cols.start.max(2)..cols.end.min(w.saturating_sub(2)).max(cols.start.max(2));
-            for (o, win) in t[inner.clone()]
-                .iter_mut()
-                .zip(s[inner.start - 2..].windows(5))
-            {
-                *o = win[0] as u16
-                    + 4 * win[1] as u16
-                    + 6 * win[2] as u16
-                    + 4 * win[3] as u16
-                    + win[4] as u16;
+            if w >= 5 {
+                for (o, win) in t[2..w - 2].iter_mut().zip(s.windows(5)) {
+                    *o = win[0] as u16
+                        + 4 * win[1] as u16
+                        + 6 * win[2] as u16
+                        + 4 * win[3] as u16
+                        + win[4] as u16;
+                }
             }
-            for x in (cols.start..inner.start).chain(inner.end..cols.end) {
-                t[x] = edge(x);
+            for x in [0, 1, w.saturating_sub(2), w - 1] {
+                if x < 2 || x >= w - 2 {
+                    t[x] = edge(x);
+                }
             }
         }
-        // Vertical pass over five row slices at a time, where any input is non-zero.
+        // Vertical pass over five row slices at a time.
         for y in 0..h {
-            let out = dst.row_mut(y);
-            out.fill(0);
-            let cols = reach_of(spans, y, 2, 2, w).range();
-            if cols.is_empty() {
-                continue;
-            }
             let r = |k: isize| {
                 let yy = reflect101(y as isize + k, h);
-                &tmp[yy * w + cols.start..yy * w + cols.end]
+                &tmp[yy * w..yy * w + w]
             };
             let (a, b, c, d, e) = (r(-2), r(-1), r(0), r(1), r(2));
-            let rows = a.iter().zip(b).zip(c).zip(d).zip(e);
-            for (o, ((((&a, &b), &c), &d), &e)) in out[cols].iter_mut().zip(rows) {
-                *o = ((a + 4 * b + 6 * c + 4 * d + e + 128) >> 8) as u8;
+            let out = dst.row_mut(y);
+            for x in 0..w {
+                let sum = a[x] + 4 * b[x] + 6 * c[x] + 4 * d[x] + e[x] + 128;
+                out[x] = (sum >> 8) as u8;
             }
         }
     }
@@ -111,7 +92,7 @@ mod tests {
 
     fn blur(src: &[u8], w: usize, h: usize) -> Vec<u8> {
         let mut dst = vec![0; w * h];
-        Blur5::new(w * h, h).run(
+        Blur5::new(w * h).run(
             GreyView {
                 data: src,
                 width: w,

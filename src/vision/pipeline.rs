@@ -175,7 +175,7 @@ impl Pipeline {
             masks: [vec![0; w * h], vec![0; w * h]],
             blurred: [vec![0; w * h], vec![0; w * h]],
             edges: [vec![0; w * h], vec![0; w * h]],
-            blur: Blur5::new(widest * h, h),
+            blur: Blur5::new(widest * h),
             canny: Canny::new(widest, h),
             hough: Hough::new(params, widest, h),
             segments: [Segments::new(), Segments::new()],

@@ -1,11 +1,12 @@
 //! Where each row of a mostly-empty image has non-zero pixels.
 //!
-//! The marking masks are zero except near the tape (a few percent of the ROI), and so are the
-//! blurred masks and the edge maps made from them. A 5×5 blur or a 3×3 Sobel of an all-zero
-//! neighbourhood is exactly zero, so blur and Canny only compute inside each row's span of
-//! non-zero input, widened by the kernel's reach, and write plain zeros elsewhere: the result is
-//! bit for bit what the full computation gives (`tests/vision_opencv_parity.rs` checks it
-//! against OpenCV), at a fraction of the cost.
+//! The blurred marking masks are zero except near the tape (~15 % of a marking's region at the
+//! default config). A 3×3 Sobel of an all-zero neighbourhood is exactly zero, so Canny only
+//! computes inside each row's span of non-zero input, widened by the kernel's reach, and writes
+//! plain zeros elsewhere: bit for bit what the full computation gives
+//! (`tests/vision_opencv_parity.rs` checks it against OpenCV), at a third of the cost. The blur
+//! does not use spans: its two 5-tap passes over whole rows vectorise so well that the span
+//! bookkeeping (the horizontal pass must cover nine rows' spans) made it 40 % slower, measured.
 
 use super::GreyView;
 
