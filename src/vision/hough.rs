@@ -176,9 +176,9 @@ impl Hough {
     ///
     /// Budget: OpenCV's algorithm visits every edge point once, votes it in all `numangle` (180)
     /// angles unless a segment took it first, and un-votes every point of a kept segment in all
-    /// angles: ~1.5 × 180 accumulator updates per edge point. Each update is ~2 cycles here (bins
-    /// computed 4-8 wide, then a scatter of increments), ~0.15 µs per point on this machine's
-    /// cores, tens of µs for the few hundred edge points of a marking.
+    /// angles: ~1.2 × 180 accumulator updates per edge point (the bins computed 4 or 8 wide,
+    /// then a scatter of increments). Measured at the default config: 566 edge points, 118 000
+    /// updates, ~110 µs per frame on the development VM, ~0.9 ns per update.
     pub fn run(&mut self, edges: GreyView<'_>, out: &mut Segments) {
         out.clear();
         let (width, height) = (edges.width, edges.height);
