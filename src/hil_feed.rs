@@ -27,9 +27,7 @@ use clap::{Args, ValueEnum};
 
 use crate::config::Config;
 use crate::hal::PixelFormat;
-use crate::hal::scene::{
-    self, DEFAULT_PALETTE, FloorTexture, Marking, Paint, Pose2, Renderer, Scene, Shape,
-};
+use crate::hal::scene::{self, DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
 
 /// Which road the robot sees: it stands on the centre of its (right-hand) lane, heading along it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -92,13 +90,6 @@ fn parse_format(name: &str) -> Result<PixelFormat, String> {
     })
 }
 
-/// Duckietown lane geometry (tile 0.585 m): the yellow dashed centre line 0.117 m left of the
-/// lane centre, the white solid edge 0.129 m right of it.
-const YELLOW_OFFSET_M: f64 = 0.117;
-const WHITE_OFFSET_M: f64 = 0.129;
-const YELLOW_WIDTH_M: f64 = 0.024;
-const WHITE_WIDTH_M: f64 = 0.048;
-const YELLOW_DASH_M: (f64, f64) = (0.05, 0.025);
 /// Radius of the lane centre in a curve [m]: a gentle bend, the same both ways so that the
 /// left and right frames are mirror tests of each other.
 pub const CURVE_RADIUS_M: f64 = 1.0;
@@ -107,56 +98,23 @@ pub const CURVE_RADIUS_M: f64 = 1.0;
 /// +x. Half a metre of straight lane lies behind the robot; ahead there are 3 m of straight or a
 /// half circle of curve.
 pub fn road_scene(road: Road) -> Scene {
-    let yellow = |shape| Marking {
-        shape,
-        width_m: YELLOW_WIDTH_M,
-        paint: Paint::Yellow,
-        dash_m: Some(YELLOW_DASH_M),
-    };
-    let white = |shape| Marking {
-        shape,
-        width_m: WHITE_WIDTH_M,
-        paint: Paint::White,
-        dash_m: None,
-    };
-    let straight_to = |x1: f64| {
-        [
-            yellow(Shape::Segment {
-                a: (-0.5, YELLOW_OFFSET_M),
-                b: (x1, YELLOW_OFFSET_M),
-            }),
-            white(Shape::Segment {
-                a: (-0.5, -WHITE_OFFSET_M),
-                b: (x1, -WHITE_OFFSET_M),
-            }),
-        ]
-    };
-    let mut markings = Vec::new();
-    match road {
-        Road::Straight => markings.extend(straight_to(3.0)),
+    let mut scene = match road {
+        Road::Straight => Scene::straight_lane(-0.5, 3.0),
         Road::Left | Road::Right => {
-            markings.extend(straight_to(0.0));
-            // Turning left the centre of the bend is on the left (+y) and the yellow line is the
-            // inner one; turning right it is the other way round.
-            let side = if road == Road::Left { 1.0 } else { -1.0 };
-            let r = CURVE_RADIUS_M;
-            let arc = |radius: f64| Shape::Arc {
-                centre: (0.0, side * r),
-                radius,
-                start_rad: -side * std::f64::consts::FRAC_PI_2,
-                sweep_rad: side * std::f64::consts::PI,
-            };
-            markings.push(yellow(arc(r - side * YELLOW_OFFSET_M)));
-            markings.push(white(arc(r + side * WHITE_OFFSET_M)));
+            let mut curve = Scene::curved_lane(
+                CURVE_RADIUS_M,
+                road == Road::Left,
+                0.0,
+                std::f64::consts::PI,
+            );
+            curve
+                .markings
+                .extend(Scene::straight_lane(-0.5, 0.0).markings);
+            curve
         }
-    }
-    let mut scene = Scene {
-        road: Vec::new(),
-        markings,
     };
     // Black road surface under everything drawn, with a tile's margin of mat around it.
-    let (x0, y0, x1, y1) = scene.bounds();
-    scene.road.push((x0 - 0.3, y0 - 0.3, x1 + 0.3, y1 + 0.3));
+    scene.pave(0.3);
     scene
 }
 
@@ -389,6 +347,7 @@ fn set_output_format(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::hal::scene::Paint;
 
     #[test]
     fn v4l2_format_has_the_kernel_layout() {

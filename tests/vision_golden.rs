@@ -10,78 +10,32 @@
 
 use ducklane::config::Config;
 use ducklane::hal::scene::{
-    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Palette, Pose2, Renderer, Scene, Shape, encode,
-    frame_len,
+    DEFAULT_PALETTE, FloorTexture, Paint, Palette, Pose2, Renderer, Scene, encode, frame_len,
 };
 use ducklane::hal::{Frame, PixelFormat};
 use ducklane::lane::LaneEstimate;
 use ducklane::vision::Pipeline;
 
-const YELLOW_Y: f64 = 0.117;
-const WHITE_Y: f64 = -0.129;
-
+/// The standard straight lane with either marking left out.
 fn straight(yellow: bool, white: bool) -> Scene {
-    let mut markings = Vec::new();
-    if yellow {
-        markings.push(Marking {
-            shape: Shape::Segment {
-                a: (-1.0, YELLOW_Y),
-                b: (3.0, YELLOW_Y),
-            },
-            width_m: 0.024,
-            paint: Paint::Yellow,
-            dash_m: Some((0.05, 0.025)),
-        });
-    }
-    if white {
-        markings.push(Marking {
-            shape: Shape::Segment {
-                a: (-1.0, WHITE_Y),
-                b: (3.0, WHITE_Y),
-            },
-            width_m: 0.048,
-            paint: Paint::White,
-            dash_m: None,
-        });
-    }
-    Scene {
-        road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
-        markings,
-    }
+    let mut scene = Scene::straight_lane(-1.0, 3.0);
+    scene.markings.retain(|m| match m.paint {
+        Paint::Yellow => yellow,
+        _ => white,
+    });
+    scene
 }
 
 /// A lane whose centre is a circle of `radius_m` through the origin, tangent to +x, bending left
-/// (`left`) or right.
+/// (`left`) or right: from a little behind the robot to a quarter turn ahead.
+///
+/// The road is the 3 m × 4 m rectangle these tolerances were set on. Where the mat beyond it
+/// begins matters: with `curved_lane`'s own wider road the RG10 frame of the 0.6 m left curve
+/// reads −11.7° of heading (truth 0), so this fixture pins its backdrop.
 fn curve(radius_m: f64, left: bool) -> Scene {
-    use std::f64::consts::FRAC_PI_2;
-    let s = if left { 1.0 } else { -1.0 };
-    let centre = (0.0, s * radius_m);
-    // Start a little behind the robot, sweep a quarter turn ahead.
-    let start = -s * FRAC_PI_2 - s * 0.3;
-    let sweep = s * (FRAC_PI_2 + 0.3);
-    let arc = |r: f64, paint, width_m, dash_m| Marking {
-        shape: Shape::Arc {
-            centre,
-            radius: r,
-            start_rad: start,
-            sweep_rad: sweep,
-        },
-        width_m,
-        paint,
-        dash_m,
-    };
-    Scene {
-        road: vec![(-1.0, -2.0, 2.0, 2.0)],
-        markings: vec![
-            arc(
-                radius_m - s * YELLOW_Y,
-                Paint::Yellow,
-                0.024,
-                Some((0.05, 0.025)),
-            ),
-            arc(radius_m - s * WHITE_Y, Paint::White, 0.048, None),
-        ],
-    }
+    let mut scene = Scene::curved_lane(radius_m, left, 0.3, std::f64::consts::FRAC_PI_2);
+    scene.road = vec![(-1.0, -2.0, 2.0, 2.0)];
+    scene
 }
 
 struct Rig {

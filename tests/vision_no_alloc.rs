@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use ducklane::config::{Config, MaskMode};
 use ducklane::hal::scene::{
-    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Pose2, Renderer, Scene, Shape, encode, frame_len,
+    DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len,
 };
 use ducklane::hal::{Frame, PixelFormat};
 use ducklane::vision::Pipeline;
@@ -43,41 +43,12 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn scenes() -> Vec<Scene> {
-    let line = |y, paint, width_m, dash_m| Marking {
-        shape: Shape::Segment {
-            a: (-1.0, y),
-            b: (3.0, y),
-        },
-        width_m,
-        paint,
-        dash_m,
-    };
-    let straight = Scene {
-        road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
-        markings: vec![
-            line(0.117, Paint::Yellow, 0.024, Some((0.05, 0.025))),
-            line(-0.129, Paint::White, 0.048, None),
-        ],
-    };
-    let arc = |r, paint, width_m, dash_m| Marking {
-        shape: Shape::Arc {
-            centre: (0.0, 0.6),
-            radius: r,
-            start_rad: -2.0,
-            sweep_rad: 2.0,
-        },
-        width_m,
-        paint,
-        dash_m,
-    };
-    let curve = Scene {
-        road: vec![(-1.0, -2.0, 2.0, 2.0)],
-        markings: vec![
-            arc(0.483, Paint::Yellow, 0.024, Some((0.05, 0.025))),
-            arc(0.729, Paint::White, 0.048, None),
-        ],
-    };
-    vec![straight, curve, Scene::default()]
+    let behind = 2.0 - std::f64::consts::FRAC_PI_2;
+    vec![
+        Scene::straight_lane(-1.0, 3.0),
+        Scene::curved_lane(0.6, true, behind, std::f64::consts::FRAC_PI_2),
+        Scene::default(),
+    ]
 }
 
 #[test]

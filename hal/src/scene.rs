@@ -121,7 +121,33 @@ pub struct Marking {
     pub dash_m: Option<(f64, f64)>,
 }
 
+/// Where a right-hand lane's markings run, left of its centre line [m] (db21m-hardware.md §7.1):
+/// the middle of the yellow centre line, and of the white edge line (on the right). 21 cm of lane
+/// lie between their inner edges.
+pub const YELLOW_CENTRE_Y_M: f64 = 0.117;
+pub const WHITE_EDGE_Y_M: f64 = -0.129;
+
 impl Marking {
+    /// The dashed yellow centre line along `shape`: 2.4 cm wide, 5 cm dashes, 2.5 cm gaps.
+    pub fn yellow_centre(shape: Shape) -> Marking {
+        Marking {
+            shape,
+            width_m: 0.024,
+            paint: Paint::Yellow,
+            dash_m: Some((0.05, 0.025)),
+        }
+    }
+
+    /// The solid white edge line along `shape`: 4.8 cm wide.
+    pub fn white_edge(shape: Shape) -> Marking {
+        Marking {
+            shape,
+            width_m: 0.048,
+            paint: Paint::White,
+            dash_m: None,
+        }
+    }
+
     fn covers(&self, p: (f64, f64)) -> bool {
         let Some((s, d)) = self.shape.local(p) else {
             return false;
@@ -146,33 +172,51 @@ pub struct Scene {
 
 impl Scene {
     /// A straight right-hand lane along +x from `x0_m` to `x1_m`, its centre on y = 0 (a robot at
-    /// the origin heading +x drives on it): dashed yellow centre line (2.4 cm, 5 cm dashes,
-    /// 2.5 cm gaps) at y = 0.117, solid white edge (4.8 cm) at y = −0.129, a 21 cm lane between
-    /// their inner edges, on a tile-wide road (db21m-hardware.md §7.1).
+    /// the origin heading +x drives on it), on a tile-wide road (db21m-hardware.md §7.1).
     pub fn straight_lane(x0_m: f64, x1_m: f64) -> Scene {
+        let along = |y| Shape::Segment {
+            a: (x0_m, y),
+            b: (x1_m, y),
+        };
         Scene {
             road: vec![(x0_m, -0.2925, x1_m, 0.2925)],
             markings: vec![
-                Marking {
-                    shape: Shape::Segment {
-                        a: (x0_m, 0.117),
-                        b: (x1_m, 0.117),
-                    },
-                    width_m: 0.024,
-                    paint: Paint::Yellow,
-                    dash_m: Some((0.05, 0.025)),
-                },
-                Marking {
-                    shape: Shape::Segment {
-                        a: (x0_m, -0.129),
-                        b: (x1_m, -0.129),
-                    },
-                    width_m: 0.048,
-                    paint: Paint::White,
-                    dash_m: None,
-                },
+                Marking::yellow_centre(along(YELLOW_CENTRE_Y_M)),
+                Marking::white_edge(along(WHITE_EDGE_Y_M)),
             ],
         }
+    }
+
+    /// A right-hand lane whose centre line is the circle of `radius_m` through the origin,
+    /// tangent to +x there, bending left (`left`) or right: from `behind_rad` before the origin
+    /// to `ahead_rad` after it, in angle around the circle's centre. The road is the markings'
+    /// bounding box and 2 m more, so that the camera sees no edge of it (the wide-angle lens sees
+    /// a mat edge 1 m away, and its colour fringes throw the curve tests off).
+    pub fn curved_lane(radius_m: f64, left: bool, behind_rad: f64, ahead_rad: f64) -> Scene {
+        let s = if left { 1.0 } else { -1.0 };
+        let along = |y: f64| Shape::Arc {
+            centre: (0.0, s * radius_m),
+            radius: radius_m - s * y,
+            start_rad: -s * (std::f64::consts::FRAC_PI_2 + behind_rad),
+            sweep_rad: s * (behind_rad + ahead_rad),
+        };
+        let mut scene = Scene {
+            road: Vec::new(),
+            markings: vec![
+                Marking::yellow_centre(along(YELLOW_CENTRE_Y_M)),
+                Marking::white_edge(along(WHITE_EDGE_Y_M)),
+            ],
+        };
+        scene.pave(2.0);
+        scene
+    }
+
+    /// Replace the road surface by the markings' bounding box widened by `margin_m`.
+    pub fn pave(&mut self, margin_m: f64) {
+        self.road.clear();
+        let (x0, y0, x1, y1) = self.bounds();
+        self.road
+            .push((x0 - margin_m, y0 - margin_m, x1 + margin_m, y1 + margin_m));
     }
 
     /// The paint at world point `p`. For rasterising; too slow per pixel per frame.

@@ -14,6 +14,7 @@
 //! at a few poses, encoded in the configured pixel format. `--save-frames DIR` writes the rendered
 //! frames as PNG (what `tools/bench-vs-opencv` feeds to both sides).
 
+use std::f64::consts::FRAC_PI_2;
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -23,9 +24,7 @@ use anyhow::{Context, bail};
 use super::inspect::read_png_rgb;
 use super::pipeline::{Pipeline, Stage, StageTimer};
 use crate::config::Config;
-use crate::hal::scene::{
-    DEFAULT_PALETTE, FloorTexture, Marking, Paint, Pose2, Renderer, Scene, Shape, encode, frame_len,
-};
+use crate::hal::scene::{DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len};
 use crate::hal::{Frame, PixelFormat};
 
 /// What `ducklane bench` was asked for.
@@ -94,43 +93,10 @@ struct OwnedFrame {
 fn rendered_frames(config: &Config) -> Vec<(OwnedFrame, Vec<u8>)> {
     let cam = config.camera.model();
     let renderer = Renderer::new(&cam);
-    let line = |y, paint, width_m, dash_m| Marking {
-        shape: Shape::Segment {
-            a: (-1.0, y),
-            b: (3.0, y),
-        },
-        width_m,
-        paint,
-        dash_m,
-    };
-    let straight = Scene {
-        road: vec![(-1.0, -0.2925, 3.0, 0.2925)],
-        markings: vec![
-            line(0.117, Paint::Yellow, 0.024, Some((0.05, 0.025))),
-            line(-0.129, Paint::White, 0.048, None),
-        ],
-    };
-    let curve = |left: bool| {
-        let s = if left { 1.0 } else { -1.0 };
-        let arc = |r: f64, paint, width_m, dash_m| Marking {
-            shape: Shape::Arc {
-                centre: (0.0, s * 0.6),
-                radius: r,
-                start_rad: -s * 1.9,
-                sweep_rad: s * 1.9,
-            },
-            width_m,
-            paint,
-            dash_m,
-        };
-        Scene {
-            road: vec![(-1.0, -2.0, 2.0, 2.0)],
-            markings: vec![
-                arc(0.6 - s * 0.117, Paint::Yellow, 0.024, Some((0.05, 0.025))),
-                arc(0.6 + s * 0.129, Paint::White, 0.048, None),
-            ],
-        }
-    };
+    // A straight lane and left and right curves of 0.6 m from ~19° behind the robot to a
+    // quarter turn ahead.
+    let curve = |left| Scene::curved_lane(0.6, left, 1.9 - FRAC_PI_2, FRAC_PI_2);
+    let straight = Scene::straight_lane(-1.0, 3.0);
     let format = config.camera.pixel_format;
     let mut out = Vec::new();
     for scene in [straight, curve(true), curve(false)] {
