@@ -46,6 +46,20 @@ fn forward(_: &ControlInput) -> WheelDuty {
     WheelDuty::new(0.3, 0.3)
 }
 
+/// The executor every test here drives: the test config, a scripted camera and recording drive
+/// on a manual clock, and the watchdog off (it runs on the wall clock; `tests/executor_watchdog.rs`
+/// tests it).
+fn executor<P: Perceive, Q: Decide>(
+    camera: ScriptedCamera,
+    drive: RecordingDrive,
+    clock: ManualClock,
+    perceive: P,
+    decide: Q,
+) -> Executor<ScriptedCamera, RecordingDrive, ManualClock, P, Q> {
+    Executor::new(&config(), camera, drive, clock, perceive, decide)
+        .with_watchdog(WatchdogMode::Off)
+}
+
 fn events(log: &Arc<Mutex<DriveLog>>) -> Vec<DriveEvent> {
     log.lock().unwrap().events.clone()
 }
@@ -69,15 +83,7 @@ fn a_burst_of_three_frames_processes_only_the_newest_and_counts_two_dropped() {
         .at(12, CameraEvent::Frame { index: 2 });
     let seen = Arc::new(Mutex::new(Vec::new()));
     let drive = RecordingDrive::new(16);
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        drive,
-        clock,
-        seeing(seen.clone()),
-        forward,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, drive, clock, seeing(seen.clone()), forward);
     let report = ex.run(RunLimits::cycles(3));
     assert_eq!(
         *seen.lock().unwrap(),
@@ -104,15 +110,7 @@ fn without_a_new_frame_the_controller_is_asked_anyway_with_the_growing_frame_age
         WheelDuty::STOP
     };
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        RecordingDrive::new(8),
-        clock,
-        seeing(seen),
-        decide,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, RecordingDrive::new(8), clock, seeing(seen), decide);
     let report = ex.run(RunLimits::cycles(3));
     let inputs = inputs.lock().unwrap();
     let got: Vec<(bool, Option<u64>, u64)> = inputs
@@ -147,16 +145,8 @@ fn an_overrunning_stage_is_one_miss_and_the_schedule_skips_instead_of_bursting()
         WheelDuty::STOP
     };
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        RecordingDrive::new(8),
-        clock,
-        seeing(seen),
-        decide,
-    )
-    .with_watchdog(WatchdogMode::Off)
-    .with_observer(Releases::default());
+    let mut ex = executor(camera, RecordingDrive::new(8), clock, seeing(seen), decide)
+        .with_observer(Releases::default());
     let report = ex.run(RunLimits::cycles(5));
     let origin = 1_000;
     // Cycle 2 (released at 2P) ends at 4.5P: 3P and 4P are skipped, the next release is 5P.
@@ -188,15 +178,7 @@ fn over_budget_but_on_time_is_counted_as_budget_overrun_not_as_a_miss() {
             ..LaneEstimate::default()
         }
     };
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        RecordingDrive::new(8),
-        clock,
-        perceive,
-        forward,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, RecordingDrive::new(8), clock, perceive, forward);
     let report = ex.run(RunLimits::cycles(4));
     let c = report.monitor.counters;
     assert_eq!((c.budget_overruns, c.deadline_misses), (4, 0));
@@ -213,8 +195,7 @@ fn a_camera_fault_stops_the_motors_and_ends_the_run_as_a_hardware_fault() {
     let drive = RecordingDrive::new(8);
     let log = drive.log();
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, drive, clock, seeing(seen), forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, drive, clock, seeing(seen), forward);
     let report = ex.run(RunLimits::forever());
     match report.reason {
         StopReason::Fault { stage, error } => {
@@ -254,15 +235,7 @@ fn a_camera_that_reopens_after_a_fault_is_driven_again_after_a_stop() {
     let drive = RecordingDrive::new(16);
     let log = drive.log();
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        drive,
-        clock,
-        seeing(seen.clone()),
-        forward,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, drive, clock, seeing(seen.clone()), forward);
     let report = ex.run(RunLimits::cycles(4));
     assert_eq!(report.reason, StopReason::CycleLimit);
     assert_eq!(report.monitor.counters.camera_recoveries, 1);
@@ -309,8 +282,7 @@ fn a_drive_fault_stops_the_motors_counts_the_io_error_and_ends_as_a_hardware_fau
     let drive = RecordingDrive::new(8).failing_after(2, FaultKind::Io);
     let log = drive.log();
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, drive, clock, seeing(seen), forward)
-        .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, drive, clock, seeing(seen), forward);
     let report = ex.run(RunLimits::forever());
     assert!(matches!(
         report.reason,
@@ -337,15 +309,7 @@ fn the_end_of_a_replayed_stream_is_a_normal_end_with_the_motors_stopped() {
     let drive = RecordingDrive::new(8);
     let log = drive.log();
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        drive,
-        clock,
-        seeing(seen.clone()),
-        forward,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, drive, clock, seeing(seen.clone()), forward);
     let report = ex.run(RunLimits::forever());
     assert_eq!(report.reason, StopReason::EndOfStream);
     assert_eq!(report.exit_code, crate::exit::OK);
@@ -370,9 +334,7 @@ fn the_stop_flag_ends_the_run_at_the_next_cycle_with_a_stop_command() {
         WheelDuty::new(0.2, 0.2)
     };
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(&config(), camera, drive, clock, seeing(seen), decide)
-        .with_watchdog(WatchdogMode::Off)
-        .with_stop_flag(flag);
+    let mut ex = executor(camera, drive, clock, seeing(seen), decide).with_stop_flag(flag);
     let report = ex.run(RunLimits::forever());
     assert_eq!(report.reason, StopReason::Stopped);
     assert_eq!(report.exit_code, crate::exit::OK);
@@ -395,15 +357,13 @@ fn a_virtual_time_limit_ends_the_run_before_the_first_release_at_or_after_it() {
     let clock = ManualClock::new(0);
     let camera = ScriptedCamera::new(images(), clock.clone()).periodic(0, P, 100);
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(
-        &config(),
+    let mut ex = executor(
         camera,
         RecordingDrive::new(32),
         clock,
         seeing(seen),
         forward,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    );
     let report = ex.run(RunLimits::until_ns(10 * P));
     assert_eq!(report.reason, StopReason::TimeLimit);
     assert_eq!(report.monitor.counters.cycles, 10);
@@ -417,15 +377,7 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
         .at(1, CameraEvent::Frame { index: 0 })
         .at(2, CameraEvent::Frame { index: 1 });
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let mut ex = Executor::new(
-        &config(),
-        camera,
-        RecordingDrive::new(8),
-        clock,
-        seeing(seen),
-        forward,
-    )
-    .with_watchdog(WatchdogMode::Off);
+    let mut ex = executor(camera, RecordingDrive::new(8), clock, seeing(seen), forward);
     let report = ex.run(RunLimits::cycles(2));
     let path = std::env::temp_dir().join(format!("ducklane-report-{}.json", std::process::id()));
     write_json_report(&report, &path).unwrap();
