@@ -1,4 +1,4 @@
-//! Stage 2: which ROI pixels are road marking, one mask per [`LineKind`].
+//! Stage 2: which ROI pixels are road marking, one mask per [`LineKind`](super::LineKind).
 //!
 //! Two modes ([`MaskMode`]):
 //! * `grey`, the paper: OpenCV's `cvtColor(RGB2GRAY)` luma (fixed point, 14-bit weights
@@ -12,7 +12,6 @@
 
 use std::ops::Range;
 
-use super::LineKind;
 use crate::config::{MaskMode, VisionConfig};
 
 /// OpenCV's `hsv_shift`: the division tables are Q12.
@@ -33,7 +32,7 @@ struct DiffBand {
 pub struct ColourMasks {
     mode: MaskMode,
     grey_threshold: u8,
-    /// [low, high] HSV bands per [`LineKind::index`].
+    /// [low, high] HSV bands per [`LineKind::index`](super::LineKind::index).
     bands: [[[u8; 3]; 2]; 2],
     /// [`DiffBand`] per V, per marking.
     diff_bands: [[DiffBand; 256]; 2],
@@ -123,10 +122,10 @@ impl ColourMasks {
         ((r as u32 * 4899 + g as u32 * 9617 + b as u32 * 1868 + (1 << 13)) >> 14) as u8
     }
 
-    /// Which markings a pixel can be: bit [`LineKind::index`] set for each. In HSV mode, V and
-    /// S are checked through the per-V [`DiffBand`] and the hue only for a pixel that passed
-    /// them (most of a road is dark floor, out of both V bands). Same result as converting and
-    /// then `inRange` (tested against exactly that).
+    /// Which markings a pixel can be: bit [`LineKind::index`](super::LineKind::index) set for
+    /// each. In HSV mode, V and S are checked through the per-V [`DiffBand`] and the hue only
+    /// for a pixel that passed them (most of a road is dark floor, out of both V bands). Same
+    /// result as converting and then `inRange` (tested against exactly that).
     #[inline]
     pub fn classify(&self, r: u8, g: u8, b: u8) -> u8 {
         match self.mode {
@@ -157,12 +156,6 @@ impl ColourMasks {
                 kinds
             }
         }
-    }
-
-    /// Whether a pixel is `kind` marking.
-    #[inline]
-    pub fn is_marking(&self, kind: LineKind, r: u8, g: u8, b: u8) -> bool {
-        self.classify(r, g, b) & (1 << kind.index()) != 0
     }
 
     /// Write both markings' masks of an RGB image (`width` px per row): each mask gets its
@@ -216,6 +209,13 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::hal::scene::DEFAULT_PALETTE;
+    use crate::vision::LineKind;
+
+    impl ColourMasks {
+        fn is_marking(&self, kind: LineKind, r: u8, g: u8, b: u8) -> bool {
+            self.classify(r, g, b) & (1 << kind.index()) != 0
+        }
+    }
 
     #[test]
     fn dt_core_bands_separate_the_default_tape_colours() {
