@@ -451,6 +451,16 @@ mod tests {
         }
     }
 
+    /// A motor-board write spelled with its literal register, for the tests that pin the bytes
+    /// independently of [`channel_register`].
+    fn at_register(reg: u8, data: [u8; 4]) -> Tx {
+        Tx::I2c {
+            addr: 0x60,
+            reg,
+            data,
+        }
+    }
+
     fn gpio(line: u32, high: bool) -> Tx {
         Tx::Gpio { line, high }
     }
@@ -482,28 +492,12 @@ mod tests {
         assert_eq!(
             want[1..],
             [
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x2E,
-                    data: [0, 0, 0, 0x10]
-                },
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x2A,
-                    data: [0, 0x10, 0, 0]
-                },
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x26,
-                    data: [0, 0, 0, 0]
-                },
+                at_register(0x2E, [0, 0, 0, 0x10]),
+                at_register(0x2A, [0, 0x10, 0, 0]),
+                at_register(0x26, [0, 0, 0, 0]),
                 gpio(38, true),
                 gpio(200, true),
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x3A,
-                    data: [0, 0, 0, 0]
-                },
+                at_register(0x3A, [0, 0, 0, 0]),
             ]
         );
     }
@@ -517,28 +511,12 @@ mod tests {
         assert_eq!(
             r.log.take(),
             vec![
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x2E,
-                    data: [0, 0x10, 0, 0]
-                },
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x2A,
-                    data: [0, 0, 0, 0x10]
-                },
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x26,
-                    data: [0, 0, 0xD0, 0x09]
-                },
+                at_register(0x2E, [0, 0x10, 0, 0]),
+                at_register(0x2A, [0, 0, 0, 0x10]),
+                at_register(0x26, [0, 0, 0xD0, 0x09]),
                 gpio(38, true),
                 gpio(200, false),
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x3A,
-                    data: [0, 0, 0xD0, 0x09]
-                },
+                at_register(0x3A, [0, 0, 0xD0, 0x09]),
             ]
         );
         // Reverse, different speeds: left -0.3 → 118 (0x0760), right -1 → 255 (0x0FF0).
@@ -546,28 +524,12 @@ mod tests {
         assert_eq!(
             r.log.take(),
             vec![
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x2E,
-                    data: [0, 0, 0, 0x10]
-                },
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x2A,
-                    data: [0, 0x10, 0, 0]
-                },
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x26,
-                    data: [0, 0, 0x60, 0x07]
-                },
+                at_register(0x2E, [0, 0, 0, 0x10]),
+                at_register(0x2A, [0, 0x10, 0, 0]),
+                at_register(0x26, [0, 0, 0x60, 0x07]),
                 gpio(38, false),
                 gpio(200, true),
-                Tx::I2c {
-                    addr: 0x60,
-                    reg: 0x3A,
-                    data: [0, 0, 0xF0, 0x0F]
-                },
+                at_register(0x3A, [0, 0, 0xF0, 0x0F]),
             ]
         );
         r.drive.stop().unwrap();
