@@ -9,8 +9,19 @@ fn temp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("ducklane-replay-{}-{name}", std::process::id()))
 }
 
-fn comparison(json: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+/// `ducklane replay LOG [EXTRA…] --json JSON`, which must exit 0: its comparison and stdout.
+fn replay(
+    log: &std::path::Path,
+    extra: &[&str],
+    json: &std::path::Path,
+) -> (serde_json::Value, String) {
+    let mut args = vec!["replay", log.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    args.extend(["--json", json.to_str().unwrap()]);
+    let (code, out, err) = ducklane(&args);
+    assert_eq!(code, 0, "{err}");
+    let c = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (c, out)
 }
 
 #[test]
@@ -40,14 +51,7 @@ fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
     ]);
     assert_eq!(code, 0, "{sim_out}\n{err}");
 
-    let (code, out, err) = ducklane(&[
-        "replay",
-        log.to_str().unwrap(),
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let c = comparison(&json);
+    let (c, out) = replay(&log, &[], &json);
     let cycles = c["comparison"]["cycles"].as_u64().unwrap();
     assert!(cycles >= 85, "3 s at 30 Hz: {out}");
     assert_eq!(
@@ -60,16 +64,7 @@ fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
 
     // Another controller (the file's paper mode, not the recorded fused mode): the commands
     // must differ.
-    let (code, out, err) = ducklane(&[
-        "replay",
-        log.to_str().unwrap(),
-        "--config",
-        other.to_str().unwrap(),
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let c = comparison(&json);
+    let (c, out) = replay(&log, &["--config", other.to_str().unwrap()], &json);
     assert!(c["comparison"]["differing"].as_u64().unwrap() > 10, "{out}");
     assert!(
         out.contains("recorded ("),
@@ -79,14 +74,7 @@ fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
     // Cut the log in the middle of a record: replayed up to the last whole one.
     let bytes = std::fs::read(&log).unwrap();
     std::fs::write(&log, &bytes[..bytes.len() * 2 / 3]).unwrap();
-    let (code, out, err) = ducklane(&[
-        "replay",
-        log.to_str().unwrap(),
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let c = comparison(&json);
+    let (c, out) = replay(&log, &[], &json);
     let replayed = c["comparison"]["cycles"].as_u64().unwrap();
     assert!(replayed < cycles && replayed > cycles / 2, "{out}");
     assert_eq!(c["comparison"]["identical"].as_u64().unwrap(), replayed);
