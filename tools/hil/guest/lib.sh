@@ -208,6 +208,13 @@ hil_feed() {
   FEEDER=$!
 }
 
+# hil_feed_ready ROAD [ARGS...]: hil_feed, then check that its frames are offered to readers
+# (a prefix for the check's name may be set in HIL_LABEL).
+hil_feed_ready() {
+  hil_feed "$@"
+  hil_check "${HIL_LABEL:-}the feeder's frames are offered to readers" hil_wait_format YUYV 20
+}
+
 # hil_run_start [ARGS...]: start `ducklane run` on the HIL config (RUN = its pid, log in
 # /tmp/run.log, JSON report in /tmp/report.json).
 hil_run_start() {
@@ -236,6 +243,13 @@ hil_drive_started() {
   hil_wheels_turning && return 0
   hil_gone "$RUN" && HIL_RUN_ENDED=1 && return 0
   return 1
+}
+
+# hil_run_driving [ARGS...]: hil_run_start, then check that ducklane drives the wheels within
+# 30 s (a prefix for the check's name may be set in HIL_LABEL).
+hil_run_driving() {
+  hil_run_start "$@"
+  hil_check "${HIL_LABEL:-}ducklane drives the wheels within 30 s" hil_wheels_moving 30
 }
 
 # hil_wheels_moving SECONDS: wait until ducklane (RUN) drives the wheels (a PWM non-zero); fails

@@ -5,8 +5,7 @@
 . /hil/lib.sh
 
 hil_setup
-hil_feed straight --rate-hz 15
-hil_check "the feeder's frames are offered to readers" hil_wait_format YUYV 20
+hil_feed_ready straight --rate-hz 15
 
 hil_reopened() { grep -q "camera reopened" /tmp/run.log; }
 hil_counted() { grep -q "\"$1\": [1-9]" /tmp/report.json; }
@@ -16,8 +15,8 @@ for mode in drain thread; do
   hil_config "s/^capture = .*/capture = \"$mode\"/" \
     's/^camera_reopen_attempts = .*/camera_reopen_attempts = 5/' >/tmp/hil.toml
   hil_reset_motor_chip
-  hil_run_start
-  hil_check "$mode: ducklane drives the wheels within 30 s" hil_wheels_moving 30
+  HIL_LABEL="$mode: "
+  hil_run_driving
   kill -STOP "$FEEDER"
   usleep 1500000
   kill -CONT "$FEEDER"

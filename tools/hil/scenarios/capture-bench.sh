@@ -9,8 +9,7 @@
 . /hil/lib.sh
 
 hil_setup 's/^rate_hz = .*/rate_hz = 30.0/'
-hil_feed straight --rate-hz 30 --stamp
-hil_check "the feeder's frames are offered to readers" hil_wait_format YUYV 20
+hil_feed_ready straight --rate-hz 30 --stamp
 hil_step "capture bench: drain and thread, 20 s each"
 ducklane hil-capture-bench --config /tmp/hil.toml --seconds 20 --segments 10 --stamped \
   --json /tmp/capture-bench.json \

@@ -8,10 +8,9 @@ hil_setup
 for road in straight left right; do
   hil_step "$road road"
   hil_reset_motor_chip
-  hil_feed $road --rate-hz 15
-  hil_check "$road: the feeder's frames are offered to readers" hil_wait_format YUYV 20
-  hil_run_start
-  hil_check "$road: ducklane drives the wheels within 30 s" hil_wheels_moving 30
+  HIL_LABEL="$road: "
+  hil_feed_ready $road --rate-hz 15
+  hil_run_driving
   # Let the controller settle on the (unchanging) picture for a few dozen cycles.
   sleep 3
   left=$(hil_left_wheel)

@@ -5,8 +5,7 @@
 
 hil_setup
 hil_reset_motor_chip
-hil_feed straight --rate-hz 15
-hil_check "the feeder's frames are offered to readers" hil_wait_format YUYV 20
+hil_feed_ready straight --rate-hz 15
 
 hil_step "ducklane run --dry-run"
 ducklane run --dry-run --config /tmp/hil.toml >/tmp/run.log 2>&1

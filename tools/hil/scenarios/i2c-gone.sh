@@ -9,10 +9,8 @@
 
 hil_setup
 hil_reset_motor_chip
-hil_feed straight --rate-hz 15
-hil_check "the feeder's frames are offered to readers" hil_wait_format YUYV 20
-hil_run_start
-hil_check "ducklane drives the wheels within 30 s" hil_wheels_moving 30
+hil_feed_ready straight --rate-hz 15
+hil_run_driving
 hil_check "the fault injector wraps the stub's bus" modprobe hil_i2c_fault bus="$BUS"
 
 hil_step "the I2C device disappears"

@@ -5,10 +5,8 @@
 
 hil_setup 's/^rate_hz = .*/rate_hz = 5.0/' 's/^compute_budget_ms = .*/compute_budget_ms = 150.0/'
 hil_reset_motor_chip
-hil_feed straight --rate-hz 30
-hil_check "the feeder's frames are offered to readers" hil_wait_format YUYV 20
-hil_run_start
-hil_check "ducklane drives the wheels within 30 s" hil_wheels_moving 30
+hil_feed_ready straight --rate-hz 30
+hil_run_driving
 sleep 8
 kill -TERM "$RUN" 2>/dev/null
 hil_wait "$RUN" 15
