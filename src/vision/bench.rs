@@ -9,6 +9,14 @@
 //! looks at every ROI pixel can beat it, so `pipeline / floor` says how far from the memory
 //! bound the compute is.
 //!
+//! The floor reads its own copy of each frame, last touched as many frames ago as the frame the
+//! pipeline just read, so both come from the same level of the memory hierarchy. Reading the
+//! pipeline's frame again right after it (the **re-read**, also reported) finds the rows the
+//! pipeline touched still in L1/L2: how much faster that is depends on how many rows the ROI
+//! stage read (every `decimation`-th), which made the old ratio depend on the decimation as
+//! much as on the compute (at decimation 2 the re-read took 10 µs and the copy 19 µs on the
+//! development VM; at decimation 4, 13 µs). On the robot every frame arrives cold, by DMA.
+//!
 //! Frames: every PNG in `--frames DIR` (sorted by name, as RGB24), or rendered with the shared
 //! renderer (`hal::scene`) at the configured camera: a straight lane and left and right curves,
 //! at a few poses, encoded in the configured pixel format. `--save-frames DIR` writes the rendered
@@ -169,7 +177,10 @@ pub struct BenchReport {
     pub roi_height: u32,
     pub stages: Vec<(Stage, Summary)>,
     pub pipeline: Summary,
+    /// The memory floor: the ROI's bytes read from a copy of the frame in the same cache state.
     pub floor: Summary,
+    /// The ROI's bytes of the pipeline's frame read again right after the pipeline.
+    pub reread: Summary,
     /// Frames in which any marking was found.
     pub found: usize,
 }
@@ -195,6 +206,7 @@ impl BenchReport {
             "stages": stages,
             "pipeline": self.pipeline.json(),
             "memory_floor": self.floor.json(),
+            "reread_after_pipeline": self.reread.json(),
             "pipeline_over_floor": self.floor_ratio(),
             "frames_with_lines": self.found,
         })
@@ -219,6 +231,7 @@ impl BenchReport {
         }
         row("pipeline", &self.pipeline);
         row("memory floor", &self.floor);
+        row("re-read", &self.reread);
         s.push_str(&format!(
             "  pipeline / floor = {:.1}x (median); lines found in {} of {} frames\n",
             self.floor_ratio(),
@@ -254,7 +267,13 @@ pub fn measure(
     let mut per_stage: Vec<Vec<u64>> = vec![Vec::with_capacity(count); Stage::ALL.len()];
     let mut total = Vec::with_capacity(count);
     let mut floor = Vec::with_capacity(count);
+    let mut reread = Vec::with_capacity(count);
     let mut found = 0;
+    let roi_bytes = roi.top_row as usize * stride..height as usize * stride;
+    let copies: Vec<Vec<u8>> = frames
+        .iter()
+        .map(|f| f.0[roi_bytes.clone()].to_vec())
+        .collect();
     for i in 0..count {
         let frame = frame_at(i)?;
         let t0 = Instant::now();
@@ -264,14 +283,8 @@ pub fn measure(
         for (s, v) in per_stage.iter_mut().zip(timer.ns) {
             s.push(v);
         }
-        // The floor: read the ROI's rows of this frame once.
-        let bytes = &frame.data()[roi.top_row as usize * stride..height as usize * stride];
-        let t0 = Instant::now();
-        let sum = bytes.chunks_exact(8).fold(0u64, |acc, c| {
-            acc.wrapping_add(u64::from_le_bytes(c.try_into().unwrap()))
-        });
-        black_box(sum);
-        floor.push(t0.elapsed().as_nanos() as u64);
+        floor.push(read_once_ns(&copies[i % copies.len()]));
+        reread.push(read_once_ns(&frame.data()[roi_bytes.clone()]));
     }
     Ok(BenchReport {
         frames: count,
@@ -287,8 +300,19 @@ pub fn measure(
             .collect(),
         pipeline: Summary::of(&mut total),
         floor: Summary::of(&mut floor),
+        reread: Summary::of(&mut reread),
         found,
     })
+}
+
+/// Time to read `bytes` once, a word-wise sum (vectorised) [ns].
+fn read_once_ns(bytes: &[u8]) -> u64 {
+    let t0 = Instant::now();
+    let sum = bytes.chunks_exact(8).fold(0u64, |acc, c| {
+        acc.wrapping_add(u64::from_le_bytes(c.try_into().unwrap()))
+    });
+    black_box(sum);
+    t0.elapsed().as_nanos() as u64
 }
 
 /// The `bench` command.
