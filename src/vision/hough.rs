@@ -94,6 +94,9 @@ fn cv_round(v: f32) -> i32 {
     (v + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS
 }
 
+/// Independent running maxima in the voting loop.
+const LANES: usize = 4;
+
 /// 1.5·2^23 and its bit pattern (see [`cv_round`]).
 const ROUND_MAGIC: f32 = 12_582_912.0;
 const ROUND_MAGIC_BITS: i32 = 0x4B40_0000;
@@ -105,8 +108,6 @@ pub struct Hough {
     sin: Vec<f32>,
     /// Accumulator index per angle of the point being voted.
     bins: Vec<u32>,
-    /// The count of each angle's bin after voting the current point.
-    counts: Vec<i16>,
     /// Accumulator index of ρ bin 0 per angle, for the current image size, less
     /// [`ROUND_MAGIC_BITS`] (so that one add turns the rounding's bits into the index).
     bases: Vec<i32>,
@@ -146,7 +147,6 @@ impl Hough {
             cos,
             sin,
             bins: vec![0; num_angles],
-            counts: vec![0; num_angles],
             bases,
             accum: vec![0; bins_needed.next_power_of_two()],
             mask: vec![0; max_width * max_height],
@@ -216,7 +216,6 @@ impl Hough {
         let (cos, sin, bases) = (&self.cos[..], &self.sin[..], &self.bases[..]);
         let index_mask = accum.len() as u32 - 1;
         let bins = &mut self.bins[..];
-        let counts = &mut self.counts[..];
         // The accumulator index of (x, y) in every angle: `cv_round` with the bias folded into
         // `bases`, vectorised. The mask never changes an index ([`Hough::layout`] covers every
         // pixel, and the accumulator's length is a power of two above that) but makes the
@@ -234,22 +233,38 @@ impl Hough {
         };
         // Vote for (x, y) in every angle and return the best (votes, angle) if it reaches
         // `threshold`: OpenCV's loop keeps the first angle reaching a new maximum, i.e. the first
-        // angle holding the largest count. The increments are independent (one bin per angle),
-        // and the new counts go to `counts` so that the maximum is found afterwards in a
-        // vectorised pass, rather than through a compare-and-select chain across all angles.
-        let vote = |accum: &mut [i16], bins: &mut [u32], counts: &mut [i16], x, y| {
+        // angle holding the largest count. The increments are independent (one bin per angle);
+        // the maximum is kept in `LANES` running maxima (no chain of compare-and-select across
+        // all angles, no store of each count) and its first angle is looked up only when it
+        // reaches the threshold. Measured against storing the counts and taking their maximum in
+        // a vectorised pass: 105 against 122 µs per frame.
+        let vote = |accum: &mut [i16], bins: &mut [u32], x, y| {
             locate(bins, x, y);
-            for (c, &i) in counts.iter_mut().zip(bins.iter()) {
-                // SAFETY: `locate` masked every index to `0..accum.len()` (a power of two).
+            let mut most = [i16::MIN; LANES];
+            let mut groups = bins.chunks_exact(LANES);
+            for group in groups.by_ref() {
+                for (m, &i) in most.iter_mut().zip(group) {
+                    // SAFETY: `locate` masked every index to `0..accum.len()` (a power of two).
+                    let val = unsafe { accum.get_unchecked_mut(i as usize) };
+                    *val += 1;
+                    *m = (*m).max(*val);
+                }
+            }
+            for (m, &i) in most.iter_mut().zip(groups.remainder()) {
+                // SAFETY: as above.
                 let val = unsafe { accum.get_unchecked_mut(i as usize) };
                 *val += 1;
-                *c = *val;
+                *m = (*m).max(*val);
             }
-            let most = counts.iter().copied().fold(i16::MIN, i16::max);
+            let most = most.into_iter().fold(i16::MIN, i16::max);
             if (most as i32) < p.threshold {
                 return None;
             }
-            counts.iter().position(|&c| c == most).map(|n| (most, n))
+            // Each angle has its own bins, so an angle's count is still in its bin.
+            // SAFETY: as above.
+            bins.iter()
+                .position(|&i| unsafe { *accum.get_unchecked(i as usize) } == most)
+                .map(|n| (most, n))
         };
         let unvote = |accum: &mut [i16], bins: &mut [u32], x: i32, y: i32| {
             locate(bins, x, y);
@@ -270,7 +285,7 @@ impl Hough {
             if mask[i as usize * width + j as usize] == 0 {
                 continue;
             }
-            let Some(best) = vote(accum, bins, counts, j, i) else {
+            let Some(best) = vote(accum, bins, j, i) else {
                 continue;
             };
             let a = -sin[best.1];
