@@ -17,16 +17,6 @@ use crate::config::{MaskMode, VisionConfig};
 /// OpenCV's `hsv_shift`: the division tables are Q12.
 const HSV_SHIFT: u32 = 12;
 
-/// Per value V = max(R, G, B): the inclusive range of `V − min(R, G, B)` whose OpenCV
-/// saturation lies in a marking's S band (`lo > hi`: none, also when V is outside the V band).
-/// S is `(diff · sdiv[V] + 2^11) >> 12`, monotonic in `diff` for a fixed V, so its band is one
-/// range of `diff`: two compares replace the multiply and the V compares per pixel.
-#[derive(Clone, Copy, Debug)]
-struct DiffBand {
-    lo: u8,
-    hi: u8,
-}
-
 /// The mask classifier, with OpenCV's HSV division tables built once.
 #[derive(Clone, Debug)]
 pub struct ColourMasks {
@@ -34,13 +24,20 @@ pub struct ColourMasks {
     grey_threshold: u8,
     /// [low, high] HSV bands per [`LineKind::index`](super::LineKind::index).
     bands: [[[u8; 3]; 2]; 2],
-    /// [`DiffBand`] per V, per marking.
-    diff_bands: [[DiffBand; 256]; 2],
+    /// Per `V << 8 | (V − min(R, G, B))`: bit [`LineKind::index`](super::LineKind::index) set
+    /// when that marking's S and V bands hold the pixel. S is a function of V and that
+    /// difference alone (`(diff · sdiv[V] + 2^11) >> 12`), so one load replaces the saturation's
+    /// multiply and four compares per pixel (the mask stage: 30 against 43 µs per frame at the
+    /// default config, against two per-V ranges of the difference). 64 KiB, of which a frame
+    /// touches the few hundred bytes of its colours; an array, so the `u8`-built index needs no
+    /// bounds check.
+    sv_kinds: Box<[u8; 1 << 16]>,
     /// No pixel darker than this (V = max(R, G, B)) is any marking: the lowest V band, or the
     /// grey threshold (grey ≤ V). The dark floor, most of every frame, is rejected on it alone.
     v_floor: u8,
-    /// Whether a marking's hue band is all hues (dt-core's white), so the hue is never needed.
-    any_hue: [bool; 2],
+    /// Bit [`LineKind::index`](super::LineKind::index) set for each marking whose hue band is
+    /// not all hues (dt-core's white is): only those need the hue computed.
+    needs_hue: u8,
     sdiv: [i32; 256],
     hdiv: [i32; 256],
 }
@@ -59,23 +56,18 @@ impl ColourMasks {
             [cfg.white_hsv_low, cfg.white_hsv_high],
         ];
         let saturation =
-            |diff: i32, v: usize| ((diff * sdiv[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT) as i64;
-        let diff_bands = bands.map(|[low, high]| {
-            std::array::from_fn(|v| {
-                let in_band = |diff: &i32| {
-                    let s = saturation(*diff, v);
-                    s >= low[1] as i64 && s <= high[1] as i64
-                };
-                let v_ok = (low[2] as usize..=high[2] as usize).contains(&v);
-                match (0..=v as i32).find(in_band) {
-                    Some(lo) if v_ok => DiffBand {
-                        lo: lo as u8,
-                        hi: (lo..=v as i32).take_while(in_band).last().unwrap_or(lo) as u8,
-                    },
-                    _ => DiffBand { lo: 1, hi: 0 },
+            |diff: usize, v: usize| (diff as i32 * sdiv[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT;
+        let mut sv_kinds = Box::new([0u8; 1 << 16]);
+        for v in 0..256 {
+            for diff in 0..=v {
+                let sv = [saturation(diff, v), v as i32];
+                for (k, [low, high]) in bands.iter().enumerate() {
+                    if (0..2).all(|c| sv[c] >= low[c + 1] as i32 && sv[c] <= high[c + 1] as i32) {
+                        sv_kinds[v << 8 | diff] |= 1 << k;
+                    }
                 }
-            })
-        });
+            }
+        }
         ColourMasks {
             mode: cfg.mask,
             grey_threshold: cfg.grey_threshold,
@@ -84,8 +76,10 @@ impl ColourMasks {
                 MaskMode::Hsv => bands[0][0][2].min(bands[1][0][2]),
             },
             bands,
-            diff_bands,
-            any_hue: bands.map(|[low, high]| low[0] == 0 && high[0] >= 180),
+            sv_kinds,
+            needs_hue: (0..2)
+                .filter(|&k| !(bands[k][0][0] == 0 && bands[k][1][0] >= 180))
+                .fold(0, |bits, k| bits | 1 << k),
             sdiv,
             hdiv,
         }
@@ -123,7 +117,7 @@ impl ColourMasks {
     }
 
     /// Which markings a pixel can be: bit [`LineKind::index`](super::LineKind::index) set for
-    /// each. In HSV mode, V and S are checked through the per-V [`DiffBand`] and the hue only
+    /// each. In HSV mode, V and S are checked through one load from `sv_kinds` and the hue only
     /// for a pixel that passed them (most of a road is dark floor, out of both V bands). Same
     /// result as converting and then `inRange` (tested against exactly that).
     #[inline]
@@ -139,18 +133,13 @@ impl ColourMasks {
             MaskMode::Hsv => {
                 let v = r.max(g).max(b);
                 let diff = v - r.min(g).min(b);
-                let mut kinds = 0;
-                for k in 0..2 {
-                    let band = self.diff_bands[k][v as usize];
-                    if diff < band.lo || diff > band.hi {
-                        continue;
-                    }
-                    let [low, high] = &self.bands[k];
-                    if self.any_hue[k] || {
-                        let h = self.hue(r as i32, g as i32, b as i32, v as i32, diff as i32);
-                        h >= low[0] && h <= high[0]
-                    } {
-                        kinds |= 1 << k;
+                let mut kinds = self.sv_kinds[(v as usize) << 8 | diff as usize];
+                if kinds & self.needs_hue != 0 {
+                    let h = self.hue(r as i32, g as i32, b as i32, v as i32, diff as i32);
+                    for (k, [low, high]) in self.bands.iter().enumerate() {
+                        if self.needs_hue & (1 << k) != 0 && (h < low[0] || h > high[0]) {
+                            kinds &= !(1 << k);
+                        }
                     }
                 }
                 kinds
