@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-/// CPU time of this thread [s].
+/// CPU time of this thread \[s\].
 fn cpu_s() -> f64 {
     let mut ts = libc::timespec {
         tv_sec: 0,

@@ -39,7 +39,7 @@ use crate::lane::LaneEstimate;
 /// Arguments of `ducklane hil-capture-bench`.
 #[derive(Args, Debug)]
 pub struct CaptureBenchArgs {
-    /// Configuration laid over the defaults: [camera], [hardware] (the device) and
+    /// Configuration laid over the defaults: \[camera\], \[hardware\] (the device) and
     /// executor.rate_hz are used.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -79,9 +79,9 @@ pub struct ModeResult {
     pub camera_errors: u64,
     /// Process CPU time (user + system, all threads) per second of run [ms/s].
     pub cpu_ms_per_s: f64,
-    /// The driver's mmap buffers (the same in both modes) [B].
+    /// The driver's mmap buffers (the same in both modes) \[B\].
     pub mmap_bytes: usize,
-    /// Frame memory beyond the mmap buffers [B].
+    /// Frame memory beyond the mmap buffers \[B\].
     pub copy_bytes: usize,
     /// Why a run ended early, if one did.
     pub ended_early: Option<String>,
@@ -175,7 +175,7 @@ impl Tally {
     }
 }
 
-/// CPU time of the whole process so far [ns].
+/// CPU time of the whole process so far \[ns\].
 fn process_cpu_ns() -> u64 {
     // SAFETY: getrusage writes the struct it is given; zeroed is a valid rusage.
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };

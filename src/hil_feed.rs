@@ -42,7 +42,7 @@ pub enum Road {
 /// Arguments of `ducklane hil-feed`.
 #[derive(Args, Debug)]
 pub struct FeedArgs {
-    /// Configuration (laid over the defaults) whose [camera] section gives the frame size, pixel
+    /// Configuration (laid over the defaults) whose \[camera\] section gives the frame size, pixel
     /// format and camera geometry; the same file `ducklane run` is given.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -55,7 +55,7 @@ pub struct FeedArgs {
     /// Pixel format instead of the config's camera.pixel_format (rgb24, yuyv, grey, rggb8, rg10).
     #[arg(long, value_parser = parse_format)]
     pub format: Option<PixelFormat>,
-    /// Frames per second written [Hz]; 0.1..=1000.
+    /// Frames per second written \[Hz\]; 0.1..=1000.
     #[arg(long, default_value_t = 30.0)]
     pub rate_hz: f64,
     /// Stop after this many frames; 0 = until killed.
@@ -90,7 +90,7 @@ fn parse_format(name: &str) -> Result<PixelFormat, String> {
     })
 }
 
-/// Radius of the lane centre in a curve [m]: a gentle bend, the same both ways so that the
+/// Radius of the lane centre in a curve \[m\]: a gentle bend, the same both ways so that the
 /// left and right frames are mirror tests of each other.
 pub const CURVE_RADIUS_M: f64 = 1.0;
 

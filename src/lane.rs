@@ -35,13 +35,13 @@ impl LinesFound {
 /// the recorder) without allocation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LaneEstimate {
-    /// Robot heading relative to the lane [rad]; see the module doc for the sign.
+    /// Robot heading relative to the lane \[rad\]; see the module doc for the sign.
     pub heading_rad: f32,
-    /// Lateral offset of the robot from its lane centre [m]; positive = left of centre.
+    /// Lateral offset of the robot from its lane centre \[m\]; positive = left of centre.
     pub offset_m: f32,
     /// Curvature of the lane ahead [1/m], positive = bends left; `None` if not estimated.
     pub curvature_per_m: Option<f32>,
-    /// The paper's deviation angle of the centre line [rad], positive = line heads left;
+    /// The paper's deviation angle of the centre line \[rad\], positive = line heads left;
     /// `None` when the yellow line was not found.
     pub paper_angle_rad: Option<f32>,
     /// How much to trust this estimate, 0 (nothing found) ..= 1.
@@ -51,6 +51,6 @@ pub struct LaneEstimate {
     pub frame_seq: u64,
     /// Capture timestamp of that frame [ns, loop clock].
     pub frame_timestamp_ns: u64,
-    /// now − capture timestamp when perception finished [ns].
+    /// now − capture timestamp when perception finished \[ns\].
     pub frame_age_ns: u64,
 }

@@ -24,7 +24,7 @@ use crate::hal::{
 /// One cycle's worth of input.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Item {
-    /// The loop-clock time of this cycle [ns].
+    /// The loop-clock time of this cycle \[ns\].
     pub now_ns: u64,
     /// Whether [`ItemSource::frame`] has a frame for this item.
     pub has_frame: bool,

@@ -72,7 +72,7 @@ enum Command {
     /// Run lane detection on one PNG frame: a PNG per stage into --out, the estimate as JSON.
     Inspect {
         frame: PathBuf,
-        /// Config file laid over the defaults (its [vision] and [camera] are used).
+        /// Config file laid over the defaults (its [vision] and \[camera\] are used).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Directory for the stage images (created if missing).

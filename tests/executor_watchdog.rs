@@ -22,7 +22,7 @@ struct StallingCamera {
     calls: u64,
     stall_at: u64,
     release: mpsc::Receiver<()>,
-    /// Wall time the stall began [ns].
+    /// Wall time the stall began \[ns\].
     stalled_at_ns: Arc<AtomicU64>,
 }
 

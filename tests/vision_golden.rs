@@ -110,7 +110,7 @@ fn deg(rad: f32) -> f64 {
     (rad as f64).to_degrees()
 }
 
-/// Heading [deg] and offset [m] within tolerance of the truth.
+/// Heading [deg] and offset \[m\] within tolerance of the truth.
 #[track_caller]
 fn assert_pose(
     e: &LaneEstimate,
@@ -129,7 +129,7 @@ fn assert_pose(
     );
 }
 
-/// Robot poses on a straight lane: (lateral position = offset [m], yaw = heading [deg]).
+/// Robot poses on a straight lane: (lateral position = offset \[m\], yaw = heading [deg]).
 const STRAIGHT_POSES: [(f64, f64); 7] = [
     (0.0, 0.0),
     (0.03, 0.0),

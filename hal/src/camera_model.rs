@@ -14,20 +14,20 @@
 pub struct CameraModel {
     pub width: u32,
     pub height: u32,
-    /// Focal lengths [px].
+    /// Focal lengths \[px\].
     pub fx: f64,
     pub fy: f64,
-    /// Principal point [px].
+    /// Principal point \[px\].
     pub cx: f64,
     pub cy: f64,
     /// Radial distortion of normalised coordinates: r_d = r (1 + k1 r² + k2 r⁴).
     pub k1: f64,
     pub k2: f64,
-    /// Optical centre above the floor [m].
+    /// Optical centre above the floor \[m\].
     pub mount_height_m: f64,
-    /// Optical centre ahead of the axle [m].
+    /// Optical centre ahead of the axle \[m\].
     pub forward_offset_m: f64,
-    /// Optical axis below horizontal [rad].
+    /// Optical axis below horizontal \[rad\].
     pub pitch_rad: f64,
 }
 
@@ -113,7 +113,7 @@ impl CameraModel {
         None
     }
 
-    /// Where the ray through pixel (u, v) meets the floor, in the robot frame [m], or `None` if
+    /// Where the ray through pixel (u, v) meets the floor, in the robot frame \[m\], or `None` if
     /// it points at or above the horizon.
     pub fn pixel_to_ground(&self, u: f64, v: f64) -> Option<(f64, f64)> {
         let (x, y) = self.normalised(u, v)?;

@@ -49,7 +49,7 @@ pub const DEFAULT_PALETTE: Palette = [
 pub enum Shape {
     /// From `a` to `b`.
     Segment { a: (f64, f64), b: (f64, f64) },
-    /// Centre, radius, start angle and signed sweep (counter-clockwise positive) [rad].
+    /// Centre, radius, start angle and signed sweep (counter-clockwise positive) \[rad\].
     Arc {
         centre: (f64, f64),
         radius: f64,
@@ -117,11 +117,11 @@ pub struct Marking {
     pub shape: Shape,
     pub width_m: f64,
     pub paint: Paint,
-    /// (painted length, gap length) [m], or `None` for a solid line.
+    /// (painted length, gap length) \[m\], or `None` for a solid line.
     pub dash_m: Option<(f64, f64)>,
 }
 
-/// Where a right-hand lane's markings run, left of its centre line [m] (db21m-hardware.md §7.1):
+/// Where a right-hand lane's markings run, left of its centre line \[m\] (db21m-hardware.md §7.1):
 /// the middle of the yellow centre line, and of the white edge line (on the right). 21 cm of lane
 /// lie between their inner edges.
 pub const YELLOW_CENTRE_Y_M: f64 = 0.117;
@@ -330,7 +330,7 @@ impl FloorTexture {
     }
 }
 
-/// A robot pose on the floor: position [m] and heading [rad] (counter-clockwise from +x).
+/// A robot pose on the floor: position \[m\] and heading \[rad\] (counter-clockwise from +x).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Pose2 {
     pub x_m: f64,

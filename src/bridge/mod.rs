@@ -2,7 +2,7 @@
 //! stdin/stdout, frame in, command out, in lockstep. See [`protocol`] for the wire format.
 //!
 //! The same executor, pipeline and controller as on the robot run against a
-//! [`Lockstep`](crate::lockstep::Lockstep) world whose items are the frames on stdin; time is
+//! [`Lockstep`] world whose items are the frames on stdin; time is
 //! the frames' timestamps. Logs go to stderr; stdout carries only commands.
 
 pub mod pipe;

@@ -8,15 +8,15 @@
 //! |---|---|
 //! | 0..4 | magic `DLF1` |
 //! | 4..8 | u32 sequence number |
-//! | 8..16 | u64 capture time [ns] |
-//! | 16..18 | u16 width [px] |
-//! | 18..20 | u16 height [px] |
+//! | 8..16 | u64 capture time \[ns\] |
+//! | 16..18 | u16 width \[px\] |
+//! | 18..20 | u16 height \[px\] |
 //! | 20..24 | fourcc: `RGB3`, `YUYV`, `GREY`, `RGGB` (8-bit Bayer) or `RG10` (10-bit Bayer, u16 samples) |
-//! | 24..28 | u32 payload length [bytes] |
+//! | 24..28 | u32 payload length \[bytes\] |
 //! | 28.. | payload: rows top first, no padding |
 //!
 //! A **command** (ducklane → simulator), 24 bytes: magic `DLC1`, u32 sequence of the frame it
-//! answers, u64 time [ns], f32 left duty, f32 right duty (in [-1, 1], what the HUT would get).
+//! answers, u64 time \[ns\], f32 left duty, f32 right duty (in [-1, 1], what the HUT would get).
 //!
 //! The first frame fixes the size: the frame buffer is allocated once, for exactly that payload,
 //! and every later frame must have the same size and format. Nothing is allocated per frame, and
@@ -33,7 +33,7 @@ pub const FRAME_MAGIC: [u8; 4] = *b"DLF1";
 pub const COMMAND_MAGIC: [u8; 4] = *b"DLC1";
 pub const FRAME_HEADER_LEN: usize = 28;
 pub const COMMAND_LEN: usize = 24;
-/// The largest width or height accepted [px].
+/// The largest width or height accepted \[px\].
 pub const MAX_SIDE_PX: u16 = 4096;
 
 /// What is wrong with the input stream. Each names the frame index and byte offset where the

@@ -54,7 +54,7 @@ pub struct Command {
 /// Prediction step [s]: small against the lane dynamics (≈ 1 s), cheap (≤ 30 steps per cycle).
 const PREDICT_STEP_S: f64 = 0.01;
 
-/// (issue time [ns], v [m/s], ω [rad/s]) of past commands, newest last, fixed capacity.
+/// (issue time \[ns\], v [m/s], ω [rad/s]) of past commands, newest last, fixed capacity.
 #[derive(Clone, Debug)]
 struct History {
     entries: Vec<(u64, f64, f64)>,

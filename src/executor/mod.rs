@@ -100,11 +100,11 @@ pub struct ControlInput {
     /// The estimate from this cycle's new frame; `None` when no new frame arrived, so the
     /// controller may coast on its prediction.
     pub estimate: Option<LaneEstimate>,
-    /// Loop-clock time when control runs [ns].
+    /// Loop-clock time when control runs \[ns\].
     pub now_ns: u64,
-    /// Age of the newest frame ever received at `now_ns` [ns]; `None` before the first frame.
+    /// Age of the newest frame ever received at `now_ns` \[ns\]; `None` before the first frame.
     pub frame_age_ns: Option<u64>,
-    /// The loop period [ns].
+    /// The loop period \[ns\].
     pub period_ns: u64,
 }
 
@@ -241,7 +241,7 @@ impl std::fmt::Display for StopReason {
 pub struct RunLimits {
     /// Stop after this many completed cycles.
     pub max_cycles: Option<u64>,
-    /// Stop before the first cycle released at or after this loop-clock time [ns].
+    /// Stop before the first cycle released at or after this loop-clock time \[ns\].
     pub until_ns: Option<u64>,
 }
 

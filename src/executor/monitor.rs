@@ -3,7 +3,7 @@
 
 use super::histogram::{Histogram, Summary};
 
-/// Time spent in each part of one cycle, and how late it started [ns].
+/// Time spent in each part of one cycle, and how late it started \[ns\].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct StageTimes {
     /// `Camera::latest`.

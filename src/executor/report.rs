@@ -18,7 +18,7 @@ pub struct RunReport {
     pub exit_code: i32,
     pub rate_hz: f64,
     pub compute_budget_ms: f64,
-    /// Loop-clock time from the start of the run to its end [ns].
+    /// Loop-clock time from the start of the run to its end \[ns\].
     pub elapsed_ns: u64,
     /// The final `Drive::stop` succeeded (else the emergency stop was used).
     pub stopped_cleanly: bool,

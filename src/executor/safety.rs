@@ -47,7 +47,7 @@ pub(crate) fn try_read(slot: &SnapshotSlot) -> Option<Monitor> {
 /// Proof of life from the loop, read by the watchdog.
 #[derive(Debug, Default)]
 pub struct Heartbeat {
-    /// Wall time ([`MonotonicClock`]) of the last completed cycle [ns].
+    /// Wall time ([`MonotonicClock`]) of the last completed cycle \[ns\].
     last_beat_ns: AtomicU64,
     /// The watchdog fired: the loop must not command the wheels again.
     tripped: AtomicBool,

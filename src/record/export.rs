@@ -42,14 +42,14 @@ use crate::exit;
 use crate::hal::{Frame, FrameError};
 use crate::vision::roi::RoiGeometry;
 
-/// Largest width or height `--size` accepts [px] (the same bound as the camera's).
+/// Largest width or height `--size` accepts \[px\] (the same bound as the camera's).
 pub const MAX_SIDE_PX: u32 = 4096;
 
 /// The first line of `labels.csv`.
 pub const CSV_HEADER: &str = "frame_file,cycle,now_ns,frame_seq,frame_timestamp_ns,heading_rad,\
 offset_m,curvature_per_m,paper_angle_rad,confidence,yellow,white,left_duty,right_duty";
 
-/// Size of the exported images [px].
+/// Size of the exported images \[px\].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ExportSize {
     pub width_px: u32,

@@ -1,6 +1,6 @@
 //! Recording runs, replaying them, and exporting them as datasets.
 //!
-//! * [`format`]: the versioned binary log format (documented there, byte by byte).
+//! * [`format`](mod@format): the versioned binary log format (documented there, byte by byte).
 //! * [`writer`]: the [`Recorder`], fed by the loop through a preallocated ring, written by a
 //!   background thread; when it falls behind, records are dropped from the log and counted.
 //! * [`reader`]: [`LogReader`], which reads a log up to its last whole record.

@@ -20,7 +20,7 @@ use super::format::{CYCLE_FIXED_LEN, CycleLog, LoggedFrame, encode_cycle, encode
 pub struct RecorderOptions {
     /// Records in flight between the loop and the writer thread.
     pub slots: usize,
-    /// Largest frame payload to keep [bytes]; bigger frames are logged without pixels.
+    /// Largest frame payload to keep \[bytes\]; bigger frames are logged without pixels.
     pub max_frame_bytes: usize,
     /// Keep the pixels of every Nth frame (1 = all); the others keep only their metadata.
     pub keep_every_nth_frame: u32,

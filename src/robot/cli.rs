@@ -49,7 +49,7 @@ pub enum HwCommand {
         /// Duty of each run, 0.05..=0.6.
         #[arg(long, default_value_t = 0.3)]
         duty: f32,
-        /// Length of each run [s], 0.1..=5.
+        /// Length of each run \[s\], 0.1..=5.
         #[arg(long, default_value_t = 1.0)]
         seconds: f64,
     },

@@ -80,7 +80,7 @@ pub struct SimArgs {
     /// Number of runs, each from a start tile about 3 tiles further along; 1..=100.
     #[arg(long, default_value_t = 5)]
     pub runs: usize,
-    /// Length of each run [s]; 0 < s <= 3600.
+    /// Length of each run \[s\]; 0 < s <= 3600.
     #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
     /// Controller mode [default: `[control] mode`].
@@ -89,7 +89,7 @@ pub struct SimArgs {
     /// Domain randomisation per run: lighting, colours, noise, blur, camera pose, motor constants.
     #[arg(long)]
     pub randomize: bool,
-    /// Actuation delay of the simulated robot [s], 0..=1 [default: `[sim] actuation_delay_s`].
+    /// Actuation delay of the simulated robot \[s\], 0..=1 [default: `[sim] actuation_delay_s`].
     #[arg(long)]
     pub delay: Option<f64>,
     /// Write the results as JSON to this file.

@@ -13,7 +13,7 @@ use crate::lane::{LaneEstimate, LinesFound};
 /// Ground truth → [`LaneEstimate`]. Allocation-free.
 #[derive(Clone, Copy, Debug)]
 pub struct OraclePerception {
-    /// Where the paper's centre-line angle is measured, ahead of the robot [m].
+    /// Where the paper's centre-line angle is measured, ahead of the robot \[m\].
     pub lookahead_m: f64,
 }
 

@@ -64,7 +64,7 @@ impl StageTimer for ClockTimer {
     }
 }
 
-/// Median, 99th percentile and maximum of a sample [ns].
+/// Median, 99th percentile and maximum of a sample \[ns\].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Summary {
     pub median_ns: u64,
@@ -305,7 +305,7 @@ pub fn measure(
     })
 }
 
-/// Time to read `bytes` once, a word-wise sum (vectorised) [ns].
+/// Time to read `bytes` once, a word-wise sum (vectorised) \[ns\].
 fn read_once_ns(bytes: &[u8]) -> u64 {
     let t0 = Instant::now();
     let sum = bytes.chunks_exact(8).fold(0u64, |acc, c| {

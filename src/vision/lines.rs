@@ -57,7 +57,7 @@ pub const LINE_RMS_FLOOR_M: f64 = 0.002;
 /// single short segment is as likely a colour fringe (a Bayer cell across a white edge reads
 /// yellow) as a marking.
 const MIN_POINTS: usize = 10;
-/// Segments further than this from the direction of the first fit are dropped [rad].
+/// Segments further than this from the direction of the first fit are dropped \[rad\].
 const MAX_CROSSING_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// Sample spacing along a segment [px of the ROI].
 const SAMPLE_SPACING_PX: f64 = 4.0;
@@ -167,11 +167,11 @@ impl Poly {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LineFit {
     pub found: bool,
-    /// The tape's centre line on the floor, robot frame [m].
+    /// The tape's centre line on the floor, robot frame \[m\].
     pub poly: Poly,
     /// Floor points used.
     pub points: usize,
-    /// The paper's angle of this marking's segments [rad], positive = heads left.
+    /// The paper's angle of this marking's segments \[rad\], positive = heads left.
     pub paper_angle_rad: Option<f32>,
     /// Image-space fit in ROI pixels, `x = p + q·y`, over rows `y_top..=y_bottom` (for drawing).
     pub image_p: f64,
@@ -190,7 +190,7 @@ pub struct LaneFitter {
     max_range_m: f64,
     /// Lateral position of the lane centre relative to each marking's centre [m, + left].
     centre_shift_m: [f64; 2],
-    /// Half the tape width of each marking [m].
+    /// Half the tape width of each marking \[m\].
     half_width_m: [f64; 2],
     /// Tape-centre floor points (x, y) of the marking being fitted...
     points: Vec<(f64, f64)>,
@@ -254,7 +254,7 @@ impl LaneFitter {
         ((s[0] * s[4] - s[1] * s[3]) / det).atan()
     }
 
-    /// Where ROI point (x, y) lies on the floor, robot frame [m].
+    /// Where ROI point (x, y) lies on the floor, robot frame \[m\].
     pub fn roi_to_ground(&self, x: f64, y: f64) -> Option<(f64, f64)> {
         let (u, v) = self.roi.frame_point(x, y);
         self.camera.pixel_to_ground(u, v)

@@ -16,7 +16,7 @@
 //!
 //! [`pipeline::Pipeline`] owns every buffer, sized once from the config, and runs the stages
 //! per frame. Stages 3-5 run once per marking on that marking's columns only, so restricting the
-//! masks also halves the work. [`inspect`] and [`bench`] are the user tools around it.
+//! masks also halves the work. [`inspect`] and [`bench`](mod@bench) are the user tools around it.
 //!
 //! ## Why not a crate
 //! `imageproc` allocates its outputs every call and differs from OpenCV (L2 Canny with its own

@@ -25,7 +25,7 @@ use crate::executor::Perceive;
 use crate::hal::{Frame, PixelFormat};
 use crate::lane::LaneEstimate;
 
-/// Smallest ROI side and marking region width the kernels accept [px].
+/// Smallest ROI side and marking region width the kernels accept \[px\].
 pub const MIN_SIDE_PX: u32 = 8;
 
 /// The pipeline's stages, in order.

@@ -32,7 +32,7 @@ pub struct RoiGeometry {
     /// First frame row of the ROI.
     pub top_row: u32,
     pub decimation: u32,
-    /// Size of the converted ROI [px].
+    /// Size of the converted ROI \[px\].
     pub width: u32,
     pub height: u32,
 }

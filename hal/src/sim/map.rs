@@ -29,16 +29,16 @@ use std::path::Path;
 
 use crate::scene::Pose2;
 
-/// duckietown-world's tile size [m].
+/// duckietown-world's tile size \[m\].
 pub const TILE_SIZE_M: f64 = 0.585;
-/// Distance from the road centre (yellow line centre) to the right lane centre [m]:
+/// Distance from the road centre (yellow line centre) to the right lane centre \[m\]:
 /// half the yellow tape (0.012) plus half the 0.21 m lane.
 pub const LANE_CENTRE_OFFSET_M: f64 = 0.117;
-/// Lane width between the inner edges of the yellow and white tapes [m].
+/// Lane width between the inner edges of the yellow and white tapes \[m\].
 pub const LANE_WIDTH_M: f64 = 0.21;
-/// Width of the white edge tape [m].
+/// Width of the white edge tape \[m\].
 pub const WHITE_WIDTH_M: f64 = 0.048;
-/// Width of the yellow centre tape [m].
+/// Width of the yellow centre tape \[m\].
 pub const YELLOW_WIDTH_M: f64 = 0.024;
 
 /// A compass direction: of travel, or naming a tile side.
@@ -74,7 +74,7 @@ impl Dir {
             Dir::W => (-1.0, 0.0),
         }
     }
-    /// Yaw, counter-clockwise from east [rad].
+    /// Yaw, counter-clockwise from east \[rad\].
     pub fn yaw_rad(self) -> f64 {
         match self {
             Dir::E => 0.0,
@@ -403,7 +403,7 @@ impl Map {
             .then_some((c as usize, r as usize))
     }
 
-    /// World coordinates of the tile's south-west corner (x east, y north) [m].
+    /// World coordinates of the tile's south-west corner (x east, y north) \[m\].
     pub fn tile_origin(&self, col: usize, row: usize) -> (f64, f64) {
         (
             col as f64 * self.tile_size_m,
@@ -421,7 +421,7 @@ impl Map {
         Some((c as usize, self.rows - 1 - r_up as usize))
     }
 
-    /// Width and height of the whole grid [m].
+    /// Width and height of the whole grid \[m\].
     pub fn extent_m(&self) -> (f64, f64) {
         (
             self.cols as f64 * self.tile_size_m,
@@ -451,7 +451,7 @@ pub enum PieceShape {
         corner: (f64, f64),
         radius_m: f64,
         left: bool,
-        /// Angle of the start point seen from the corner [rad].
+        /// Angle of the start point seen from the corner \[rad\].
         start_rad: f64,
     },
 }
@@ -476,7 +476,7 @@ pub struct LanePose {
     pub offset_m: f64,
     pub heading_rad: f64,
     pub curvature_per_m: f64,
-    /// Distance along the piece from its start [m] (may be slightly outside 0..=length).
+    /// Distance along the piece from its start \[m\] (may be slightly outside 0..=length).
     pub along_m: f64,
 }
 

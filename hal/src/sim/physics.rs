@@ -19,11 +19,11 @@ use crate::{EncoderTicks, WheelDuty};
 /// True physical constants of the simulated robot.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhysicsParams {
-    /// Physics step [s].
+    /// Physics step \[s\].
     pub dt_s: f64,
-    /// Delay from `set` to the motor [s].
+    /// Delay from `set` to the motor \[s\].
     pub actuation_delay_s: f64,
-    /// First-order motor lag [s]; 0 = instantaneous.
+    /// First-order motor lag \[s\]; 0 = instantaneous.
     pub motor_time_constant_s: f64,
     /// Wheel rate at duty 1 [rad/s] (Duckietown's `k`).
     pub motor_k_radps: f64,
@@ -57,7 +57,7 @@ pub struct Physics {
     /// Wheel angular rates now [rad/s].
     rate_left: f64,
     rate_right: f64,
-    /// Wheel rotation since start [rad], for the encoders.
+    /// Wheel rotation since start \[rad\], for the encoders.
     angle_left: f64,
     angle_right: f64,
     ticks: EncoderTicks,

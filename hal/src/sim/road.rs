@@ -11,9 +11,9 @@ use super::map::{
 };
 use crate::scene::{Marking, Paint, Scene, Shape};
 
-/// Distance from the road centre to the centre of the white edge tape [m].
+/// Distance from the road centre to the centre of the white edge tape \[m\].
 pub const WHITE_CENTRE_OFFSET_M: f64 = YELLOW_WIDTH_M / 2.0 + LANE_WIDTH_M + WHITE_WIDTH_M / 2.0;
-/// Yellow dashes: painted length and gap [m].
+/// Yellow dashes: painted length and gap \[m\].
 pub const YELLOW_DASH_M: (f64, f64) = (0.05, 0.025);
 
 /// The scene of a map: every road tile and `asphalt` is dark floor, everything else outside.

@@ -1,16 +1,16 @@
 //! The simulated world behind the hal traits: a [`SimCamera`], a [`SimDrive`] (with its
-//! [`EmergencyStop`]), a [`SimClock`] and [`SimEncoders`], handed to the loop separately like the
+//! [`EmergencyStop`](crate::EmergencyStop)), a [`SimClock`] and [`SimEncoders`], handed to the loop separately like the
 //! robot's devices, all sharing one [`State`] behind an `Arc<Mutex<..>>` (uncontended: one
 //! thread drives the loop).
 //!
 //! ## Time
-//! Virtual by default: [`SimClock::sleep_until_ns`] advances the physics in `dt_s` steps up to
+//! Virtual by default: [`SimClock::sleep_until_ns`](crate::Clock::sleep_until_ns) advances the physics in `dt_s` steps up to
 //! the deadline, so a run is deterministic and as fast as the CPU allows. With `realtime` the
 //! clock also waits for the wall clock to catch up.
 //!
 //! ## Camera
 //! The camera captures every 1/fps: when the physics passes a capture instant, the robot's pose
-//! is recorded (cheap). [`Camera::latest`] renders only the newest capture, stamped with its
+//! is recorded (cheap). [`Camera::latest`](crate::Camera::latest) renders only the newest capture, stamped with its
 //! capture time; captures that were replaced before the loop asked count as dropped (latest
 //! frame wins). Rendering is the renderer's texel fetch per pixel, then the appearance: a palette
 //! per frame (exposure, colour cast, slow lighting drift), optional blur, seeded noise, and the
@@ -217,7 +217,7 @@ pub struct SimWorld {
     params: SimParams,
 }
 
-/// Start of virtual time [ns] (not 0, so that "timestamp 0" never looks like a real capture).
+/// Start of virtual time \[ns\] (not 0, so that "timestamp 0" never looks like a real capture).
 pub const START_NS: u64 = 1_000_000_000;
 
 impl SimWorld {
@@ -308,7 +308,7 @@ impl SimWorld {
     pub fn metrics(&self) -> RunMetrics {
         self.lock().metrics.metrics()
     }
-    /// Virtual time since the run started [s].
+    /// Virtual time since the run started \[s\].
     pub fn elapsed_s(&self) -> f64 {
         let s = self.lock();
         (s.now_ns() - s.start_ns) as f64 * 1e-9
@@ -323,7 +323,7 @@ impl SimWorld {
     pub fn body_velocity(&self) -> (f64, f64) {
         self.lock().physics.body_velocity()
     }
-    /// The camera's counters (as [`Camera::stats`] of its camera reports them).
+    /// The camera's counters (as [`Camera::stats`](crate::Camera::stats) of its camera reports them).
     pub fn camera_stats(&self) -> CaptureStats {
         self.lock().stats
     }
@@ -473,7 +473,7 @@ impl SimCamera {
     }
 
     /// The newest capture not yet handed out, without rendering it (the accounting of
-    /// [`Camera::latest`]). For the test-only oracle perception and for tools that need only
+    /// [`Camera::latest`](crate::Camera::latest)). For the test-only oracle perception and for tools that need only
     /// the capture instant.
     pub fn latest_capture(&mut self) -> Option<Capture> {
         let mut s = lock(&self.state);

@@ -19,9 +19,9 @@ pub struct AeParams {
     pub deadband: f32,
     /// Largest factor of one change; > 1.
     pub max_step: f32,
-    /// Smallest time between two changes [ns].
+    /// Smallest time between two changes \[ns\].
     pub interval_ns: u64,
-    /// Exposure bounds [µs].
+    /// Exposure bounds \[µs\].
     pub min_us: u32,
     pub max_us: u32,
 }

@@ -4,9 +4,9 @@
 //!
 //! ## Design
 //! * Opening, format, frame rate and controls go through the `v4l` crate (the setup path may
-//!   allocate). What the driver granted is checked against the configuration ([`format`]) and
+//!   allocate). What the driver granted is checked against the configuration ([`format`](mod@format)) and
 //!   reported in [`CameraInfo`].
-//! * Streaming is our own mmap code ([`stream`]) with 3–4 buffers, in one of two modes
+//! * Streaming is our own mmap code (`stream`) with 3–4 buffers, in one of two modes
 //!   ([`CaptureMode`], `camera.capture`):
 //!   - **drain** (the default): [`Camera::latest`] drains the queue to the newest complete frame
 //!     at the loop's tick ([`queue`]): latest frame wins, older ones are requeued at once and
@@ -95,11 +95,11 @@ pub struct V4l2Params {
     pub format: PixelFormat,
     /// mmap buffers to request (the driver may grant more).
     pub buffers: u32,
-    /// No frame for this long is a fault; also the wait for the first frame [ms].
+    /// No frame for this long is a fault; also the wait for the first frame \[ms\].
     pub timeout_ms: u32,
     /// Reopen attempts per [`Camera::recover`].
     pub reopen_attempts: u32,
-    /// Exposure to set [µs]; 0 = leave the driver's.
+    /// Exposure to set \[µs\]; 0 = leave the driver's.
     pub exposure_us: u32,
     /// Analogue gain to set (driver units); 0 = leave the driver's.
     pub analogue_gain: u32,
@@ -579,7 +579,7 @@ impl V4l2Camera {
         }
     }
 
-    /// The exposure the auto-exposure last set [µs], if it runs.
+    /// The exposure the auto-exposure last set \[µs\], if it runs.
     pub fn auto_exposure_us(&self) -> Option<u32> {
         match &self.mode {
             Mode::Drain(d) => d
@@ -716,7 +716,7 @@ impl DrainCapture {
 }
 
 impl Camera for V4l2Camera {
-    /// Drain mode: see [`DrainCapture::latest`] (a few ioctls, ~10–40 µs). Thread mode: one
+    /// Drain mode: see `DrainCapture::latest` (a few ioctls, ~10–40 µs). Thread mode: one
     /// atomic swap of the triple buffer (well under a microsecond). No allocation in either.
     fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
         let g = self.info.geometry;

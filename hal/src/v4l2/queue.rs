@@ -1,7 +1,7 @@
 //! "Latest frame wins" over a V4L2 buffer queue, as logic that does not need a device.
 //!
 //! [`Drain::next`] runs once per loop cycle against a [`BufferQueue`] (the real mmap queue in
-//! [`super::stream`], a scripted fake in the tests):
+//! `super::stream`, a scripted fake in the tests):
 //! 1. the buffer handed out last time is queued back (its [`crate::Frame`] borrow has ended);
 //! 2. every buffer the driver has filled is dequeued without blocking; each one older than the
 //!    newest is queued back at once and counted as dropped, so the driver always has buffers to
@@ -22,7 +22,7 @@ pub struct Dequeued {
     pub bytesused: u32,
     pub flags: u32,
     pub sequence: u32,
-    /// Capture time on CLOCK_MONOTONIC [ns] (see [`capture_time_ns`]).
+    /// Capture time on CLOCK_MONOTONIC \[ns\] (see [`capture_time_ns`]).
     pub timestamp_ns: u64,
 }
 

@@ -35,14 +35,14 @@ use super::{Open, frame_of};
 use crate::triple::{Reader, Writer, triple};
 use crate::{CaptureStats, Clock, FaultKind, Frame, HalError, MonotonicClock};
 
-/// Longest single `poll()`: how soon the thread sees the stop flag [ms].
+/// Longest single `poll()`: how soon the thread sees the stop flag \[ms\].
 pub const POLL_SLICE_MS: u64 = 50;
 
 /// What the thread needs besides the device.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct ThreadParams {
     pub geometry: Geometry,
-    /// No frame for this long is a fault [ns].
+    /// No frame for this long is a fault \[ns\].
     pub timeout_ns: u64,
     pub ae_roi_top_fraction: f32,
 }
@@ -66,7 +66,7 @@ struct Shared {
     errors: AtomicU64,
     /// Published copies the loop never fetched (replaced by a newer one).
     replaced: AtomicU64,
-    /// The exposure the auto-exposure last set [µs]; 0 = it does not run.
+    /// The exposure the auto-exposure last set \[µs\]; 0 = it does not run.
     exposure_us: AtomicU32,
 }
 
