@@ -14,8 +14,9 @@
 //! pipeline's frame again right after it (the **re-read**, also reported) finds the rows the
 //! pipeline touched still in L1/L2: how much faster that is depends on how many rows the ROI
 //! stage read (every `decimation`-th), which made the old ratio depend on the decimation as
-//! much as on the compute (at decimation 2 the re-read took 10 µs and the copy 19 µs on the
-//! development VM; at decimation 4, 13 µs). On the robot every frame arrives cold, by DMA.
+//! much as on the compute. On the development VM, one run at decimation 2: re-read 10.7 µs,
+//! copy 18.8 µs; the re-read at decimation 4 was 13–14 µs. On the robot every frame arrives
+//! cold, by DMA.
 //!
 //! Frames: every PNG in `--frames DIR` (sorted by name, as RGB24), or rendered with the shared
 //! renderer (`hal::scene`) at the configured camera: a straight lane and left and right curves,

@@ -178,7 +178,7 @@ impl Hough {
     /// angles unless a segment took it first, and un-votes every point of a kept segment in all
     /// angles: ~1.2 × 180 accumulator updates per edge point (the bins computed 4 or 8 wide,
     /// then a scatter of increments). Measured at the default config: 566 edge points, 118 000
-    /// updates, ~110 µs per frame on the development VM, ~0.9 ns per update.
+    /// updates, ~96 µs per frame (both markings) on the development VM, ~0.8 ns per update.
     pub fn run(&mut self, edges: GreyView<'_>, out: &mut Segments) {
         out.clear();
         let (width, height) = (edges.width, edges.height);
