@@ -138,7 +138,10 @@ impl GpioEncoders {
             let stop = Arc::clone(&stop);
             std::thread::Builder::new()
                 .name("encoders".into())
-                .spawn(move || count_edges(handles, &counter, &stop))
+                .spawn(move || {
+                    crate::sched::start_helper("encoder");
+                    count_edges(handles, &counter, &stop)
+                })
                 .map_err(|e| HalError::from_io(DEVICE, "cannot start the encoder thread", &e))?
         };
         Ok(GpioEncoders {

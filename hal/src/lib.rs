@@ -31,6 +31,7 @@ pub mod leds;
 pub mod mock;
 pub mod recording;
 pub mod scene;
+pub mod sched;
 pub mod sim;
 pub mod triple;
 pub mod v4l2;

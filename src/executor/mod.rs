@@ -621,6 +621,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
                 limit,
                 self.snapshot(),
                 Arc::clone(&self.exit),
+                realtime.fifo_priority,
             )),
         };
         let _reporter: Option<Helper> = (self.cfg.report_interval_s > 0.0).then(|| {

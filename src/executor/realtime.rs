@@ -28,6 +28,8 @@ fn errno_text() -> (std::io::Error, Option<i32>) {
 /// (memory lock). Runs once at start-up, before the loop; logs a warning per refusal.
 pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
     let mut status = RealtimeStatus::default();
+    // Before pinning: what the helper threads go back to (`hal::sched`).
+    crate::hal::sched::remember_process_cpus();
     if cfg.cpu_core >= 0 {
         let core = cfg.cpu_core as u32;
         match pin_to_core(core) {
@@ -71,6 +73,23 @@ pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
         tracing::warn!("{w}");
     }
     status
+}
+
+/// The watchdog thread's scheduling, at its start: a helper's (`hal::sched::as_helper`: off the
+/// loop's core), and when the loop runs under `SCHED_FIFO` at `p`, `SCHED_FIFO` at `p + 1`
+/// (at most 99). A loop stuck spinning at its priority would otherwise starve a watchdog at the
+/// same priority: `SCHED_FIFO` does not time-slice equals, and RT throttling holds back every
+/// real-time thread of that core alike.
+pub fn schedule_watchdog(loop_fifo: Option<u8>) {
+    crate::hal::sched::start_helper("watchdog");
+    if let Some(p) = loop_fifo {
+        let prio = p.saturating_add(1).min(99);
+        if let Err(e) = set_fifo(prio) {
+            tracing::warn!(
+                "watchdog thread: SCHED_FIFO {prio} not applied ({e}); it runs under the normal scheduler"
+            );
+        }
+    }
 }
 
 fn online_cpus() -> u32 {
@@ -163,6 +182,30 @@ mod tests {
                 Some(0),
                 "a refused setting leaves the thread as it was"
             );
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn the_watchdog_outranks_a_pinned_real_time_loop_and_is_not_pinned_with_it() {
+        let process_cpus = crate::hal::sched::current().2;
+        std::thread::spawn(move || {
+            let s = apply(&cfg(|c| {
+                c.realtime_priority = 10;
+                c.cpu_core = 0;
+            }));
+            let Some(p) = s.fifo_priority else {
+                assert!(s.warnings[0].contains("CAP_SYS_NICE"), "{:?}", s.warnings);
+                return;
+            };
+            let watchdog = std::thread::spawn(move || {
+                schedule_watchdog(Some(p));
+                crate::hal::sched::current()
+            })
+            .join()
+            .unwrap();
+            assert_eq!(watchdog, (libc::SCHED_FIFO, 11, process_cpus));
         })
         .join()
         .unwrap();

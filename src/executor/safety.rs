@@ -21,6 +21,7 @@ use std::time::Duration;
 use ducklane_hal::{Clock, EmergencyStop, MonotonicClock};
 
 use super::monitor::Monitor;
+use super::realtime;
 
 /// What ends the process: `std::process::exit` on the robot, something observable in tests.
 pub type ExitAction = Arc<dyn Fn(i32) + Send + Sync>;
@@ -114,12 +115,15 @@ impl Drop for Helper {
 /// Start the watchdog: if no cycle completes within `limit` of wall time, stop the wheels, log,
 /// and call `exit(exit::WATCHDOG)`. It polls four times per limit, so it fires between `limit`
 /// and 1.25·`limit` (plus scheduling delay) after the last completed cycle, never before.
+/// `loop_fifo` is the loop's `SCHED_FIFO` priority, if it has one
+/// ([`realtime::schedule_watchdog`]).
 pub(crate) fn spawn_watchdog(
     heartbeat: Arc<Heartbeat>,
     estop: Arc<dyn EmergencyStop>,
     limit: Duration,
     snapshot: SnapshotSlot,
     exit: ExitAction,
+    loop_fifo: Option<u8>,
 ) -> Helper {
     heartbeat.beat();
     let hb = Arc::clone(&heartbeat);
@@ -128,6 +132,7 @@ pub(crate) fn spawn_watchdog(
     let handle = thread::Builder::new()
         .name("ducklane-watchdog".into())
         .spawn(move || {
+            realtime::schedule_watchdog(loop_fifo);
             while !hb.is_done() {
                 thread::park_timeout(poll);
                 let since_ns = MonotonicClock
@@ -169,6 +174,7 @@ pub(crate) fn spawn_reporter(
     let handle = thread::Builder::new()
         .name("ducklane-reporter".into())
         .spawn(move || {
+            crate::hal::sched::start_helper("reporter");
             let mut next = std::time::Instant::now() + interval;
             while !hb.is_done() {
                 thread::park_timeout(next.saturating_duration_since(std::time::Instant::now()));

@@ -67,7 +67,10 @@ impl Recorder {
         let header_len = header.len() as u64;
         let writer = std::thread::Builder::new()
             .name("ducklane-recorder".into())
-            .spawn(move || write_loop(out, filled_rx, free_tx, header_len))?;
+            .spawn(move || {
+                crate::hal::sched::start_helper("recorder");
+                write_loop(out, filled_rx, free_tx, header_len)
+            })?;
         Ok(Recorder {
             free: free_rx,
             filled: Some(filled_tx),

@@ -233,6 +233,8 @@ impl Drop for ThreadCapture {
 /// The thread's body: capture until stopped or a fault, then hand the parts back. The stream
 /// (`open`) is dropped here, so STREAMOFF and close happen on this thread as it ends.
 fn capture(mut open: Open, mut parts: Parts, p: ThreadParams, shared: &Shared) -> Parts {
+    // A restart comes from the loop thread: do not inherit its core and priority.
+    crate::sched::start_helper("capture");
     let clock = MonotonicClock;
     let Parts {
         writer,

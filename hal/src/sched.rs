@@ -1,0 +1,125 @@
+//! How the threads other than the control loop are scheduled.
+//!
+//! The loop thread may run under `SCHED_FIFO`, pinned to one core (`[executor]` in the config),
+//! and a Linux thread inherits its creator's policy, priority and CPU affinity. A helper started
+//! from the loop thread would share the loop's core at the loop's priority. That covers the
+//! capture thread restarted by `recover()`, and the watchdog and reporter started by a run.
+//! Under `SCHED_FIFO`, equal priorities do not time-slice, which does harm both ways:
+//! - a helper busy on the core delays the loop's wake-up;
+//! - a loop stuck spinning starves the watchdog meant to catch exactly that.
+//!
+//! So the loop's real-time set-up calls [`remember_process_cpus`] before it pins its thread.
+//! Every helper calls [`as_helper`] first: back under the normal scheduler, on the CPUs the
+//! process had.
+
+use std::io;
+use std::sync::OnceLock;
+
+/// The CPUs the process could use before the loop thread was pinned.
+static PROCESS_CPUS: OnceLock<libc::cpu_set_t> = OnceLock::new();
+
+/// Record the calling thread's CPU affinity as the process's, once (later calls keep the
+/// first). Call it before pinning the thread.
+pub fn remember_process_cpus() {
+    if PROCESS_CPUS.get().is_some() {
+        return;
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set; sched_getaffinity writes at most its size.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: as above; 0 is the calling thread.
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } == 0
+    {
+        let _ = PROCESS_CPUS.set(set);
+    }
+}
+
+/// Put the calling thread under the normal scheduler (`SCHED_OTHER`), on the CPUs recorded by
+/// [`remember_process_cpus`] (if nothing was recorded, nothing was pinned, and the affinity it
+/// inherited is the process's). Leaving a real-time policy needs no privilege.
+pub fn as_helper() -> io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pthread_self is valid for the calling thread; `param` is a valid struct.
+    let rc =
+        unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param) };
+    if rc != 0 {
+        return Err(io::Error::from_raw_os_error(rc));
+    }
+    if let Some(set) = PROCESS_CPUS.get() {
+        // SAFETY: `set` is a valid cpu_set_t; 0 is the calling thread.
+        if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) } != 0 {
+            return Err(io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+/// [`as_helper`] for a helper thread at its start: a refusal is logged, and the thread runs on
+/// as it inherited.
+pub fn start_helper(name: &str) {
+    if let Err(e) = as_helper() {
+        tracing::warn!("{name} thread: could not leave the loop's scheduling ({e})");
+    }
+}
+
+/// The calling thread's policy and priority, and the CPUs it may run on (for tests and reports).
+pub fn current() -> (i32, i32, Vec<usize>) {
+    let mut policy = 0;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain queries of the calling thread into valid out-parameters.
+    let cpus = unsafe {
+        libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param);
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    };
+    (policy, param.sched_priority, cpus)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A thread made `SCHED_FIFO` 10 and pinned to CPU 0, as the loop thread on the robot.
+    fn as_loop_thread() -> bool {
+        remember_process_cpus();
+        let param = libc::sched_param { sched_priority: 10 };
+        // SAFETY: as in `as_helper`; a zeroed cpu_set_t is the empty set.
+        unsafe {
+            if libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) != 0 {
+                return false;
+            }
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(0, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+        }
+    }
+
+    #[test]
+    fn a_helper_started_by_a_real_time_loop_leaves_its_core_and_priority() {
+        let process_cpus = current().2;
+        std::thread::spawn(move || {
+            if !as_loop_thread() {
+                // Without CAP_SYS_NICE there is no real-time loop to inherit from.
+                eprintln!("SCHED_FIFO refused here: nothing inherited to undo");
+                return;
+            }
+            let inherited = std::thread::spawn(current).join().unwrap();
+            assert_eq!(
+                inherited,
+                (libc::SCHED_FIFO, 10, vec![0]),
+                "Linux threads inherit the creator's scheduling"
+            );
+            let helper = std::thread::spawn(|| {
+                as_helper().unwrap();
+                current()
+            })
+            .join()
+            .unwrap();
+            assert_eq!(helper, (libc::SCHED_OTHER, 0, process_cpus));
+        })
+        .join()
+        .unwrap();
+    }
+}
