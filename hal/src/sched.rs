@@ -61,7 +61,7 @@ pub fn start_helper(name: &str) {
     }
 }
 
-/// The calling thread's policy and priority, and the CPUs it may run on (for tests and reports).
+/// The calling thread's policy and priority, and the CPUs it may run on (what the tests check).
 pub fn current() -> (i32, i32, Vec<usize>) {
     let mut policy = 0;
     let mut param = libc::sched_param { sched_priority: 0 };
