@@ -1,4 +1,5 @@
-//! How the threads other than the control loop are scheduled.
+//! Thread scheduling: the control loop's real-time primitives ([`set_fifo`], [`pin_to_cpu`]),
+//! and how every other thread leaves what it inherited from the loop.
 //!
 //! The loop thread may run under `SCHED_FIFO`, pinned to one core (`[executor]` in the config),
 //! and a Linux thread inherits its creator's policy, priority and CPU affinity. A helper started
@@ -53,6 +54,37 @@ pub fn as_helper() -> io::Result<()> {
     Ok(())
 }
 
+/// Put the calling thread under `SCHED_FIFO` at `priority` (needs `CAP_SYS_NICE` or an
+/// `RLIMIT_RTPRIO` at least that high).
+pub fn set_fifo(priority: u8) -> io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: pthread_self is always valid for the calling thread; `param` is a valid struct.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        return Err(io::Error::from_raw_os_error(rc));
+    }
+    Ok(())
+}
+
+/// Let the calling thread run on `cpu` only.
+pub fn pin_to_cpu(cpu: u32) -> io::Result<()> {
+    if cpu as usize >= libc::CPU_SETSIZE as usize {
+        return Err(io::Error::from_raw_os_error(libc::EINVAL));
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes within it (bounds checked
+    // above); sched_setaffinity(0, ..) applies to the calling thread and reads only `set`.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu as usize, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return Err(io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
 /// [`as_helper`] for a helper thread at its start: a refusal is logged, and the thread runs on
 /// as it inherited.
 pub fn start_helper(name: &str) {
@@ -61,7 +93,8 @@ pub fn start_helper(name: &str) {
     }
 }
 
-/// The calling thread's policy and priority, and the CPUs it may run on (what the tests check).
+/// The calling thread's policy and priority, and the CPUs it may run on (none if the kernel
+/// refuses to say).
 pub fn current() -> (i32, i32, Vec<usize>) {
     let mut policy = 0;
     let mut param = libc::sched_param { sched_priority: 0 };
@@ -81,19 +114,11 @@ pub fn current() -> (i32, i32, Vec<usize>) {
 mod tests {
     use super::*;
 
-    /// A thread made `SCHED_FIFO` 10 and pinned to CPU 0, as the loop thread on the robot.
+    /// Make the calling thread `SCHED_FIFO` 10 and pin it to CPU 0, as the loop thread on the
+    /// robot; false if that is refused.
     fn as_loop_thread() -> bool {
         remember_process_cpus();
-        let param = libc::sched_param { sched_priority: 10 };
-        // SAFETY: as in `as_helper`; a zeroed cpu_set_t is the empty set.
-        unsafe {
-            if libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) != 0 {
-                return false;
-            }
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(0, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
-        }
+        set_fifo(10).is_ok() && pin_to_cpu(0).is_ok()
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! warning saying what to change, and the loop carries on without it.
 
 use crate::config::ExecutorConfig;
+use crate::hal::sched;
 
 /// What was asked and what was applied.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -29,10 +30,10 @@ fn errno_text() -> (std::io::Error, Option<i32>) {
 pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
     let mut status = RealtimeStatus::default();
     // Before pinning: what the helper threads go back to (`hal::sched`).
-    crate::hal::sched::remember_process_cpus();
+    sched::remember_process_cpus();
     if cfg.cpu_core >= 0 {
         let core = cfg.cpu_core as u32;
-        match pin_to_core(core) {
+        match sched::pin_to_cpu(core) {
             Ok(()) => status.cpu_core = Some(core),
             Err(e) => status.warnings.push(format!(
                 "executor.cpu_core = {core} not applied: {e}; this machine has {} CPUs \
@@ -44,7 +45,7 @@ pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
     }
     if cfg.realtime_priority > 0 {
         let prio = cfg.realtime_priority;
-        match set_fifo(prio) {
+        match sched::set_fifo(prio) {
             Ok(()) => status.fifo_priority = Some(prio),
             Err(e) => status.warnings.push(format!(
                 "executor.realtime_priority = {prio} (SCHED_FIFO) not applied: {e}. The loop runs \
@@ -81,10 +82,10 @@ pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
 /// same priority: `SCHED_FIFO` does not time-slice equals, and RT throttling holds back every
 /// real-time thread of that core alike.
 pub fn schedule_watchdog(loop_fifo: Option<u8>) {
-    crate::hal::sched::start_helper("watchdog");
+    sched::start_helper("watchdog");
     if let Some(p) = loop_fifo {
         let prio = p.saturating_add(1).min(99);
-        if let Err(e) = set_fifo(prio) {
+        if let Err(e) = sched::set_fifo(prio) {
             tracing::warn!(
                 "watchdog thread: SCHED_FIFO {prio} not applied ({e}); it runs under the normal scheduler"
             );
@@ -98,46 +99,11 @@ fn online_cpus() -> u32 {
     if n < 1 { 1 } else { n as u32 }
 }
 
-fn pin_to_core(core: u32) -> std::io::Result<()> {
-    if core as usize >= libc::CPU_SETSIZE as usize {
-        return Err(std::io::Error::from_raw_os_error(libc::EINVAL));
-    }
-    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes within it (bounds checked
-    // above); sched_setaffinity(0, ..) applies to the calling thread and reads only `set`.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(core as usize, &mut set);
-        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            return Err(errno_text().0);
-        }
-    }
-    Ok(())
-}
-
-fn set_fifo(priority: u8) -> std::io::Result<()> {
-    let param = libc::sched_param {
-        sched_priority: i32::from(priority),
-    };
-    // SAFETY: pthread_self is always valid for the calling thread; `param` is a valid struct.
-    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
-    if rc != 0 {
-        return Err(std::io::Error::from_raw_os_error(rc));
-    }
-    Ok(())
-}
-
 /// The CPU the calling thread may run on, if it is pinned to exactly one (for tests and reports).
 pub fn pinned_core() -> Option<u32> {
-    // SAFETY: sched_getaffinity writes at most size_of::<cpu_set_t>() bytes into `set`.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return None;
-        }
-        let cpus: Vec<u32> = (0..libc::CPU_SETSIZE as u32)
-            .filter(|&c| libc::CPU_ISSET(c as usize, &set))
-            .collect();
-        (cpus.len() == 1).then(|| cpus[0])
+    match sched::current().2[..] {
+        [cpu] => Some(cpu as u32),
+        _ => None,
     }
 }
 
@@ -189,7 +155,7 @@ mod tests {
 
     #[test]
     fn the_watchdog_outranks_a_pinned_real_time_loop_and_is_not_pinned_with_it() {
-        let process_cpus = crate::hal::sched::current().2;
+        let process_cpus = sched::current().2;
         std::thread::spawn(move || {
             let s = apply(&cfg(|c| {
                 c.realtime_priority = 10;
@@ -201,7 +167,7 @@ mod tests {
             };
             let watchdog = std::thread::spawn(move || {
                 schedule_watchdog(Some(p));
-                crate::hal::sched::current()
+                sched::current()
             })
             .join()
             .unwrap();
@@ -218,13 +184,8 @@ mod tests {
             match s.fifo_priority {
                 Some(p) => {
                     assert_eq!(p, 10);
-                    // SAFETY: plain query of the calling thread's policy.
-                    let mut policy = 0;
-                    let mut param = libc::sched_param { sched_priority: 0 };
-                    unsafe {
-                        libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param)
-                    };
-                    assert_eq!((policy, param.sched_priority), (libc::SCHED_FIFO, 10));
+                    let (policy, priority, _) = sched::current();
+                    assert_eq!((policy, priority), (libc::SCHED_FIFO, 10));
                 }
                 None => assert!(s.warnings[0].contains("CAP_SYS_NICE"), "{:?}", s.warnings),
             }
