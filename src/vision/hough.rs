@@ -240,28 +240,26 @@ impl Hough {
         // a vectorised pass: 105 against 122 µs per frame.
         let vote = |accum: &mut [i16], bins: &mut [u32], x, y| {
             locate(bins, x, y);
-            let mut most = [i16::MIN; LANES];
-            let mut groups = bins.chunks_exact(LANES);
-            for group in groups.by_ref() {
-                for (m, &i) in most.iter_mut().zip(group) {
-                    // SAFETY: `locate` masked every index to `0..accum.len()` (a power of two).
-                    let val = unsafe { accum.get_unchecked_mut(i as usize) };
-                    *val += 1;
-                    *m = (*m).max(*val);
-                }
-            }
-            for (m, &i) in most.iter_mut().zip(groups.remainder()) {
-                // SAFETY: as above.
+            let mut bump = |m: &mut i16, i: u32| {
+                // SAFETY: `locate` masked every index to `0..accum.len()` (a power of two).
                 let val = unsafe { accum.get_unchecked_mut(i as usize) };
                 *val += 1;
                 *m = (*m).max(*val);
+            };
+            let mut most = [i16::MIN; LANES];
+            let mut groups = bins.chunks_exact(LANES);
+            for group in groups.by_ref() {
+                most.iter_mut().zip(group).for_each(|(m, &i)| bump(m, i));
             }
+            most.iter_mut()
+                .zip(groups.remainder())
+                .for_each(|(m, &i)| bump(m, i));
             let most = most.into_iter().fold(i16::MIN, i16::max);
             if (most as i32) < p.threshold {
                 return None;
             }
             // Each angle has its own bins, so an angle's count is still in its bin.
-            // SAFETY: as above.
+            // SAFETY: as in `bump`.
             bins.iter()
                 .position(|&i| unsafe { *accum.get_unchecked(i as usize) } == most)
                 .map(|n| (most, n))
