@@ -11,6 +11,7 @@ use ducklane::vision::blur::Blur5;
 use ducklane::vision::canny::Canny;
 use ducklane::vision::colour::ColourMasks;
 use ducklane::vision::hough::{Hough, HoughParams, Segments};
+use ducklane::vision::spans::{Span, spans_of};
 use ducklane::vision::{GreyView, GreyViewMut, Segment};
 
 fn fixture(name: &str) -> PathBuf {
@@ -86,12 +87,14 @@ fn gaussian_blur_is_bit_exact() {
         let mut out = vec![0; src.width * src.height];
         Blur5::new(src.width * src.height).run(
             view(&src),
+            &spans_of(view(&src)),
             &mut GreyViewMut {
                 data: &mut out,
                 width: src.width,
                 height: src.height,
                 stride: src.width,
             },
+            &mut vec![Span::EMPTY; src.height],
         );
         assert_same_image(&format!("{scene} blur"), &out, &want);
     }
@@ -107,6 +110,7 @@ fn canny_is_bit_exact() {
             let mut out = vec![0; blurred.width * blurred.height];
             canny.run(
                 view(&blurred),
+                &spans_of(view(&blurred)),
                 low,
                 high,
                 &mut GreyViewMut {

@@ -18,7 +18,7 @@
 
 use std::ops::Range;
 
-use super::spans::{Span, reach_of, row_spans};
+use super::spans::{Span, reach_of};
 use super::{GreyView, GreyViewMut};
 
 /// `tan(22.5°)` in Q15, as OpenCV's `TG22`.
@@ -38,9 +38,7 @@ pub struct Canny {
     /// (w+2)·(h+2) states with a NOT_EDGE border.
     map: Vec<u8>,
     stack: Vec<u32>,
-    /// Per row of the input, where it is non-zero; and where the gradient can be (one more
-    /// pixel each way).
-    spans: Vec<Span>,
+    /// Per row, where the gradient can be non-zero: one pixel around the input's spans.
     active: Vec<Span>,
     /// Flat ranges of `mag` and `map` the last call wrote: set back to 0 and NOT_EDGE at the
     /// start of the next call, so both are "no gradient, not an edge" everywhere else without
@@ -59,30 +57,37 @@ impl Canny {
             mag: vec![0; padded],
             map: vec![NOT_EDGE; padded],
             stack: Vec::with_capacity(n),
-            spans: vec![Span::EMPTY; max_height],
             active: vec![Span::EMPTY; max_height],
             written: Vec::with_capacity(max_height),
         }
     }
 
-    /// Edges of `src` into `dst` (255 edge, 0 not). `low <= high` in L1 Sobel units.
-    /// Panics if the image is larger than the buffers.
+    /// Edges of `src` into `dst` (255 edge, 0 not). `low <= high` in L1 Sobel units. `spans[y]`
+    /// must hold every non-zero pixel of row `y` of `src` (a wider span is fine; the blur hands
+    /// over its output's). Panics if the image is larger than the buffers.
     ///
     /// The gradient is computed only within one pixel of a non-zero input ([`super::spans`]):
     /// elsewhere it is exactly 0, below any threshold, so those pixels are not edges. Budget:
-    /// ~0.2 ns per pixel to find the spans and write `dst`, ~3 ns per pixel inside them, ~2 ns
-    /// per candidate pixel in hysteresis.
-    pub fn run(&mut self, src: GreyView<'_>, low: i32, high: i32, dst: &mut GreyViewMut<'_>) {
+    /// ~0.1 ns per pixel to write `dst`, ~3 ns per pixel inside the spans, ~2 ns per candidate
+    /// pixel in hysteresis.
+    pub fn run(
+        &mut self,
+        src: GreyView<'_>,
+        spans: &[Span],
+        low: i32,
+        high: i32,
+        dst: &mut GreyViewMut<'_>,
+    ) {
         let (w, h) = (src.width, src.height);
         assert_eq!((dst.width, dst.height), (w, h));
-        assert!(w >= 1 && h >= 1 && w * h <= self.dx.len() && h <= self.spans.len());
+        assert!(w >= 1 && h >= 1 && w * h <= self.dx.len() && h <= self.active.len());
+        assert!(spans.len() >= h);
         let mw = w + 2;
         for r in self.written.drain(..) {
             self.mag[r.clone()].fill(0);
             self.map[r].fill(NOT_EDGE);
         }
-        let spans = &mut self.spans[..h];
-        row_spans(src, spans);
+        let spans = &spans[..h];
         let active = &mut self.active[..h];
         for (y, a) in active.iter_mut().enumerate() {
             *a = reach_of(spans, y, 1, 1, w);
@@ -214,16 +219,19 @@ fn sobel_row(src: GreyView<'_>, y: usize, cols: Range<usize>, gx: &mut [i16], gy
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::vision::spans::spans_of;
 
     fn canny(src: &[u8], w: usize, h: usize, low: i32, high: i32) -> Vec<u8> {
+        let src = GreyView {
+            data: src,
+            width: w,
+            height: h,
+            stride: w,
+        };
         let mut dst = vec![0; w * h];
         Canny::new(w, h).run(
-            GreyView {
-                data: src,
-                width: w,
-                height: h,
-                stride: w,
-            },
+            src,
+            &spans_of(src),
             low,
             high,
             &mut GreyViewMut {

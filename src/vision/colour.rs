@@ -12,6 +12,7 @@
 
 use std::ops::Range;
 
+use super::spans::Span;
 use crate::config::{MaskMode, VisionConfig};
 
 /// OpenCV's `hsv_shift`: the division tables are Q12.
@@ -55,6 +56,10 @@ impl ColourMasks {
             [cfg.yellow_hsv_low, cfg.yellow_hsv_high],
             [cfg.white_hsv_low, cfg.white_hsv_high],
         ];
+        let v_floor = match cfg.mask {
+            MaskMode::Grey => cfg.grey_threshold,
+            MaskMode::Hsv => bands[0][0][2].min(bands[1][0][2]),
+        };
         let saturation =
             |diff: usize, v: usize| (diff as i32 * sdiv[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT;
         let mut sv_kinds = Box::new([0u8; 1 << 16]);
@@ -71,10 +76,7 @@ impl ColourMasks {
         ColourMasks {
             mode: cfg.mask,
             grey_threshold: cfg.grey_threshold,
-            v_floor: match cfg.mask {
-                MaskMode::Grey => cfg.grey_threshold,
-                MaskMode::Hsv => bands[0][0][2].min(bands[1][0][2]),
-            },
+            v_floor,
             bands,
             sv_kinds,
             needs_hue: (0..2)
@@ -148,47 +150,119 @@ impl ColourMasks {
     }
 
     /// Write both markings' masks of an RGB image (`width` px per row): each mask gets its
-    /// marking's `regions` columns (255 marking, 0 not; `width` bytes per row), and `kinds`
-    /// (`width` bytes) is the row buffer of [`ColourMasks::classify`] results. One pass over
-    /// the union of the regions classifies each pixel once for both markings. Budget: ~1 ns per
-    /// pixel of that union.
+    /// marking's `regions` columns (255 marking, 0 not; `width` bytes per row). `row` is the
+    /// working buffer, for at least `width` pixels. One pass over the union of the regions
+    /// classifies each pixel once for both markings. `spans[k][y]` is set to a span of mask
+    /// `k`'s row `y` holding all its marking pixels, relative to the region's first column: from
+    /// the first to the last pixel of the union classified as that marking, clipped to the
+    /// region (what the blur and Canny need to skip the rest). Budget: ~1 ns per pixel of that
+    /// union.
     pub fn apply(
         &self,
         rgb: &[u8],
         width: usize,
         regions: [Range<usize>; 2],
         masks: [&mut [u8]; 2],
-        kinds: &mut [u8],
+        row: &mut MaskRow,
+        spans: [&mut [Span]; 2],
     ) {
         let union = regions[0].start.min(regions[1].start)..regions[0].end.max(regions[1].end);
         let [yellow, white] = masks;
+        let [yellow_spans, white_spans] = spans;
         let rows = rgb.chunks_exact(width * 3).zip(
             yellow
                 .chunks_exact_mut(width)
                 .zip(white.chunks_exact_mut(width)),
         );
-        for (src, (y_row, w_row)) in rows {
+        let kinds = &mut row.kinds[..width];
+        let over_floor = &mut row.over_floor[..union.len() * 3];
+        for ((src, (y_row, w_row)), row_spans) in
+            rows.zip(yellow_spans.iter_mut().zip(white_spans.iter_mut()))
+        {
             let src = &src[union.start * 3..union.end * 3];
             // Only the 8-pixel groups holding a byte bright enough for some marking are
-            // classified: the brightest byte bounds every pixel's V, and its max over 24
-            // contiguous bytes is vectorised. On a dark floor that leaves the tape and little else.
+            // classified: the brightest byte bounds every pixel's V. On a dark floor that leaves
+            // the tape and little else. The test is a saturating subtract over the row (16 bytes
+            // an instruction) and an OR of each group's three words: a vectorised `max` fold per
+            // group, with its horizontal reduction, was half the stage's time.
+            for (o, &v) in over_floor.iter_mut().zip(src) {
+                *o = v.saturating_sub(self.v_floor.wrapping_sub(1)) | (self.v_floor == 0) as u8;
+            }
             let in_union = &mut kinds[union.clone()];
             in_union.fill(0);
-            for (group, px) in in_union.chunks_mut(8).zip(src.chunks(24)) {
-                if px.iter().fold(0, |a, &v| a.max(v)) >= self.v_floor {
-                    for (k, p) in group.iter_mut().zip(px.chunks_exact(3)) {
-                        *k = self.classify(p[0], p[1], p[2]);
+            // Per marking, the first and one past the last group (of the union) it is found in.
+            let mut found = [(usize::MAX, 0usize); 2];
+            let mut classify_group = |g: usize, px: &[u8]| {
+                let mut any = 0;
+                for (k, p) in in_union[g * 8..].iter_mut().zip(px.chunks_exact(3)) {
+                    *k = self.classify(p[0], p[1], p[2]);
+                    any |= *k;
+                }
+                for (bit, (lo, hi)) in found.iter_mut().enumerate() {
+                    if (any >> bit) & 1 != 0 {
+                        *lo = (*lo).min(g);
+                        *hi = g + 1;
                     }
                 }
+            };
+            let word = |b: &[u8], k: usize| {
+                u64::from_ne_bytes(b[k * 8..k * 8 + 8].try_into().unwrap_or_default())
+            };
+            let groups = over_floor.chunks_exact(24);
+            let tail = groups.remainder();
+            for (g, over) in groups.enumerate() {
+                if word(over, 0) | word(over, 1) | word(over, 2) != 0 {
+                    classify_group(g, &src[g * 24..g * 24 + 24]);
+                }
             }
-            for (bit, (row, cols)) in [(y_row, &regions[0]), (w_row, &regions[1])]
-                .into_iter()
-                .enumerate()
-            {
+            if tail.iter().any(|&o| o != 0) {
+                let g = src.len() / 24;
+                classify_group(g, &src[g * 24..]);
+            }
+            let classified = &kinds[union.clone()];
+            let targets = [(y_row, row_spans.0), (w_row, row_spans.1)];
+            for (bit, ((row, span), cols)) in targets.into_iter().zip(&regions).enumerate() {
                 for (m, &k) in row[cols.clone()].iter_mut().zip(&kinds[cols.clone()]) {
                     *m = ((k >> bit) & 1).wrapping_neg();
                 }
+                let (lo, hi) = found[bit];
+                if lo >= hi {
+                    *span = Span::EMPTY;
+                    continue;
+                }
+                // The exact first and last pixel, within the first and last group.
+                let has = |k: &u8| (k >> bit) & 1 != 0;
+                let first = classified[lo * 8..].iter().position(has).unwrap_or(0) + lo * 8;
+                let end = classified[..(hi * 8).min(classified.len())]
+                    .iter()
+                    .rposition(has)
+                    .map_or(first, |x| x + 1);
+                let clip = |x: usize| (union.start + x).clamp(cols.start, cols.end) - cols.start;
+                *span = Span {
+                    start: clip(first) as u16,
+                    end: clip(end) as u16,
+                };
             }
+        }
+    }
+}
+
+/// One ROI row's working buffers for [`ColourMasks::apply`], sized at start-up.
+#[derive(Clone, Debug)]
+pub struct MaskRow {
+    /// [`ColourMasks::classify`] of each pixel.
+    kinds: Vec<u8>,
+    /// Each RGB byte less `v_floor − 1`, saturating: non-zero exactly where a byte reaches the
+    /// floor.
+    over_floor: Vec<u8>,
+}
+
+impl MaskRow {
+    /// Buffers for rows of up to `width` pixels.
+    pub fn new(width: usize) -> MaskRow {
+        MaskRow {
+            kinds: vec![0; width],
+            over_floor: vec![0; width * 3],
         }
     }
 }
@@ -262,9 +336,22 @@ mod tests {
         let mut rgb = [255u8; 4 * 2 * 3];
         rgb[3..6].fill(0);
         rgb[15..18].fill(0);
-        let (mut yellow, mut white, mut kinds) = ([7u8; 8], [7u8; 8], [0u8; 4]);
-        m.apply(&rgb, 4, [0..2, 1..3], [&mut yellow, &mut white], &mut kinds);
+        let (mut yellow, mut white, mut row) = ([7u8; 8], [7u8; 8], MaskRow::new(4));
+        let (mut y_spans, mut w_spans) = ([Span::EMPTY; 2], [Span::EMPTY; 2]);
+        m.apply(
+            &rgb,
+            4,
+            [0..2, 1..3],
+            [&mut yellow, &mut white],
+            &mut row,
+            [&mut y_spans, &mut w_spans],
+        );
         assert_eq!(yellow, [255, 0, 7, 7, 255, 0, 7, 7]);
         assert_eq!(white, [7, 0, 255, 7, 7, 0, 255, 7]);
+        // Region-relative: the span from the marking pixel at 0 to the one at 3, clipped to
+        // each region, holds yellow's (at 0) and white's (at 2, region column 1).
+        let span = |start, end| Span { start, end };
+        assert_eq!(y_spans, [span(0, 2), span(0, 2)]);
+        assert_eq!(w_spans, [span(0, 2), span(0, 2)]);
     }
 }

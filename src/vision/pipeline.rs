@@ -15,10 +15,11 @@ use std::ops::Range;
 
 use super::blur::Blur5;
 use super::canny::Canny;
-use super::colour::ColourMasks;
+use super::colour::{ColourMasks, MaskRow};
 use super::hough::{Hough, HoughParams, Segments};
 use super::lines::{LaneFitter, LineFit};
 use super::roi::RoiGeometry;
+use super::spans::Span;
 use super::{GreyView, GreyViewMut, LineKind, VisionError};
 use crate::config::Config;
 use crate::executor::Perceive;
@@ -93,10 +94,13 @@ pub struct Pipeline {
     canny_low: i32,
     canny_high: i32,
     rgb: Vec<u8>,
-    /// One ROI row of [`ColourMasks::classify`] results.
-    kinds: Vec<u8>,
+    mask_row: MaskRow,
     masks: [Vec<u8>; 2],
+    /// Per marking and ROI row, where its mask is non-zero (region columns).
+    mask_spans: [Vec<Span>; 2],
     blurred: [Vec<u8>; 2],
+    /// The same for the blurred masks.
+    blurred_spans: [Vec<Span>; 2],
     edges: [Vec<u8>; 2],
     blur: Blur5,
     canny: Canny,
@@ -171,9 +175,11 @@ impl Pipeline {
             canny_low: v.canny_low as i32,
             canny_high: v.canny_high as i32,
             rgb: vec![0; w * h * 3],
-            kinds: vec![0; w],
+            mask_row: MaskRow::new(w),
             masks: [vec![0; w * h], vec![0; w * h]],
+            mask_spans: [vec![Span::EMPTY; h], vec![Span::EMPTY; h]],
             blurred: [vec![0; w * h], vec![0; w * h]],
+            blurred_spans: [vec![Span::EMPTY; h], vec![Span::EMPTY; h]],
             edges: [vec![0; w * h], vec![0; w * h]],
             blur: Blur5::new(widest * h),
             canny: Canny::new(widest, h),
@@ -217,12 +223,14 @@ impl Pipeline {
         timer.done(Stage::Roi);
         let (w, h) = (self.roi.width as usize, self.roi.height as usize);
         let [yellow, white] = &mut self.masks;
+        let [yellow_spans, white_spans] = &mut self.mask_spans;
         self.colour.apply(
             &self.rgb,
             w,
             self.regions.clone(),
             [yellow, white],
-            &mut self.kinds,
+            &mut self.mask_row,
+            [yellow_spans, white_spans],
         );
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
@@ -230,11 +238,14 @@ impl Pipeline {
             let cols = self.regions[i].clone();
             self.blur.run(
                 region(&self.masks[i], &cols, w, h),
+                &self.mask_spans[i],
                 &mut region_mut(&mut self.blurred[i], &cols, w, h),
+                &mut self.blurred_spans[i],
             );
             timer.done(Stage::Blur);
             self.canny.run(
                 region(&self.blurred[i], &cols, w, h),
+                &self.blurred_spans[i],
                 self.canny_low,
                 self.canny_high,
                 &mut region_mut(&mut self.edges[i], &cols, w, h),
@@ -337,5 +348,92 @@ impl Pipeline {
     /// Frames refused for a size or format other than the pipeline's.
     pub fn mismatched_frames(&self) -> u64 {
         self.mismatched_frames
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hal::scene::{DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
+    use crate::vision::blur::Blur5;
+    use crate::vision::canny::Canny;
+
+    /// The spans handed from the mask stage to the blur and on to Canny only skip work: on
+    /// rendered frames (straight, curves, yawed, so that the markings cross the regions' edges),
+    /// the pipeline's blurred masks and edges equal the blur and Canny of its own masks computed
+    /// over every pixel.
+    #[test]
+    fn spans_skip_work_not_pixels() {
+        let config = Config::default();
+        let cam = config.camera.model();
+        let renderer = Renderer::new(&cam);
+        let mut pipeline = Pipeline::new(&config).unwrap();
+        let (w, h) = (pipeline.roi.width as usize, pipeline.roi.height as usize);
+        let mut rgb = vec![0; (cam.width * cam.height * 3) as usize];
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let scenes = [
+            (Scene::straight_lane(-1.0, 3.0), 0.0),
+            (Scene::straight_lane(-1.0, 3.0), 25.0),
+            (Scene::curved_lane(0.6, true, 0.3, quarter), -10.0),
+            (Scene::curved_lane(0.4, false, 0.3, quarter), 10.0),
+        ];
+        let mut edge_pixels = 0;
+        for (scene, yaw_deg) in scenes {
+            let texture = FloorTexture::rasterize(&scene, 0.005, 0.2);
+            let pose = Pose2 {
+                x_m: 0.0,
+                y_m: 0.02,
+                yaw_rad: f64::to_radians(yaw_deg),
+            };
+            renderer.render_rgb(&texture, pose, &DEFAULT_PALETTE, &mut rgb);
+            let stride = cam.width as usize * 3;
+            let frame = Frame::new(
+                &rgb,
+                cam.width,
+                cam.height,
+                stride,
+                PixelFormat::Rgb24,
+                0,
+                0,
+            )
+            .unwrap();
+            pipeline.process(&frame, 0).unwrap();
+            for kind in LineKind::BOTH {
+                let cols = pipeline.region(kind);
+                let full = vec![
+                    Span {
+                        start: 0,
+                        end: cols.len() as u16
+                    };
+                    h
+                ];
+                let mut blurred = vec![0; w * h];
+                Blur5::new(w * h).run(
+                    region(pipeline.mask(kind), &cols, w, h),
+                    &full,
+                    &mut region_mut(&mut blurred, &cols, w, h),
+                    &mut vec![Span::EMPTY; h],
+                );
+                assert_eq!(
+                    blurred,
+                    pipeline.blurred(kind),
+                    "{kind:?} blur, yaw {yaw_deg}"
+                );
+                let mut edges = vec![0; w * h];
+                Canny::new(cols.len(), h).run(
+                    region(&blurred, &cols, w, h),
+                    &full,
+                    config.vision.canny_low as i32,
+                    config.vision.canny_high as i32,
+                    &mut region_mut(&mut edges, &cols, w, h),
+                );
+                assert_eq!(edges, pipeline.edges(kind), "{kind:?} edges, yaw {yaw_deg}");
+                edge_pixels += edges.iter().filter(|&&e| e != 0).count();
+            }
+        }
+        assert!(
+            edge_pixels > 1000,
+            "the frames have edges to compare ({edge_pixels})"
+        );
     }
 }

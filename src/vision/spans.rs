@@ -4,9 +4,10 @@
 //! default config). A 3×3 Sobel of an all-zero neighbourhood is exactly zero, so Canny only
 //! computes inside each row's span of non-zero input, widened by the kernel's reach, and writes
 //! plain zeros elsewhere: bit for bit what the full computation gives
-//! (`tests/vision_opencv_parity.rs` checks it against OpenCV), at a third of the cost. The blur
-//! does not use spans: its two 5-tap passes over whole rows vectorise so well that the span
-//! bookkeeping (the horizontal pass must cover nine rows' spans) made it 40 % slower, measured.
+//! (`tests/vision_opencv_parity.rs` checks it against OpenCV), at a third of the cost. The
+//! blur works the same way (zero in, zero out), so the mask stage records each mask row's span
+//! as it classifies, the blur widens them for its output, and Canny takes those: no stage scans
+//! for them (Canny: 36 against 44 µs per frame at the default config, when it found its own).
 
 use super::GreyView;
 
@@ -76,6 +77,13 @@ pub fn row_spans(img: GreyView<'_>, out: &mut [Span]) {
     for (y, s) in out.iter_mut().enumerate().take(img.height) {
         *s = nonzero_span(img.row(y));
     }
+}
+
+/// [`row_spans`] into a new vector: for tests and tools, not the loop (it allocates).
+pub fn spans_of(img: GreyView<'_>) -> Vec<Span> {
+    let mut out = vec![Span::EMPTY; img.height];
+    row_spans(img, &mut out);
+    out
 }
 
 /// The union of `spans[y - rows ..= y + rows]` (clamped to the image), widened by `cols`:
