@@ -18,7 +18,7 @@
 
 use std::ops::Range;
 
-use super::spans::{Span, reach_of};
+use super::spans::{Span, push_nonzero, reach_of};
 use super::{GreyView, GreyViewMut};
 
 /// `tan(22.5°)` in Q15, as OpenCV's `TG22`.
@@ -38,6 +38,8 @@ pub struct Canny {
     /// (w+2)·(h+2) states with a NOT_EDGE border.
     map: Vec<u8>,
     stack: Vec<u32>,
+    /// The edge pixels, raster order ([`Canny::edge_points`]).
+    points: Vec<(u16, u16)>,
     /// Per row, where the gradient can be non-zero: one pixel around the input's spans.
     active: Vec<Span>,
     /// Flat ranges of `mag` and `map` the last call wrote: set back to 0 and NOT_EDGE at the
@@ -57,6 +59,7 @@ impl Canny {
             mag: vec![0; padded],
             map: vec![NOT_EDGE; padded],
             stack: Vec::with_capacity(n),
+            points: Vec::with_capacity(n),
             active: vec![Span::EMPTY; max_height],
             written: Vec::with_capacity(max_height),
         }
@@ -88,6 +91,7 @@ impl Canny {
             self.map[r].fill(NOT_EDGE);
         }
         let spans = &spans[..h];
+        self.points.clear();
         let active = &mut self.active[..h];
         for (y, a) in active.iter_mut().enumerate() {
             *a = reach_of(spans, y, 1, 1, w);
@@ -183,10 +187,17 @@ impl Canny {
             out.fill(0);
             let cols = cols.range();
             let states = &map[(y + 1) * mw + 1 + cols.start..(y + 1) * mw + 1 + cols.end];
-            for (o, &s) in out[cols].iter_mut().zip(states) {
+            for (o, &s) in out[cols.clone()].iter_mut().zip(states) {
                 *o = if s == EDGE { 255 } else { 0 };
             }
+            push_nonzero(out, cols, y, &mut self.points);
         }
+    }
+
+    /// The edge pixels of the last [`Canny::run`] as `(x, y)`, in raster order: what
+    /// [`super::hough::Hough::run_points`] takes instead of scanning the edge image.
+    pub fn edge_points(&self) -> &[(u16, u16)] {
+        &self.points
     }
 }
 

@@ -15,6 +15,7 @@
 use crate::config::MAX_SEGMENTS;
 
 use super::GreyView;
+use super::spans::push_nonzero;
 
 /// One segment, endpoints in pixels of the image it was found in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -173,43 +174,48 @@ impl Hough {
 
     /// Find the segments of the non-zero pixels of `edges` and push them onto `out` (which is
     /// cleared first).
+    pub fn run(&mut self, edges: GreyView<'_>, out: &mut Segments) {
+        assert!(edges.width * edges.height <= self.mask.len());
+        self.points.clear();
+        for y in 0..edges.height {
+            push_nonzero(edges.row(y), 0..edges.width, y, &mut self.points);
+        }
+        self.find(edges.width, edges.height, out);
+    }
+
+    /// [`Hough::run`] given the edge pixels of a `width`×`height` image as `(x, y)` points in
+    /// raster order (the order OpenCV collects them in, which its random visiting order
+    /// depends on), as [`super::canny::Canny::edge_points`] gives them: the image is not
+    /// scanned again (~10 µs per frame at the default config).
+    pub fn run_points(
+        &mut self,
+        points: &[(u16, u16)],
+        width: usize,
+        height: usize,
+        out: &mut Segments,
+    ) {
+        assert!(width * height <= self.mask.len() && points.len() <= width * height);
+        self.points.clear();
+        self.points.extend_from_slice(points);
+        self.find(width, height, out);
+    }
+
+    /// The segments of `self.points` in a `width`×`height` image.
     ///
     /// Budget: OpenCV's algorithm visits every edge point once, votes it in all `numangle` (180)
     /// angles unless a segment took it first, and un-votes every point of a kept segment in all
     /// angles: ~1.2 × 180 accumulator updates per edge point (the bins computed 4 or 8 wide,
     /// then a scatter of increments). Measured at the default config: 566 edge points, 118 000
     /// updates, ~96 µs per frame (both markings) on the development VM, ~0.8 ns per update.
-    pub fn run(&mut self, edges: GreyView<'_>, out: &mut Segments) {
+    fn find(&mut self, width: usize, height: usize, out: &mut Segments) {
         out.clear();
-        let (width, height) = (edges.width, edges.height);
-        assert!(width * height <= self.mask.len());
         let bins_needed = Self::layout(&self.cos, &self.sin, width, height, &mut self.bases);
         self.accum[..bins_needed].fill(0);
         let accum = &mut self.accum[..];
         let mask = &mut self.mask[..width * height];
-        self.points.clear();
-        for (y, m) in mask.chunks_exact_mut(width).enumerate() {
-            let row = edges.row(y);
-            for (m, &e) in m.iter_mut().zip(row) {
-                *m = (e != 0) as u8;
-            }
-            // Edge maps are mostly zero: skip them eight bytes at a time.
-            let mut words = row.chunks_exact(8);
-            for (k, chunk) in words.by_ref().enumerate() {
-                if u64::from_ne_bytes(chunk.try_into().unwrap_or_default()) != 0 {
-                    self.points.extend(
-                        (0..8)
-                            .filter(|&i| chunk[i] != 0)
-                            .map(|i| ((k * 8 + i) as u16, y as u16)),
-                    );
-                }
-            }
-            let tail = width - words.remainder().len();
-            self.points.extend(
-                (tail..width)
-                    .filter(|&x| row[x] != 0)
-                    .map(|x| (x as u16, y as u16)),
-            );
+        mask.fill(0);
+        for &(x, y) in &self.points {
+            mask[y as usize * width + x as usize] = 1;
         }
         let p = self.params;
         let max_lines = p.max_lines.min(MAX_SEGMENTS);

@@ -251,8 +251,12 @@ impl Pipeline {
                 &mut region_mut(&mut self.edges[i], &cols, w, h),
             );
             timer.done(Stage::Canny);
-            self.hough
-                .run(region(&self.edges[i], &cols, w, h), &mut self.segments[i]);
+            self.hough.run_points(
+                self.canny.edge_points(),
+                cols.len(),
+                h,
+                &mut self.segments[i],
+            );
             for s in self.segments[i].iter_mut() {
                 s.x1 += cols.start as i32;
                 s.x2 += cols.start as i32;
@@ -358,12 +362,13 @@ mod tests {
     use crate::vision::blur::Blur5;
     use crate::vision::canny::Canny;
 
-    /// The spans handed from the mask stage to the blur and on to Canny only skip work: on
-    /// rendered frames (straight, curves, yawed, so that the markings cross the regions' edges),
-    /// the pipeline's blurred masks and edges equal the blur and Canny of its own masks computed
-    /// over every pixel.
+    /// The spans handed from the mask stage to the blur and on to Canny, and Canny's edge
+    /// points handed to Hough, only skip work: on rendered frames (straight, curves, yawed, so
+    /// that the markings cross the regions' edges), the pipeline's blurred masks, edges and
+    /// segments equal the blur and Canny of its own masks computed over every pixel and Hough
+    /// run on those edges.
     #[test]
-    fn spans_skip_work_not_pixels() {
+    fn handovers_skip_work_not_pixels() {
         let config = Config::default();
         let cam = config.camera.model();
         let renderer = Renderer::new(&cam);
@@ -377,7 +382,7 @@ mod tests {
             (Scene::curved_lane(0.6, true, 0.3, quarter), -10.0),
             (Scene::curved_lane(0.4, false, 0.3, quarter), 10.0),
         ];
-        let mut edge_pixels = 0;
+        let (mut edge_pixels, mut segment_count) = (0, 0);
         for (scene, yaw_deg) in scenes {
             let texture = FloorTexture::rasterize(&scene, 0.005, 0.2);
             let pose = Pose2 {
@@ -429,11 +434,23 @@ mod tests {
                 );
                 assert_eq!(edges, pipeline.edges(kind), "{kind:?} edges, yaw {yaw_deg}");
                 edge_pixels += edges.iter().filter(|&&e| e != 0).count();
+                // Canny's point list in place of Hough's own scan of the edge image.
+                let mut segments = Segments::new();
+                pipeline
+                    .hough
+                    .run(region(&edges, &cols, w, h), &mut segments);
+                for s in segments.iter_mut() {
+                    s.x1 += cols.start as i32;
+                    s.x2 += cols.start as i32;
+                }
+                assert_eq!(&segments[..], pipeline.segments(kind), "{kind:?} segments");
+                segment_count += segments.len();
             }
         }
         assert!(
             edge_pixels > 1000,
             "the frames have edges to compare ({edge_pixels})"
         );
+        assert!(segment_count > 20, "and segments ({segment_count})");
     }
 }

@@ -72,6 +72,30 @@ pub fn nonzero_span(row: &[u8]) -> Span {
     }
 }
 
+/// Push `(x, y)` for each non-zero byte of `row[cols]` onto `out`, in column order (`x` is the
+/// column in `row`), skipping zero bytes eight at a time. `out` must have the capacity (the
+/// callers size theirs for a whole image at start-up). Budget: ~0.1 ns per byte, ~1 ns per point.
+pub fn push_nonzero(row: &[u8], cols: std::ops::Range<usize>, y: usize, out: &mut Vec<(u16, u16)>) {
+    let start = cols.start;
+    let row = &row[cols];
+    let mut words = row.chunks_exact(8);
+    for (k, chunk) in words.by_ref().enumerate() {
+        if u64::from_ne_bytes(chunk.try_into().unwrap_or_default()) != 0 {
+            out.extend(
+                (0..8)
+                    .filter(|&i| chunk[i] != 0)
+                    .map(|i| ((start + k * 8 + i) as u16, y as u16)),
+            );
+        }
+    }
+    let tail = row.len() - words.remainder().len();
+    out.extend(
+        (tail..row.len())
+            .filter(|&x| row[x] != 0)
+            .map(|x| ((start + x) as u16, y as u16)),
+    );
+}
+
 /// The spans of every row of `img` into `out` (`img.height` entries).
 pub fn row_spans(img: GreyView<'_>, out: &mut [Span]) {
     for (y, s) in out.iter_mut().enumerate().take(img.height) {
@@ -118,6 +142,17 @@ mod tests {
             let s = nonzero_span(&row);
             assert_eq!((s.start, s.end), want, "{row:?}");
         }
+    }
+
+    #[test]
+    fn nonzero_points_come_in_column_order_within_the_columns() {
+        let mut row = [0u8; 21];
+        for x in [0, 3, 9, 10, 17, 20] {
+            row[x] = 1;
+        }
+        let mut out = Vec::with_capacity(21);
+        push_nonzero(&row, 3..20, 7, &mut out);
+        assert_eq!(out, [(3, 7), (9, 7), (10, 7), (17, 7)]);
     }
 
     #[test]
