@@ -116,7 +116,7 @@ pub struct Hough {
     /// reach ([`Hough::layout`]): ~1/3 of OpenCV's `numangle × numrho` at the default ROI, so
     /// the bins a point touches stay in L1/L2 and the per-frame clear is small. OpenCV's bin
     /// values are unchanged; only where they are stored differs. The length is rounded up to a
-    /// power of two (see `locate` in [`Hough::run`]). `i16`: a bin collects the points
+    /// power of two (see `locate` in [`Hough::find`]). `i16`: a bin collects the points
     /// of one 1-px strip across the image, at most its diagonal (checked in `new`).
     accum: Vec<i16>,
     mask: Vec<u8>,
@@ -186,7 +186,7 @@ impl Hough {
     /// [`Hough::run`] given the edge pixels of a `width`×`height` image as `(x, y)` points in
     /// raster order (the order OpenCV collects them in, which its random visiting order
     /// depends on), as [`super::canny::Canny::edge_points`] gives them: the image is not
-    /// scanned again (~10 µs per frame at the default config).
+    /// scanned again (that scan of both markings' edge images was ~10 % of the stage).
     pub fn run_points(
         &mut self,
         points: &[(u16, u16)],
@@ -206,7 +206,7 @@ impl Hough {
     /// angles unless a segment took it first, and un-votes every point of a kept segment in all
     /// angles: ~1.2 × 180 accumulator updates per edge point (the bins computed 4 or 8 wide,
     /// then a scatter of increments). Measured at the default config: 566 edge points, 118 000
-    /// updates, ~96 µs per frame (both markings) on the development VM, ~0.8 ns per update.
+    /// updates, ~86 µs per frame (both markings) on the development VM, ~0.7 ns per update.
     fn find(&mut self, width: usize, height: usize, out: &mut Segments) {
         out.clear();
         let bins_needed = Self::layout(&self.cos, &self.sin, width, height, &mut self.bases);

@@ -8,6 +8,8 @@
 //! blur works the same way (zero in, zero out), so the mask stage records each mask row's span
 //! as it classifies, the blur widens them for its output, and Canny takes those: no stage scans
 //! for them (Canny: 36 against 44 µs per frame at the default config, when it found its own).
+//! Canny in turn collects its edge points for Hough with [`push_nonzero`] over the same spans
+//! (~5 µs more in Canny, ~15 µs less in Hough, which scanned both whole edge images).
 
 use super::GreyView;
 
