@@ -55,7 +55,7 @@ impl Blur5 {
 
     /// Blur `src` into `dst` (same width and height, both at least 3×3). `spans[y]` must hold
     /// every non-zero pixel of row `y` of `src` (a wider span is fine;
-    /// [`super::spans::row_spans`] finds the exact ones). Every pixel of `dst` is written, and
+    /// [`super::spans::spans_of`] finds the exact ones). Every pixel of `dst` is written, and
     /// `out_spans[y]` is set to the columns of row `y` that may be non-zero. Panics if the image
     /// is larger than the buffer this was made for.
     ///

@@ -12,7 +12,7 @@
 
 use std::ops::Range;
 
-use super::spans::Span;
+use super::spans::{Span, nonzero_span};
 use crate::config::{MaskMode, VisionConfig};
 
 /// OpenCV's `hsv_shift`: the division tables are Q12.
@@ -152,11 +152,9 @@ impl ColourMasks {
     /// Write both markings' masks of an RGB image (`width` px per row): each mask gets its
     /// marking's `regions` columns (255 marking, 0 not; `width` bytes per row). `row` is the
     /// working buffer, for at least `width` pixels. One pass over the union of the regions
-    /// classifies each pixel once for both markings. `spans[k][y]` is set to a span of mask
-    /// `k`'s row `y` holding all its marking pixels, relative to the region's first column: from
-    /// the first to the last pixel of the union classified as that marking, clipped to the
-    /// region (what the blur and Canny need to skip the rest). Budget: ~1 ns per pixel of that
-    /// union.
+    /// classifies each pixel once for both markings. `spans[k][y]` is set to the span of the
+    /// marking pixels of mask `k`'s row `y`, relative to the region's first column (what the
+    /// blur and Canny need to skip the rest). Budget: ~1 ns per pixel of that union.
     pub fn apply(
         &self,
         rgb: &[u8],
@@ -219,7 +217,6 @@ impl ColourMasks {
                 let g = src.len() / 24;
                 classify_group(g, &src[g * 24..]);
             }
-            let classified = &kinds[union.clone()];
             let targets = [(y_row, row_spans.0), (w_row, row_spans.1)];
             for (bit, ((row, span), cols)) in targets.into_iter().zip(&regions).enumerate() {
                 for (m, &k) in row[cols.clone()].iter_mut().zip(&kinds[cols.clone()]) {
@@ -230,17 +227,19 @@ impl ColourMasks {
                     *span = Span::EMPTY;
                     continue;
                 }
-                // The exact first and last pixel, within the first and last group.
-                let has = |k: &u8| (k >> bit) & 1 != 0;
-                let first = classified[lo * 8..].iter().position(has).unwrap_or(0) + lo * 8;
-                let end = classified[..(hi * 8).min(classified.len())]
-                    .iter()
-                    .rposition(has)
-                    .map_or(first, |x| x + 1);
-                let clip = |x: usize| (union.start + x).clamp(cols.start, cols.end) - cols.start;
-                *span = Span {
-                    start: clip(first) as u16,
-                    end: clip(end) as u16,
+                // The mask row's exact span, looked for only from the first to the last group
+                // holding the marking (the region's columns of them).
+                let region_col = |g: usize| (union.start + g * 8).clamp(cols.start, cols.end);
+                let window = region_col(lo)..region_col(hi);
+                let offset = (window.start - cols.start) as u16;
+                let marked = nonzero_span(&row[window]);
+                *span = if marked.is_empty() {
+                    Span::EMPTY
+                } else {
+                    Span {
+                        start: marked.start + offset,
+                        end: marked.end + offset,
+                    }
                 };
             }
         }
@@ -348,10 +347,10 @@ mod tests {
         );
         assert_eq!(yellow, [255, 0, 7, 7, 255, 0, 7, 7]);
         assert_eq!(white, [7, 0, 255, 7, 7, 0, 255, 7]);
-        // Region-relative: the span from the marking pixel at 0 to the one at 3, clipped to
-        // each region, holds yellow's (at 0) and white's (at 2, region column 1).
+        // Region-relative and exact: yellow's marking at column 0, white's at 2 (region column
+        // 1), though the marking pixels of the union run from 0 to 3.
         let span = |start, end| Span { start, end };
-        assert_eq!(y_spans, [span(0, 2), span(0, 2)]);
-        assert_eq!(w_spans, [span(0, 2), span(0, 2)]);
+        assert_eq!(y_spans, [span(0, 1), span(0, 1)]);
+        assert_eq!(w_spans, [span(1, 2), span(1, 2)]);
     }
 }

@@ -237,7 +237,7 @@ impl Hough {
                 bins[k] = i & index_mask;
             }
         };
-        // Vote for (x, y) in every angle and return the best (votes, angle) if it reaches
+        // Vote for (x, y) in every angle and return the best angle if its count reaches
         // `threshold`: OpenCV's loop keeps the first angle reaching a new maximum, i.e. the first
         // angle holding the largest count. The increments are independent (one bin per angle);
         // the maximum is kept in `LANES` running maxima (no chain of compare-and-select across
@@ -268,7 +268,6 @@ impl Hough {
             // SAFETY: as in `bump`.
             bins.iter()
                 .position(|&i| unsafe { *accum.get_unchecked(i as usize) } == most)
-                .map(|n| (most, n))
         };
         let unvote = |accum: &mut [i16], bins: &mut [u32], x: i32, y: i32| {
             locate(bins, x, y);
@@ -296,8 +295,8 @@ impl Hough {
             let Some(best) = vote(accum, bins, j, i) else {
                 continue;
             };
-            let a = -sin[best.1];
-            let b = cos[best.1];
+            let a = -sin[best];
+            let b = cos[best];
             let (mut x0, mut y0, dx0, dy0, xflag);
             x0 = j;
             y0 = i;

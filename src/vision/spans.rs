@@ -98,18 +98,10 @@ pub fn push_nonzero(row: &[u8], cols: std::ops::Range<usize>, y: usize, out: &mu
     );
 }
 
-/// The spans of every row of `img` into `out` (`img.height` entries).
-pub fn row_spans(img: GreyView<'_>, out: &mut [Span]) {
-    for (y, s) in out.iter_mut().enumerate().take(img.height) {
-        *s = nonzero_span(img.row(y));
-    }
-}
-
-/// [`row_spans`] into a new vector: for tests and tools, not the loop (it allocates).
+/// The exact span of every row of `img`: for tests and tools, not the loop (it allocates; the
+/// pipeline's stages hand their spans on instead).
 pub fn spans_of(img: GreyView<'_>) -> Vec<Span> {
-    let mut out = vec![Span::EMPTY; img.height];
-    row_spans(img, &mut out);
-    out
+    (0..img.height).map(|y| nonzero_span(img.row(y))).collect()
 }
 
 /// The union of `spans[y - rows ..= y + rows]` (clamped to the image), widened by `cols`:
