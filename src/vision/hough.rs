@@ -12,6 +12,8 @@
 //! All buffers (accumulator, mask copy, point list) are sized at start-up; the segments go into
 //! a fixed-capacity `heapless::Vec`.
 
+use std::ops::RangeInclusive;
+
 use crate::config::MAX_SEGMENTS;
 
 use super::GreyView;
@@ -95,6 +97,17 @@ fn cv_round(v: f32) -> i32 {
     (v + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS
 }
 
+/// The smallest box holding `points`: (x range, y range); `None` if there are none.
+fn bounds(points: &[(u16, u16)]) -> Option<(RangeInclusive<u16>, RangeInclusive<u16>)> {
+    let &(x, y) = points.first()?;
+    let (mut xs, mut ys) = ((x, x), (y, y));
+    for &(x, y) in points {
+        xs = (xs.0.min(x), xs.1.max(x));
+        ys = (ys.0.min(y), ys.1.max(y));
+    }
+    Some((xs.0..=xs.1, ys.0..=ys.1))
+}
+
 /// Independent running maxima in the voting loop.
 const LANES: usize = 4;
 
@@ -112,8 +125,9 @@ pub struct Hough {
     /// Accumulator index of ρ bin 0 per angle, for the current image size, less
     /// [`ROUND_MAGIC_BITS`] (so that one add turns the rounding's bits into the index).
     bases: Vec<i32>,
-    /// Votes per (angle, ρ) bin, angle-major, each angle holding only the ρ range its image can
-    /// reach ([`Hough::layout`]): ~1/3 of OpenCV's `numangle × numrho` at the default ROI, so
+    /// Votes per (angle, ρ) bin, angle-major, each angle holding only the ρ range the box of
+    /// this frame's points can reach ([`Hough::layout`]): at most ~1/3 of OpenCV's
+    /// `numangle × numrho` at the default ROI, so
     /// the bins a point touches stay in L1/L2 and the per-frame clear is small. OpenCV's bin
     /// values are unchanged; only where they are stored differs. The length is rounded up to a
     /// power of two (see `locate` in [`Hough::find`]). `i16`: a bin collects the points
@@ -142,7 +156,8 @@ impl Hough {
             "Hough image {max_width}x{max_height} too large for 16-bit votes"
         );
         let mut bases = vec![0; num_angles];
-        let bins_needed = Self::layout(&cos, &sin, max_width, max_height, &mut bases);
+        let (xm, ym) = (max_width.max(1) - 1, max_height.max(1) - 1);
+        let bins_needed = Self::layout(&cos, &sin, 0..=xm as u16, 0..=ym as u16, &mut bases);
         Hough {
             params,
             cos,
@@ -155,15 +170,23 @@ impl Hough {
         }
     }
 
-    /// Lay the accumulator out for a `width`×`height` image: angle `n`'s bins hold ρ from the
-    /// smallest to the largest `cv_round(x·cos + y·sin)` of the image's pixels, which are those
-    /// of its corners (the float products and sum are monotonic in x and y). Sets `bases`
-    /// (biased, see the field) and returns the number of bins.
-    fn layout(cos: &[f32], sin: &[f32], width: usize, height: usize, bases: &mut [i32]) -> usize {
-        let (xm, ym) = ((width.max(1) - 1) as f32, (height.max(1) - 1) as f32);
+    /// Lay the accumulator out for points with x in `xs` and y in `ys`: angle `n`'s bins hold ρ
+    /// from the smallest to the largest `cv_round(x·cos + y·sin)` of those points, which are
+    /// those of the box's corners (the float products and sum are monotonic in x and y). Sets
+    /// `bases` (biased, see the field) and returns the number of bins.
+    fn layout(
+        cos: &[f32],
+        sin: &[f32],
+        xs: RangeInclusive<u16>,
+        ys: RangeInclusive<u16>,
+        bases: &mut [i32],
+    ) -> usize {
+        let (x0, x1) = (*xs.start() as f32, *xs.end() as f32);
+        let (y0, y1) = (*ys.start() as f32, *ys.end() as f32);
         let mut next = 0i32;
         for ((b, &c), &s) in bases.iter_mut().zip(cos).zip(sin) {
-            let corners = [0.0, xm * c, ym * s, xm * c + ym * s].map(cv_round);
+            let corners =
+                [(x0, y0), (x1, y0), (x0, y1), (x1, y1)].map(|(x, y)| cv_round(x * c + y * s));
             let lo = corners.iter().min().copied().unwrap_or(0);
             let hi = corners.iter().max().copied().unwrap_or(0);
             *b = next - lo - ROUND_MAGIC_BITS;
@@ -206,17 +229,42 @@ impl Hough {
     /// angles unless a segment took it first, and un-votes every point of a kept segment in all
     /// angles: ~1.2 × 180 accumulator updates per edge point (the bins computed 4 or 8 wide,
     /// then a scatter of increments). Measured at the default config: 566 edge points, 118 000
-    /// updates, ~86 µs per frame (both markings) on the development VM, ~0.7 ns per update.
+    /// updates, ~81 µs per frame (both markings) on the development VM, ~0.7 ns per update.
+    ///
+    /// The mask is all zero between calls: only the points' pixels are set, and cleared again
+    /// at the end, instead of clearing the whole image (1.4 KB of writes instead of 23 KB, per
+    /// marking, at the default config).
     fn find(&mut self, width: usize, height: usize, out: &mut Segments) {
         out.clear();
-        let bins_needed = Self::layout(&self.cos, &self.sin, width, height, &mut self.bases);
-        self.accum[..bins_needed].fill(0);
-        let accum = &mut self.accum[..];
+        let Some(bounds) = bounds(&self.points) else {
+            return;
+        };
         let mask = &mut self.mask[..width * height];
-        mask.fill(0);
         for &(x, y) in &self.points {
             mask[y as usize * width + x as usize] = 1;
         }
+        self.find_set(bounds, width, height, out);
+        let mask = &mut self.mask[..width * height];
+        for &(x, y) in &self.points {
+            mask[y as usize * width + x as usize] = 0;
+        }
+    }
+
+    /// [`Hough::find`] once the mask holds the points, which lie within `bounds` (x, y ranges).
+    /// The accumulator only covers the ρ range of that box (for a marking whose points span
+    /// half the region's width, ~2/3 of the bins of the whole image), so fewer bins are cleared
+    /// and more of them stay in cache; the counts themselves do not depend on the layout.
+    fn find_set(
+        &mut self,
+        (xs, ys): (RangeInclusive<u16>, RangeInclusive<u16>),
+        width: usize,
+        height: usize,
+        out: &mut Segments,
+    ) {
+        let bins_needed = Self::layout(&self.cos, &self.sin, xs, ys, &mut self.bases);
+        self.accum[..bins_needed].fill(0);
+        let accum = &mut self.accum[..];
+        let mask = &mut self.mask[..width * height];
         let p = self.params;
         let max_lines = p.max_lines.min(MAX_SEGMENTS);
         let (cos, sin, bases) = (&self.cos[..], &self.sin[..], &self.bases[..]);
@@ -441,5 +489,62 @@ mod tests {
             (s.x1.max(s.x2), s.y1.max(s.y2)),
         );
         assert_eq!((lo, hi), ((5, 2), (29, 26)));
+    }
+
+    /// Lines and noise in one corner of an image: laid out over the points' box or over the
+    /// whole image, the accumulator gives the same segments, and the mask is left all zero, also
+    /// when `max_lines` ends the search early.
+    #[test]
+    fn the_accumulator_layout_changes_nothing_and_the_mask_is_left_clear() {
+        let (w, h) = (90, 70);
+        let mut rng = CvRng::new(7);
+        for max_lines in [100, 2] {
+            let mut img = vec![0u8; w * h];
+            for _ in 0..6 {
+                let (x0, y0) = (rng.uniform(40, 85), rng.uniform(30, 65));
+                let (dx, dy) = (rng.uniform(-3, 4), rng.uniform(-3, 4));
+                for t in 0..20 {
+                    let (x, y) = (x0 + dx * t / 3, y0 + dy * t / 3);
+                    if (40..w as i32).contains(&x) && (30..h as i32).contains(&y) {
+                        img[y as usize * w + x as usize] = 255;
+                    }
+                }
+            }
+            for _ in 0..40 {
+                img[rng.uniform(30, h as i32) as usize * w + rng.uniform(40, w as i32) as usize] =
+                    255;
+            }
+            let params = HoughParams {
+                rho_px: 1.0,
+                theta_rad: 1f64.to_radians(),
+                threshold: 6,
+                min_line_length: 5,
+                max_line_gap: 3,
+                max_lines,
+            };
+            let view = GreyView {
+                data: &img,
+                width: w,
+                height: h,
+                stride: w,
+            };
+            let mut boxed = Hough::new(params, w, h);
+            let mut got = Segments::new();
+            boxed.run(view, &mut got);
+            assert!(boxed.mask.iter().all(|&m| m == 0), "max_lines {max_lines}");
+            assert!(got.len() >= 2, "{got:?}");
+
+            let mut whole = Hough::new(params, w, h);
+            for y in 0..h {
+                push_nonzero(view.row(y), 0..w, y, &mut whole.points);
+            }
+            for &(x, y) in &whole.points {
+                whole.mask[y as usize * w + x as usize] = 1;
+            }
+            let mut want = Segments::new();
+            let all = (0..=(w - 1) as u16, 0..=(h - 1) as u16);
+            whole.find_set(all, w, h, &mut want);
+            assert_eq!(got, want, "max_lines {max_lines}");
+        }
     }
 }
