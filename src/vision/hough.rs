@@ -229,11 +229,11 @@ impl Hough {
     /// angles unless a segment took it first, and un-votes every point of a kept segment in all
     /// angles: ~1.2 × 180 accumulator updates per edge point (the bins computed 4 or 8 wide,
     /// then a scatter of increments). Measured at the default config: 566 edge points, 118 000
-    /// updates, ~81 µs per frame (both markings) on the development VM, ~0.7 ns per update.
+    /// updates, ~80 µs per frame (both markings) on the development VM, ~0.7 ns per update.
     ///
     /// The mask is all zero between calls: only the points' pixels are set, and cleared again
-    /// at the end, instead of clearing the whole image (1.4 KB of writes instead of 23 KB, per
-    /// marking, at the default config).
+    /// at the end, instead of clearing the whole image (two byte writes per point, ~570 per
+    /// marking, instead of 23 KB, at the default config).
     fn find(&mut self, width: usize, height: usize, out: &mut Segments) {
         out.clear();
         let Some(bounds) = bounds(&self.points) else {
@@ -251,9 +251,9 @@ impl Hough {
     }
 
     /// [`Hough::find`] once the mask holds the points, which lie within `bounds` (x, y ranges).
-    /// The accumulator only covers the ρ range of that box (for a marking whose points span
-    /// half the region's width, ~2/3 of the bins of the whole image), so fewer bins are cleared
-    /// and more of them stay in cache; the counts themselves do not depend on the layout.
+    /// The accumulator only covers the ρ range of that box, so fewer bins are cleared (with the
+    /// mask change above: the bench's memset instructions halve under callgrind); the counts
+    /// themselves do not depend on the layout.
     fn find_set(
         &mut self,
         (xs, ys): (RangeInclusive<u16>, RangeInclusive<u16>),
