@@ -97,11 +97,9 @@ fn rgb_log(name: &str) -> (PathBuf, Vec<Vec<u8>>) {
 }
 
 fn run(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    common::ducklane()
-        .arg("export")
-        .args(args)
-        .output()
-        .unwrap()
+    let mut cmd = common::ducklane();
+    cmd.arg("export").args(args);
+    common::finish(cmd, Vec::new())
 }
 
 fn export(log: &Path, out: &Path, extra: &[&str]) -> std::process::Output {

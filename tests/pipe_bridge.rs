@@ -1,9 +1,6 @@
 //! The pipe bridge as an external simulator uses it: spawn `ducklane run --world pipe`, write
 //! frames of a rendered road on its stdin, read one command per frame from its stdout.
 
-use std::io::{Read, Write};
-use std::process::Stdio;
-
 use ducklane::bridge::protocol::{COMMAND_LEN, FrameHeader, decode_command};
 use ducklane::config::Config;
 use ducklane::hal::scene::{
@@ -57,29 +54,11 @@ fn frame_bytes(
 
 /// Run the bridge on `input`; returns (exit code, commands, stderr).
 fn bridge(input: Vec<u8>) -> (i32, Vec<(u32, u64, WheelDuty)>, String) {
-    let mut child = common::ducklane()
-        .args(["run", "--world", "pipe"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn ducklane");
-    let mut stdin = child.stdin.take().unwrap();
-    let writer = std::thread::spawn(move || {
-        // The bridge may stop reading early (bad input); a broken pipe is then expected.
-        let _ = stdin.write_all(&input);
-    });
-    let mut out = Vec::new();
-    child.stdout.take().unwrap().read_to_end(&mut out).unwrap();
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    let status = child.wait().unwrap();
-    writer.join().unwrap();
+    let mut cmd = common::ducklane();
+    cmd.args(["run", "--world", "pipe"]);
+    let output = common::finish(cmd, input);
+    let out = output.stdout;
+    let err = String::from_utf8_lossy(&output.stderr).into_owned();
     assert_eq!(
         out.len() % COMMAND_LEN,
         0,
@@ -90,7 +69,7 @@ fn bridge(input: Vec<u8>) -> (i32, Vec<(u32, u64, WheelDuty)>, String) {
         .chunks_exact(COMMAND_LEN)
         .map(|c| decode_command(c.try_into().unwrap()).expect("command magic"))
         .collect();
-    (status.code().unwrap_or(-1), cmds, err)
+    (output.status.code().unwrap_or(-1), cmds, err)
 }
 
 const P: u64 = 33_333_333;
@@ -214,4 +193,14 @@ fn a_truncated_payload_and_an_absurd_size_are_input_errors() {
     let (code, _, err) = bridge(huge);
     assert_eq!(code, 3, "{err}");
     assert!(err.contains("larger than 4096x4096"), "{err}");
+}
+
+/// The helper every spawning test goes through turns a hung child into a failure that names it
+/// (a qemu-user fork child once hung CI for its whole 90 minutes).
+#[test]
+#[should_panic(expected = "did not finish in 0.2 s and was killed")]
+fn a_child_past_its_deadline_is_killed_and_named() {
+    let mut sleeper = std::process::Command::new("sleep");
+    sleeper.arg("30");
+    common::finish_within(sleeper, Vec::new(), std::time::Duration::from_millis(200));
 }
