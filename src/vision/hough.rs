@@ -122,14 +122,14 @@ pub struct Hough {
     sin: Vec<f32>,
     /// Accumulator index per angle of the point being voted.
     bins: Vec<u32>,
-    /// Accumulator index of ρ bin 0 per angle, for the current image size, less
+    /// Accumulator index of ρ bin 0 per angle, for the current points' box, less
     /// [`ROUND_MAGIC_BITS`] (so that one add turns the rounding's bits into the index).
     bases: Vec<i32>,
     /// Votes per (angle, ρ) bin, angle-major, each angle holding only the ρ range the box of
     /// this frame's points can reach ([`Hough::layout`]): at most ~1/3 of OpenCV's
-    /// `numangle × numrho` at the default ROI, so
-    /// the bins a point touches stay in L1/L2 and the per-frame clear is small. OpenCV's bin
-    /// values are unchanged; only where they are stored differs. The length is rounded up to a
+    /// `numangle × numrho` at the default ROI, so the bins a point touches stay in L1/L2 and the
+    /// per-frame clear is small. OpenCV's bin values are unchanged; only where they are stored
+    /// differs. The length is rounded up to a
     /// power of two (see `locate` in [`Hough::find`]). `i16`: a bin collects the points
     /// of one 1-px strip across the image, at most its diagonal (checked in `new`).
     accum: Vec<i16>,
@@ -239,14 +239,16 @@ impl Hough {
         let Some(bounds) = bounds(&self.points) else {
             return;
         };
-        let mask = &mut self.mask[..width * height];
-        for &(x, y) in &self.points {
-            mask[y as usize * width + x as usize] = 1;
-        }
+        self.mark_points(width, height, 1);
         self.find_set(bounds, width, height, out);
+        self.mark_points(width, height, 0);
+    }
+
+    /// Set the mask pixel of every point to `value`.
+    fn mark_points(&mut self, width: usize, height: usize, value: u8) {
         let mask = &mut self.mask[..width * height];
         for &(x, y) in &self.points {
-            mask[y as usize * width + x as usize] = 0;
+            mask[y as usize * width + x as usize] = value;
         }
     }
 
@@ -538,9 +540,7 @@ mod tests {
             for y in 0..h {
                 push_nonzero(view.row(y), 0..w, y, &mut whole.points);
             }
-            for &(x, y) in &whole.points {
-                whole.mask[y as usize * w + x as usize] = 1;
-            }
+            whole.mark_points(w, h, 1);
             let mut want = Segments::new();
             let all = (0..=(w - 1) as u16, 0..=(h - 1) as u16);
             whole.find_set(all, w, h, &mut want);
