@@ -50,15 +50,15 @@ pub fn finish_within(mut cmd: Command, input: Vec<u8>, deadline: Duration) -> Ou
     let writer = thread::spawn(move || {
         let _ = stdin.write_all(&input);
     });
-    let drain = |mut pipe: Box<dyn Read + Send>| {
+    fn drain(mut pipe: impl Read + Send + 'static) -> thread::JoinHandle<Vec<u8>> {
         thread::spawn(move || {
             let mut bytes = Vec::new();
             let _ = pipe.read_to_end(&mut bytes);
             bytes
         })
-    };
-    let stdout = drain(Box::new(child.stdout.take().expect("piped")));
-    let stderr = drain(Box::new(child.stderr.take().expect("piped")));
+    }
+    let stdout = drain(child.stdout.take().expect("piped"));
+    let stderr = drain(child.stderr.take().expect("piped"));
     let started = Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait().expect("wait for ducklane") {
