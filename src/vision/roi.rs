@@ -93,12 +93,10 @@ impl RoiGeometry {
             match self.format {
                 PixelFormat::Rgb24 => {
                     let row = frame.row(fy);
-                    if d == 1 {
-                        out.copy_from_slice(&row[..w * 3]);
-                    } else {
-                        for (o, s) in out.chunks_exact_mut(3).zip(row.chunks_exact(3 * d)) {
-                            o.copy_from_slice(&s[..3]);
-                        }
+                    match d {
+                        1 => out.copy_from_slice(&row[..w * 3]),
+                        2 => every_second_rgb(row, out),
+                        _ => every_nth_rgb(row, d, out),
                     }
                 }
                 PixelFormat::Grey => {
@@ -144,6 +142,114 @@ impl RoiGeometry {
             }
         }
     }
+}
+
+/// Every `d`-th RGB24 pixel of `row` into `out` (`out.len() / 3` pixels).
+fn every_nth_rgb(row: &[u8], d: usize, out: &mut [u8]) {
+    for (o, s) in out.chunks_exact_mut(3).zip(row.chunks_exact(3 * d)) {
+        o.copy_from_slice(&s[..3]);
+    }
+}
+
+/// [`every_nth_rgb`] at `d = 2`, the default config's decimation of the simulator's and a
+/// webcam's RGB24, 16 pixels per step with byte shuffles where the CPU has them (NEON on
+/// aarch64, SSSE3 on x86-64: checked at run time, as baseline x86-64 lacks it), the rest one
+/// pixel at a time. Why: the 3-byte copy per pixel was ~6 instructions, and at 38 400 pixels a
+/// frame the ROI stage was compute-bound, not memory-bound: 25–27 µs per frame against ~12 µs
+/// with SSSE3 on the development VM (the ROI's rows read once take ~10 µs there).
+/// `row` must hold at least `2 · out.len()` bytes.
+fn every_second_rgb(row: &[u8], out: &mut [u8]) {
+    assert!(row.len() >= 2 * out.len() && out.len().is_multiple_of(3));
+    let done = simd_every_second_rgb(row, out);
+    every_nth_rgb(&row[done * 6..], 2, &mut out[done * 3..]);
+}
+
+/// The shuffle controls of [`simd_every_second_rgb`] on x86-64: output vector `o` (bytes
+/// `16o..16o + 16` of 16 pixels) takes byte `b` from input vector `k` (bytes `16k..16k + 16` of
+/// 32 pixels) at `[o][k][b]`, or nothing (`-1`). Output byte `c` is channel `c % 3` of
+/// output pixel `c / 3`, which is input byte `6 (c / 3) + c % 3`.
+#[cfg(target_arch = "x86_64")]
+const SECOND_RGB_SHUFFLES: [[[i8; 16]; 6]; 3] = {
+    let mut masks = [[[-1i8; 16]; 6]; 3];
+    let mut c = 0;
+    while c < 48 {
+        let src = 6 * (c / 3) + c % 3;
+        masks[c / 16][src / 16][c % 16] = (src % 16) as i8;
+        c += 1;
+    }
+    masks
+};
+
+/// The input vectors each output vector draws on (where its [`SECOND_RGB_SHUFFLES`] are not
+/// all `-1`; the unit test checks that).
+#[cfg(target_arch = "x86_64")]
+const SECOND_RGB_SOURCES: [&[usize]; 3] = [&[0, 1], &[1, 2, 3], &[3, 4, 5]];
+
+/// The vectorised part of [`every_second_rgb`]: whole groups of 16 output pixels; returns how
+/// many pixels it wrote (0 without SSSE3).
+#[cfg(target_arch = "x86_64")]
+fn simd_every_second_rgb(row: &[u8], out: &mut [u8]) -> usize {
+    if !std::arch::is_x86_feature_detected!("ssse3") {
+        return 0;
+    }
+    // SAFETY: SSSE3 is present (checked above).
+    unsafe { every_second_rgb_ssse3(row, out) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "ssse3")]
+fn every_second_rgb_ssse3(row: &[u8], out: &mut [u8]) -> usize {
+    use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_or_si128, _mm_setzero_si128};
+    use std::arch::x86_64::{_mm_shuffle_epi8, _mm_storeu_si128};
+    let groups = out.len() / 48;
+    assert!(row.len() >= groups * 96);
+    // SAFETY (all loads and stores below): group `g` reads `row[96g..96g + 96]` and writes
+    // `out[48g..48g + 48]`, in bounds by the assert above and `groups`' definition. Raw
+    // pointers, because a bounds check per vector was half the loop's instructions.
+    let load = |p: *const u8| unsafe { _mm_loadu_si128(p as *const __m128i) };
+    let shuffles = SECOND_RGB_SHUFFLES.map(|o| o.map(|k| load(k.as_ptr() as *const u8)));
+    let (src, dst) = (row.as_ptr(), out.as_mut_ptr());
+    for g in 0..groups {
+        let input: [__m128i; 6] =
+            std::array::from_fn(|k| load(unsafe { src.add(g * 96 + 16 * k) }));
+        for (o, sources) in SECOND_RGB_SOURCES.iter().enumerate() {
+            let mut v = _mm_setzero_si128();
+            for &k in *sources {
+                v = _mm_or_si128(v, _mm_shuffle_epi8(input[k], shuffles[o][k]));
+            }
+            unsafe { _mm_storeu_si128(dst.add(g * 48 + 16 * o) as *mut __m128i, v) };
+        }
+    }
+    groups * 16
+}
+
+/// The vectorised part of [`every_second_rgb`] on aarch64: two de-interleaving loads of 16
+/// pixels each, the even lanes of each channel, one interleaving store.
+#[cfg(target_arch = "aarch64")]
+fn simd_every_second_rgb(row: &[u8], out: &mut [u8]) -> usize {
+    use std::arch::aarch64::{uint8x16x3_t, vld3q_u8, vst3q_u8, vuzp1q_u8};
+    let groups = out.len() / 48;
+    assert!(row.len() >= groups * 96);
+    for g in 0..groups {
+        // SAFETY: reads `row[96g..96g + 96]` and writes `out[48g..48g + 48]`, in bounds by the
+        // assert above; NEON is part of aarch64.
+        unsafe {
+            let a = vld3q_u8(row[g * 96..].as_ptr());
+            let b = vld3q_u8(row[g * 96 + 48..].as_ptr());
+            let even = uint8x16x3_t(
+                vuzp1q_u8(a.0, b.0),
+                vuzp1q_u8(a.1, b.1),
+                vuzp1q_u8(a.2, b.2),
+            );
+            vst3q_u8(out[g * 48..].as_mut_ptr(), even);
+        }
+    }
+    groups * 16
+}
+
+#[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+fn simd_every_second_rgb(_row: &[u8], _out: &mut [u8]) -> usize {
+    0
 }
 
 /// BT.601 limited-range Y'CbCr to RGB, integer (the inverse of
@@ -234,6 +340,28 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The vectorised copy and the pixel-by-pixel one agree at every width around the 16-pixel
+    /// group size, with the row's bytes all distinct in their neighbourhood.
+    #[test]
+    fn every_second_rgb_is_every_nth_at_two() {
+        for px in (0..=70).chain([320, 333]) {
+            let row: Vec<u8> = (0..px * 6 + 5).map(|i| (i * 7 % 251) as u8).collect();
+            let (mut fast, mut plain) = (vec![0u8; px * 3], vec![1u8; px * 3]);
+            every_second_rgb(&row[..px * 6], &mut fast);
+            every_nth_rgb(&row, 2, &mut plain);
+            assert_eq!(fast, plain, "{px} px");
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn second_rgb_sources_are_the_vectors_the_shuffles_use() {
+        for (o, masks) in SECOND_RGB_SHUFFLES.iter().enumerate() {
+            let used: Vec<usize> = (0..6).filter(|&k| masks[k] != [-1; 16]).collect();
+            assert_eq!(used, SECOND_RGB_SOURCES[o], "output vector {o}");
         }
     }
 
