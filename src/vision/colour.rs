@@ -190,11 +190,16 @@ impl ColourMasks {
             in_union.fill(0);
             // Per marking, the first and one past the last group (of the union) it is found in.
             let mut found = [(usize::MAX, 0usize); 2];
-            let mut classify_group = |g: usize, px: &[u8]| {
+            // Within a group, a pixel none of whose bytes reaches the floor is no marking
+            // (its `kinds` stays 0): at the tape's edges half a group's pixels are floor.
+            let mut classify_group = |g: usize, px: &[u8], over: &[u8]| {
                 let mut any = 0;
-                for (k, p) in in_union[g * 8..].iter_mut().zip(px.chunks_exact(3)) {
-                    *k = self.classify(p[0], p[1], p[2]);
-                    any |= *k;
+                let pixels = px.chunks_exact(3).zip(over.chunks_exact(3));
+                for (k, (p, o)) in in_union[g * 8..].iter_mut().zip(pixels) {
+                    if o[0] | o[1] | o[2] != 0 {
+                        *k = self.classify(p[0], p[1], p[2]);
+                        any |= *k;
+                    }
                 }
                 for (bit, (lo, hi)) in found.iter_mut().enumerate() {
                     if (any >> bit) & 1 != 0 {
@@ -210,12 +215,12 @@ impl ColourMasks {
             let tail = groups.remainder();
             for (g, over) in groups.enumerate() {
                 if word(over, 0) | word(over, 1) | word(over, 2) != 0 {
-                    classify_group(g, &src[g * 24..g * 24 + 24]);
+                    classify_group(g, &src[g * 24..g * 24 + 24], over);
                 }
             }
             if tail.iter().any(|&o| o != 0) {
                 let g = src.len() / 24;
-                classify_group(g, &src[g * 24..]);
+                classify_group(g, &src[g * 24..], tail);
             }
             let targets = [(y_row, row_spans.0), (w_row, row_spans.1)];
             for (bit, ((row, span), cols)) in targets.into_iter().zip(&regions).enumerate() {
