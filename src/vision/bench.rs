@@ -10,13 +10,19 @@
 //! bound the compute is.
 //!
 //! The floor reads its own copy of each frame, last touched as many frames ago as the frame the
-//! pipeline just read, so both come from the same level of the memory hierarchy. Reading the
+//! pipeline just read, so both come from the same level of the memory hierarchy (here the
+//! frames cycle through a few MB, so that level is the last-level cache). Reading the
 //! pipeline's frame again right after it (the **re-read**, also reported) finds the rows the
 //! pipeline touched still in L1/L2: how much faster that is depends on how many rows the ROI
 //! stage read (every `decimation`-th), which made the old ratio depend on the decimation as
 //! much as on the compute. On the development VM, one run at decimation 2: re-read 10.7 µs,
-//! copy 18.8 µs; the re-read at decimation 4 was 13–14 µs. On the robot every frame arrives
-//! cold, by DMA.
+//! copy 18.8 µs; the re-read at decimation 4 was 13–14 µs.
+//!
+//! On the robot every frame arrives cold: the camera writes it by DMA, and no CPU cache holds
+//! it. So each frame is also run **cold** ([`evict`] flushes the frame and the floor's copy out
+//! of every cache level first), and both the pipeline and the floor are reported again in that
+//! state, with their own ratio. The pipeline's own buffers stay warm, as they do on the robot
+//! from one frame to the next. The cold runs come after the warm ones (see `measure`).
 //!
 //! Frames: every PNG in `--frames DIR` (sorted by name, as RGB24), or rendered with the shared
 //! renderer (`hal::scene`) at the configured camera: a straight lane and left and right curves,
@@ -182,14 +188,36 @@ pub struct BenchReport {
     pub floor: Summary,
     /// The ROI's bytes of the pipeline's frame read again right after the pipeline.
     pub reread: Summary,
+    /// The pipeline and the floor with their frame flushed from the caches first (see the
+    /// module doc); `None` where [`evict`] has no implementation for the CPU.
+    pub cold: Option<ColdReport>,
     /// Frames in which any marking was found.
     pub found: usize,
 }
 
+/// The cold-frame half of a [`BenchReport`].
+#[derive(Clone, Copy, Debug)]
+pub struct ColdReport {
+    /// The ROI stage, the one that reads the frame.
+    pub roi: Summary,
+    pub pipeline: Summary,
+    pub floor: Summary,
+}
+
+/// Median pipeline time over median floor time.
+fn ratio(pipeline: &Summary, floor: &Summary) -> f64 {
+    pipeline.median_ns as f64 / floor.median_ns.max(1) as f64
+}
+
 impl BenchReport {
-    /// Median pipeline time over median floor time.
+    /// Median pipeline time over median floor time, frames in cache.
     pub fn floor_ratio(&self) -> f64 {
-        self.pipeline.median_ns as f64 / self.floor.median_ns.max(1) as f64
+        ratio(&self.pipeline, &self.floor)
+    }
+
+    /// The same with every frame cold, where measured.
+    pub fn cold_floor_ratio(&self) -> Option<f64> {
+        self.cold.map(|c| ratio(&c.pipeline, &c.floor))
     }
 
     pub fn json(&self) -> serde_json::Value {
@@ -209,6 +237,12 @@ impl BenchReport {
             "memory_floor": self.floor.json(),
             "reread_after_pipeline": self.reread.json(),
             "pipeline_over_floor": self.floor_ratio(),
+            "cold": self.cold.map(|c| serde_json::json!({
+                "roi": c.roi.json(),
+                "pipeline": c.pipeline.json(),
+                "memory_floor": c.floor.json(),
+                "pipeline_over_floor": ratio(&c.pipeline, &c.floor),
+            })),
             "frames_with_lines": self.found,
         })
     }
@@ -233,11 +267,22 @@ impl BenchReport {
         row("pipeline", &self.pipeline);
         row("memory floor", &self.floor);
         row("re-read", &self.reread);
+        if let Some(cold) = &self.cold {
+            row("roi-cold", &cold.roi);
+            row("pipeline-cold", &cold.pipeline);
+            row("floor-cold", &cold.floor);
+        }
         s.push_str(&format!(
-            "  pipeline / floor = {:.1}x (median); lines found in {} of {} frames\n",
-            self.floor_ratio(),
-            self.found,
-            self.frames
+            "  pipeline / floor = {:.1}x (median, frames in cache)",
+            self.floor_ratio()
+        ));
+        match self.cold_floor_ratio() {
+            Some(r) => s.push_str(&format!(", {r:.1}x (frames cold, as from DMA)\n")),
+            None => s.push_str(", cold frames not measured on this CPU\n"),
+        }
+        s.push_str(&format!(
+            "  lines found in {} of {} frames\n",
+            self.found, self.frames
         ));
         s
     }
@@ -269,6 +314,9 @@ pub fn measure(
     let mut total = Vec::with_capacity(count);
     let mut floor = Vec::with_capacity(count);
     let mut reread = Vec::with_capacity(count);
+    let mut cold_total = Vec::with_capacity(count);
+    let mut cold_floor = Vec::with_capacity(count);
+    let mut cold_roi = Vec::with_capacity(count);
     let mut found = 0;
     let roi_bytes = roi.top_row as usize * stride..height as usize * stride;
     let copies: Vec<Vec<u8>> = frames
@@ -287,6 +335,22 @@ pub fn measure(
         floor.push(read_once_ns(&copies[i % copies.len()]));
         reread.push(read_once_ns(&frame.data()[roi_bytes.clone()]));
     }
+    // The cold runs come after all the warm ones, not between them: lines flushed and read
+    // again do not come back to the last-level cache the way lines evicted from L2 do, and the
+    // flushes themselves disturb the caches, so interleaving made the warm runs partly cold
+    // (floor 46 -> 66 µs, Hough 86 -> 92 µs in one interleaved A/B).
+    for i in 0..count {
+        let frame = frame_at(i)?;
+        let copy = &copies[i % copies.len()];
+        if !(evict(frame.data()) && evict(copy)) {
+            break;
+        }
+        let t0 = Instant::now();
+        black_box(pipeline.process_timed(&frame, 0, &mut timer)?);
+        cold_total.push(t0.elapsed().as_nanos() as u64);
+        cold_roi.push(timer.ns[Stage::Roi as usize]);
+        cold_floor.push(read_once_ns(copy));
+    }
     Ok(BenchReport {
         frames: count,
         width,
@@ -302,8 +366,52 @@ pub fn measure(
         pipeline: Summary::of(&mut total),
         floor: Summary::of(&mut floor),
         reread: Summary::of(&mut reread),
+        cold: (!cold_total.is_empty()).then(|| ColdReport {
+            roi: Summary::of(&mut cold_roi),
+            pipeline: Summary::of(&mut cold_total),
+            floor: Summary::of(&mut cold_floor),
+        }),
         found,
     })
+}
+
+/// Flush `bytes` out of every level of the CPU's caches (written back, then invalidated), so
+/// that the next read comes from DRAM, as the first read of a frame the camera wrote by DMA
+/// does. Returns false where it is not implemented (the cold measurement is then skipped).
+/// Not for the control loop: ~0.1 µs per KiB, and it only models a cost.
+fn evict(bytes: &[u8]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_clflush, _mm_mfence};
+        for line in bytes.chunks(64) {
+            // SAFETY: the address is inside `bytes`; CLFLUSH (SSE2, part of x86-64) writes a
+            // line back and invalidates it without changing its contents.
+            unsafe { _mm_clflush(line.as_ptr()) };
+        }
+        // SAFETY: a fence has no operands.
+        unsafe { _mm_mfence() };
+        true
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        let ctr: u64;
+        // SAFETY: CTR_EL0 is readable at EL0 under Linux (trapped and emulated if need be).
+        unsafe { std::arch::asm!("mrs {}, ctr_el0", out(reg) ctr, options(nomem, nostack)) };
+        let line = 4usize << ((ctr >> 16) & 0xf);
+        for l in bytes.chunks(line) {
+            // SAFETY: the address is inside `bytes`; DC CIVAC (allowed at EL0 under Linux)
+            // cleans and invalidates the line to the point of coherency, contents unchanged.
+            unsafe { std::arch::asm!("dc civac, {}", in(reg) l.as_ptr(), options(nostack)) };
+        }
+        // SAFETY: a barrier has no operands.
+        unsafe { std::arch::asm!("dsb sy", options(nostack)) };
+        true
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        let _ = bytes;
+        false
+    }
 }
 
 /// Time to read `bytes` once, a word-wise sum (vectorised) \[ns\].
@@ -375,6 +483,11 @@ mod tests {
         assert!(report.pipeline.max_ns >= report.pipeline.median_ns);
         let json = report.json();
         assert!(json["stages"]["canny"]["median_ns"].is_u64());
+        if cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) {
+            let cold = report.cold.expect("cold frames are measured on this CPU");
+            assert!(cold.pipeline.median_ns > 0 && cold.floor.median_ns > 0);
+            assert!(json["cold"]["pipeline_over_floor"].is_f64());
+        }
         assert_eq!(json["roi"], serde_json::json!([320, 120]));
     }
 }
