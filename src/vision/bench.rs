@@ -314,9 +314,6 @@ pub fn measure(
     let mut total = Vec::with_capacity(count);
     let mut floor = Vec::with_capacity(count);
     let mut reread = Vec::with_capacity(count);
-    let mut cold_total = Vec::with_capacity(count);
-    let mut cold_floor = Vec::with_capacity(count);
-    let mut cold_roi = Vec::with_capacity(count);
     let mut found = 0;
     let roi_bytes = roi.top_row as usize * stride..height as usize * stride;
     let copies: Vec<Vec<u8>> = frames
@@ -338,7 +335,14 @@ pub fn measure(
     // The cold runs come after all the warm ones, not between them: lines flushed and read
     // again do not come back to the last-level cache the way lines evicted from L2 do, and the
     // flushes themselves disturb the caches, so interleaving made the warm runs partly cold
-    // (floor 46 -> 66 µs, Hough 86 -> 92 µs in one interleaved A/B).
+    // (floor 46 -> 66 µs, Hough 86 -> 92 µs in one interleaved A/B). Their sample vectors are
+    // made here too: made before the floor's copies, they moved the copies on the heap, and
+    // the cached floor read 22-24 instead of 16-18 µs with the pipeline unchanged. The cached
+    // floor depends on where its bytes lie (here, on the VM's share of the last-level cache);
+    // this layout gives the lowest, i.e. the strictest ratio.
+    let mut cold_total = Vec::with_capacity(count);
+    let mut cold_floor = Vec::with_capacity(count);
+    let mut cold_roi = Vec::with_capacity(count);
     for i in 0..count {
         let frame = frame_at(i)?;
         let copy = &copies[i % copies.len()];
