@@ -19,7 +19,7 @@
 //! copy 18.8 µs; the re-read at decimation 4 was 13–14 µs.
 //!
 //! On the robot every frame arrives cold: the camera writes it by DMA, and no CPU cache holds
-//! it. So each frame is also run **cold** ([`evict`] flushes the frame and the floor's copy out
+//! it. So each frame is also run **cold** (`evict` flushes the frame and the floor's copy out
 //! of every cache level first), and both the pipeline and the floor are reported again in that
 //! state, with their own ratio. The pipeline's own buffers stay warm, as they do on the robot
 //! from one frame to the next. The cold runs come after the warm ones (see `measure`).
@@ -189,7 +189,7 @@ pub struct BenchReport {
     /// The ROI's bytes of the pipeline's frame read again right after the pipeline.
     pub reread: Summary,
     /// The pipeline and the floor with their frame flushed from the caches first (see the
-    /// module doc); `None` where [`evict`] has no implementation for the CPU.
+    /// module doc); `None` where `evict` has no implementation for the CPU.
     pub cold: Option<ColdReport>,
     /// Frames in which any marking was found.
     pub found: usize,
