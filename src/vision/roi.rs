@@ -155,8 +155,8 @@ fn every_nth_rgb(row: &[u8], d: usize, out: &mut [u8]) {
 /// webcam's RGB24, 16 pixels per step with byte shuffles where the CPU has them (NEON on
 /// aarch64, SSSE3 on x86-64: checked at run time, as baseline x86-64 lacks it), the rest one
 /// pixel at a time. Why: the 3-byte copy per pixel was ~6 instructions, and at 38 400 pixels a
-/// frame the ROI stage was compute-bound, not memory-bound: 25–27 µs per frame against ~12 µs
-/// with SSSE3 on the development VM (the ROI's rows read once take ~10 µs there).
+/// frame the ROI stage was compute-bound, not memory-bound. With SSSE3 on the development VM:
+/// 260k against 81k instructions a frame (callgrind), 32 against 17 µs (interleaved runs).
 /// `row` must hold at least `2 · out.len()` bytes.
 fn every_second_rgb(row: &[u8], out: &mut [u8]) {
     assert!(row.len() >= 2 * out.len() && out.len().is_multiple_of(3));
