@@ -382,15 +382,17 @@ pub fn measure(
 /// Flush `bytes` out of every level of the CPU's caches (written back, then invalidated), so
 /// that the next read comes from DRAM, as the first read of a frame the camera wrote by DMA
 /// does. Returns false where it is not implemented (the cold measurement is then skipped).
-/// Not for the control loop: ~0.1 µs per KiB, and it only models a cost.
+/// Not for the control loop: it only models a cost.
 fn evict(bytes: &[u8]) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_clflush, _mm_mfence};
-        for line in bytes.chunks(64) {
-            // SAFETY: the address is inside `bytes`; CLFLUSH (SSE2, part of x86-64) writes a
-            // line back and invalidates it without changing its contents.
-            unsafe { _mm_clflush(line.as_ptr()) };
+        // 64 B: the line of every x86-64 CPU so far (a longer one would only be flushed twice).
+        for line in line_starts(bytes, 64) {
+            // SAFETY: `line` lies in a cache line holding part of `bytes`, so in a mapped page;
+            // CLFLUSH (SSE2, part of x86-64) writes the line back and invalidates it without
+            // changing its contents.
+            unsafe { _mm_clflush(line) };
         }
         // SAFETY: a fence has no operands.
         unsafe { _mm_mfence() };
@@ -401,11 +403,11 @@ fn evict(bytes: &[u8]) -> bool {
         let ctr: u64;
         // SAFETY: CTR_EL0 is readable at EL0 under Linux (trapped and emulated if need be).
         unsafe { std::arch::asm!("mrs {}, ctr_el0", out(reg) ctr, options(nomem, nostack)) };
-        let line = 4usize << ((ctr >> 16) & 0xf);
-        for l in bytes.chunks(line) {
-            // SAFETY: the address is inside `bytes`; DC CIVAC (allowed at EL0 under Linux)
-            // cleans and invalidates the line to the point of coherency, contents unchanged.
-            unsafe { std::arch::asm!("dc civac, {}", in(reg) l.as_ptr(), options(nostack)) };
+        // DminLine: the smallest data cache line, so that stepping by it misses none.
+        for line in line_starts(bytes, 4 << ((ctr >> 16) & 0xf)) {
+            // SAFETY: as on x86-64; DC CIVAC (allowed at EL0 under Linux) cleans and
+            // invalidates the line to the point of coherency, contents unchanged.
+            unsafe { std::arch::asm!("dc civac, {}", in(reg) line, options(nostack)) };
         }
         // SAFETY: a barrier has no operands.
         unsafe { std::arch::asm!("dsb sy", options(nostack)) };
@@ -416,6 +418,24 @@ fn evict(bytes: &[u8]) -> bool {
         let _ = bytes;
         false
     }
+}
+
+/// The start of every `line`-byte cache line (`line` a power of two) holding part of `bytes`:
+/// from the line of the first byte, so that the last byte's line is not missed when `bytes`
+/// does not start on a line.
+#[cfg_attr(
+    not(any(target_arch = "x86_64", target_arch = "aarch64")),
+    expect(dead_code, reason = "only evict uses it")
+)]
+fn line_starts(bytes: &[u8], line: usize) -> impl Iterator<Item = *const u8> {
+    let ptr = bytes.as_ptr();
+    let first = ptr.addr() & !(line - 1);
+    let end = if bytes.is_empty() {
+        first
+    } else {
+        ptr.addr() + bytes.len()
+    };
+    (first..end).step_by(line).map(move |a| ptr.with_addr(a))
 }
 
 /// Time to read `bytes` once, a word-wise sum (vectorised) \[ns\].
@@ -471,6 +491,27 @@ mod tests {
         let mut v: Vec<u64> = (1..=100).rev().collect();
         let s = Summary::of(&mut v);
         assert_eq!((s.median_ns, s.p99_ns, s.max_ns), (51, 99, 100));
+    }
+
+    #[test]
+    fn line_starts_cover_every_line_of_unaligned_bytes() {
+        let buf = [0u8; 512];
+        let base = buf.as_ptr() as usize;
+        for (offset, len) in [(60, 70), (0, 64), (1, 1), (63, 2), (5, 0)] {
+            let bytes = &buf[offset..offset + len];
+            let starts: Vec<usize> = line_starts(bytes, 64).map(|p| p as usize).collect();
+            let lines = |a: usize| a & !63;
+            let want: Vec<usize> =
+                (base + offset..base + offset + len)
+                    .map(lines)
+                    .fold(Vec::new(), |mut v, l| {
+                        if v.last() != Some(&l) {
+                            v.push(l);
+                        }
+                        v
+                    });
+            assert_eq!(starts, want, "offset {offset}, len {len}");
+        }
     }
 
     #[test]
