@@ -425,7 +425,7 @@ fn evict(bytes: &[u8]) -> bool {
 /// does not start on a line.
 #[cfg_attr(
     not(any(target_arch = "x86_64", target_arch = "aarch64")),
-    expect(dead_code, reason = "only evict uses it")
+    allow(dead_code, reason = "only evict and its test use it")
 )]
 fn line_starts(bytes: &[u8], line: usize) -> impl Iterator<Item = *const u8> {
     let ptr = bytes.as_ptr();
