@@ -204,6 +204,13 @@ pub struct ColdReport {
     pub floor: Summary,
 }
 
+impl ColdReport {
+    /// Median pipeline time over median floor time, frames cold.
+    pub fn floor_ratio(&self) -> f64 {
+        ratio(&self.pipeline, &self.floor)
+    }
+}
+
 /// Median pipeline time over median floor time.
 fn ratio(pipeline: &Summary, floor: &Summary) -> f64 {
     pipeline.median_ns as f64 / floor.median_ns.max(1) as f64
@@ -213,11 +220,6 @@ impl BenchReport {
     /// Median pipeline time over median floor time, frames in cache.
     pub fn floor_ratio(&self) -> f64 {
         ratio(&self.pipeline, &self.floor)
-    }
-
-    /// The same with every frame cold, where measured.
-    pub fn cold_floor_ratio(&self) -> Option<f64> {
-        self.cold.map(|c| ratio(&c.pipeline, &c.floor))
     }
 
     pub fn json(&self) -> serde_json::Value {
@@ -241,7 +243,7 @@ impl BenchReport {
                 "roi": c.roi.json(),
                 "pipeline": c.pipeline.json(),
                 "memory_floor": c.floor.json(),
-                "pipeline_over_floor": ratio(&c.pipeline, &c.floor),
+                "pipeline_over_floor": c.floor_ratio(),
             })),
             "frames_with_lines": self.found,
         })
@@ -276,7 +278,7 @@ impl BenchReport {
             "  pipeline / floor = {:.1}x (median, frames in cache)",
             self.floor_ratio()
         ));
-        match self.cold_floor_ratio() {
+        match self.cold.map(|c| c.floor_ratio()) {
             Some(r) => s.push_str(&format!(", {r:.1}x (frames cold, as from DMA)\n")),
             None => s.push_str(", cold frames not measured on this CPU\n"),
         }

@@ -129,9 +129,9 @@ pub struct Hough {
     /// this frame's points can reach ([`Hough::layout`]): at most ~1/3 of OpenCV's
     /// `numangle × numrho` at the default ROI, so the bins a point touches stay in L1/L2 and the
     /// per-frame clear is small. OpenCV's bin values are unchanged; only where they are stored
-    /// differs. The length is rounded up to a
-    /// power of two (see `locate` in [`Hough::find`]). `i16`: a bin collects the points
-    /// of one 1-px strip across the image, at most its diagonal (checked in `new`).
+    /// differs. The length is rounded up to a power of two (see `locate` in [`Hough::find`]).
+    /// `i16`: a bin collects the points of one 1-px strip across the image, at most its
+    /// diagonal (checked in `new`).
     accum: Vec<i16>,
     mask: Vec<u8>,
     points: Vec<(u16, u16)>,
