@@ -31,6 +31,15 @@ impl LinesFound {
     }
 }
 
+/// One standard deviation of each lane quantity of a [`LaneEstimate`], from its fit: what the
+/// lane filter takes as the measurement's noise. 0 = not estimated.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LaneStd {
+    pub offset_m: f32,
+    pub heading_rad: f32,
+    pub curvature_per_m: f32,
+}
+
 /// The lane as seen in one frame. `Copy`, fixed-size: handed from perception to control (and to
 /// the recorder) without allocation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -46,6 +55,8 @@ pub struct LaneEstimate {
     pub paper_angle_rad: Option<f32>,
     /// How much to trust this estimate, 0 (nothing found) ..= 1.
     pub confidence: f32,
+    /// Standard deviations of offset, heading and curvature (0 = not estimated).
+    pub std: LaneStd,
     pub found: LinesFound,
     /// Sequence number of the frame this came from.
     pub frame_seq: u64,

@@ -12,6 +12,8 @@ pub enum MaskMode {
     Grey,
     /// HSV bands for yellow and white (dt-core's presets).
     Hsv,
+    /// The HSV bands on colours balanced against the frame's own road, yellow before white.
+    Adaptive,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -42,6 +44,8 @@ pub struct VisionConfig {
     pub white_width_m: f64,
     pub min_curve_span_m: f64,
     pub max_range_m: f64,
+    /// Radii of the lane centre in a left and in a right bend \[m\].
+    pub curve_radii_m: [f64; 2],
 }
 
 /// The most Hough segments a marking can keep per frame (capacity of the fixed-size list).
@@ -50,6 +54,8 @@ pub const MAX_SEGMENTS: usize = 256;
 impl VisionConfig {
     pub(super) fn validate(&self, v: &mut Validator) {
         v.range("roi_top_fraction", self.roi_top_fraction, 0.0, 0.9);
+        v.range("curve_radii_m[0]", self.curve_radii_m[0], 0.1, 5.0);
+        v.range("curve_radii_m[1]", self.curve_radii_m[1], 0.1, 5.0);
         v.range("decimation", self.decimation, 1, 8);
         for (name, low, high) in [
             ("yellow_hsv", self.yellow_hsv_low, self.yellow_hsv_high),

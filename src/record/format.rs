@@ -1,4 +1,4 @@
-//! The ducklane log format, version 1.
+//! The ducklane log format, version 2 (version 1 had no standard deviations in the estimate).
 //!
 //! A log is a file header followed by records. All integers and floats are little-endian.
 //!
@@ -7,7 +7,7 @@
 //! | bytes | field |
 //! |---|---|
 //! | 0..8 | magic `DUCKLOG\0` |
-//! | 8..12 | u32 format version (1) |
+//! | 8..12 | u32 format version (2) |
 //! | 12..16 | u32 length N of the configuration text |
 //! | 16..16+N | the configuration overrides the run used (TOML, UTF-8; empty = the defaults) |
 //!
@@ -24,21 +24,21 @@
 //! | frame present | u8 (0 = no new frame this cycle, 1 = frame metadata follows) |
 //! | frame | u64 sequence, u64 capture t_ns, u16 width, u16 height, 4-byte fourcc, u32 byte count B (0 when the log was decimated and this frame's pixels were not kept), B bytes |
 //! | estimate present | u8 |
-//! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
+//! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, f32 × 3 standard deviations of offset, heading and curvature (0 = not estimated), u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
 //! | command | f32 left, f32 right |
 //! | counters | u64 × [`COUNTERS`]: deadline misses, frames dropped, cycles without a frame, cycles without a line, I/O errors, records dropped from the log |
 
 use crate::hal::{PixelFormat, WheelDuty};
-use crate::lane::{LaneEstimate, LinesFound};
+use crate::lane::{LaneEstimate, LaneStd, LinesFound};
 
 pub const MAGIC: [u8; 8] = *b"DUCKLOG\0";
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 pub const KIND_CYCLE: u8 = 1;
 /// Number of counters in each cycle record.
 pub const COUNTERS: usize = 6;
 /// Bytes of a cycle body without frame pixels.
 pub const CYCLE_FIXED_LEN: usize =
-    1 + 16 + 1 + (8 + 8 + 2 + 2 + 4 + 4) + 1 + (20 + 1 + 24) + 8 + 8 * COUNTERS;
+    1 + 16 + 1 + (8 + 8 + 2 + 2 + 4 + 4) + 1 + (32 + 1 + 24) + 8 + 8 * COUNTERS;
 
 /// Monitor counters carried in each record, cumulative since the run started.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -134,6 +134,9 @@ pub fn encode_cycle(c: &CycleLog<'_>, out: &mut Vec<u8>) {
                 e.curvature_per_m.unwrap_or(f32::NAN),
                 e.paper_angle_rad.unwrap_or(f32::NAN),
                 e.confidence,
+                e.std.offset_m,
+                e.std.heading_rad,
+                e.std.curvature_per_m,
             ] {
                 out.extend_from_slice(&v.to_le_bytes());
             }
@@ -239,6 +242,11 @@ pub fn decode_cycle(body: &[u8]) -> Result<CycleLog<'_>, BodyError> {
             let curvature_per_m = not_nan(c.f32()?);
             let paper_angle_rad = not_nan(c.f32()?);
             let confidence = c.f32()?;
+            let std = LaneStd {
+                offset_m: c.f32()?,
+                heading_rad: c.f32()?,
+                curvature_per_m: c.f32()?,
+            };
             let found = c.u8()?;
             Some(LaneEstimate {
                 heading_rad,
@@ -246,6 +254,7 @@ pub fn decode_cycle(body: &[u8]) -> Result<CycleLog<'_>, BodyError> {
                 curvature_per_m,
                 paper_angle_rad,
                 confidence,
+                std,
                 found: LinesFound {
                     yellow: found & 1 != 0,
                     white: found & 2 != 0,
@@ -299,6 +308,11 @@ mod tests {
                 curvature_per_m: None,
                 paper_angle_rad: Some(0.3),
                 confidence: 0.9,
+                std: LaneStd {
+                    offset_m: 0.01,
+                    heading_rad: 0.02,
+                    curvature_per_m: 0.0,
+                },
                 found: LinesFound {
                     yellow: true,
                     white: false,

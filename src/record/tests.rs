@@ -161,13 +161,13 @@ fn not_a_log_and_wrong_version_are_clear_errors() {
         e.ends_with("not a ducklane log (magic \"hello, t\")"),
         "{e}"
     );
-    let mut v2 = b"DUCKLOG\0".to_vec();
-    v2.extend(2u32.to_le_bytes());
-    v2.extend(0u32.to_le_bytes());
-    std::fs::write(&path, &v2).unwrap();
+    let mut v1 = b"DUCKLOG\0".to_vec();
+    v1.extend(1u32.to_le_bytes());
+    v1.extend(0u32.to_le_bytes());
+    std::fs::write(&path, &v1).unwrap();
     let e = LogReader::open(&path).err().unwrap().to_string();
     assert!(
-        e.ends_with("log format version 2; this ducklane reads version 1"),
+        e.ends_with("log format version 1; this ducklane reads version 2"),
         "{e}"
     );
     std::fs::remove_file(&path).unwrap();

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
+use super::lane_model::LaneArc;
 use super::{LineKind, Pipeline};
 use crate::config::Config;
 use crate::hal::{Frame, PixelFormat};
@@ -232,14 +233,16 @@ pub fn write_stage_images(
             );
         }
     }
-    // The lane centre from the floor model, sampled every 2 cm ahead.
+    // The lane centre from the lane arc, sampled every centimetre along the lane.
     if estimate.found.any() {
-        let (h, o) = (-(estimate.heading_rad as f64), -(estimate.offset_m as f64));
-        let k = estimate.curvature_per_m.unwrap_or(0.0) as f64;
+        let arc = LaneArc {
+            d: estimate.offset_m as f64,
+            theta: estimate.heading_rad as f64,
+            kappa: estimate.curvature_per_m.unwrap_or(0.0) as f64,
+        };
         let mut prev = None;
-        for i in 5..=40 {
-            let x = i as f64 * 0.01;
-            let y = o + h.tan() * x + 0.5 * k * x * x;
+        for i in 5..=60 {
+            let (x, y) = arc.point_along(i as f64 * 0.01);
             let p = pipeline
                 .fitter()
                 .ground_to_roi(x, y)

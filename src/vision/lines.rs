@@ -1,5 +1,5 @@
-//! Stage 6: from Hough segments to the lane: floor points, one least-squares lane model per
-//! marking, the paper's angle, and the combined [`LaneEstimate`].
+//! Stage 6: from Hough segments to the lane: floor points, the lane arc fitted to both
+//! markings, the paper's angle, and the [`LaneEstimate`].
 //!
 //! ## The paper's angle (image space)
 //! As the paper does it, by trigonometry on the Hough segments of the centre line, in the image:
@@ -17,158 +17,53 @@
 //! y left), half a pixel right of and below the edge pixel (where Canny's asymmetric
 //! non-maximum suppression puts the step). Canny finds both edges of a tape; the marking's mask,
 //! sampled either side of the segment (as dt-core does for its normals), tells which side the
-//! tape is on, and the points move half a tape width towards the tape's centre line. Then they
-//! move on, across the road, to the *lane centre* (by `lane_width_m` and the tape widths), so
-//! the points of both markings describe one curve, and `y = a + b·x + c·x²` is fitted to all of
-//! them by least squares (nalgebra, fixed-size 3×3 normal equations; a straight line, `c = 0`,
-//! when the points span less than `min_curve_span_m` along the road, since a parabola over a
-//! short span is noise). At the robot (x = 0):
-//! * `heading_rad = −atan(b)` (the lane direction in the robot frame is `atan b`),
-//! * `offset_m = −a·cos(atan b)` (the robot's signed distance from the centre line),
-//! * `curvature_per_m = 2c / (1 + b²)^{3/2}`.
+//! tape is on, and the points move half a tape width towards the tape's centre line.
 //!
-//! Each marking is also fitted alone (in its tape's centre) for its own confidence, for the
-//! consistency check and for drawing.
+//! The points of both markings are then fitted together as one lane arc
+//! ([`lane_model`](super::lane_model): offset, heading and curvature of the lane centre, and the
+//! lane's width), each point knowing how far its marking lies from the lane centre. Duckietown
+//! roads are straight or quarter circles, so the fit tries the road's own shapes first (straight,
+//! the left and the right bend of `curve_radii_m`), each from several starts (the last frame's
+//! arc, each marking's principal axis, straight ahead), and then the curvature left free,
+//! keeping whichever explains the points at the lowest robust cost. A segment that fits neither
+//! marking's place on that arc (the far lane's white edge, a bright floor, a dash misread) gets
+//! no weight. The lane width is followed over frames from the markings' separation.
 //!
 //! ## Confidence
-//! Per marking: `min(1, points / 24)` times `exp(−rms / 1 cm)` of its own fit's residuals.
-//! Combined: `1 − (1 − c_yellow)(1 − c_white)`, halved when both markings are found but the
-//! lane centre each implies alone disagrees where the points are (direction by more than 0.2 rad, or position by more than 5 cm).
-
-use nalgebra::{Matrix3, Vector3};
+//! Per marking: `min(1, inliers / 24)` of its points that fit the arc; a marking counts as found
+//! with at least [`MIN_POINTS`] of them. Combined: `1 − (1 − c_yellow)(1 − c_white)` times
+//! `exp(−rms / 2 cm)` of the arc's residuals. The estimate also carries the arc's standard
+//! deviations, the lane filter's measurement noise.
 
 use super::LineKind;
 use super::hough::Segment;
+use super::lane_model::{ArcFit, ArcPoint, ArcPrior, LaneArc, TUKEY_C_M, fit_arc, principal_line};
 use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::CameraModel;
-use crate::lane::{LaneEstimate, LinesFound};
+use crate::lane::{LaneEstimate, LaneStd, LinesFound};
 
 /// Most samples taken along one segment.
 const MAX_SAMPLES_PER_SEGMENT: usize = 9;
-/// The curved lane model is kept when its F statistic against the line exceeds this.
-pub const CURVE_F_MIN: f64 = 6.0;
-/// Samples counted as one independent observation in that F statistic.
-const POINTS_PER_SEGMENT: f64 = 4.0;
-/// A straight line fitting this well [m RMS] is kept without trying a curve (pixel precision at
-/// the far end of the ROI is ~2-3 mm).
-pub const LINE_RMS_FLOOR_M: f64 = 0.002;
+/// The share of each frame's measured lane width that the running estimate takes.
+const LANE_WIDTH_GAIN: f64 = 0.1;
+/// The running lane width stays within this of the configured one \[m\].
+const MAX_LANE_WIDTH_CHANGE_M: f64 = 0.05;
+/// What a free curvature costs before it replaces the road's own bend or straight \[χ²\].
+const FREE_CURVATURE_COST: f64 = 1.0;
 /// A marking needs this many floor points (two or three segments) to count as found: a
 /// single short segment is as likely a colour fringe (a Bayer cell across a white edge reads
 /// yellow) as a marking.
 const MIN_POINTS: usize = 10;
-/// Segments further than this from the direction of the first fit are dropped \[rad\].
-const MAX_CROSSING_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// Sample spacing along a segment [px of the ROI].
 const SAMPLE_SPACING_PX: f64 = 4.0;
-
-/// A least-squares lane curve over floor points: `y = a + b·x + c·x² + c³·x⁴`, or a straight
-/// line (`c = 0`).
-///
-/// The quartic term is what a *circle* adds to its parabola (`R − √(R² − x²) = x²/2R + x⁴/8R³ +
-/// …`, and `c = 1/2R`): the camera sees the road only from ~0.13 to ~0.36 m ahead, and over that
-/// window a plain parabola fitted to a Duckietown curve (R ≈ 0.4-0.6 m) overestimates the
-/// curvature by ~30 % and tilts the heading extrapolated to the robot by several degrees. The
-/// model is non-linear in `c`, so it is solved by Gauss-Newton from the parabola's fit (three
-/// steps; each is one 3×3 solve).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Poly {
-    pub a: f64,
-    pub b: f64,
-    pub c: f64,
-    pub curved: bool,
-    pub rms_m: f64,
-    pub x_min_m: f64,
-    pub x_max_m: f64,
-}
-
-impl Poly {
-    /// The fit of `points` (at least 3). The curved model is tried when the points span
-    /// `min_curve_span_m` along x, and kept only if it explains the points significantly better
-    /// than the straight line (F statistic above [`CURVE_F_MIN`], and the line's RMS above
-    /// [`LINE_RMS_FLOOR_M`]): over a short window the curvature trades off against the heading
-    /// extrapolated to the robot, so a curvature the data do not demand only adds noise there.
-    pub fn fit(points: &[(f64, f64)], min_curve_span_m: f64) -> Option<Poly> {
-        let line = Self::fit_model(points, false)?;
-        if line.x_max_m - line.x_min_m < min_curve_span_m || line.rms_m <= LINE_RMS_FLOOR_M {
-            return Some(line);
-        }
-        let curve = Self::fit_model(points, true)?;
-        // F statistic of the curvature, counting one independent point per segment's worth of
-        // samples (samples along one segment share its errors).
-        let n_eff = (points.len() as f64 / POINTS_PER_SEGMENT).max(4.0);
-        let (sse_line, sse_curve) = (line.rms_m.powi(2), curve.rms_m.powi(2).max(1e-12));
-        let f = (sse_line - sse_curve) / (sse_curve / (n_eff - 3.0));
-        Some(if f > CURVE_F_MIN { curve } else { line })
-    }
-
-    fn fit_model(points: &[(f64, f64)], curved: bool) -> Option<Poly> {
-        if points.len() < 3 {
-            return None;
-        }
-        let (x_min, x_max) = points.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
-            (lo.min(p.0), hi.max(p.0))
-        });
-        // Each step solves y + 2c₀³x⁴ = a + b·x + c·(x² + 3c₀²x⁴) (the model linearised at c₀;
-        // c₀ = 0 is the plain parabola, or the line when not curved).
-        let solve = |c0: f64| -> Option<Vector3<f64>> {
-            let mut m = Matrix3::<f64>::zeros();
-            let mut r = Vector3::<f64>::zeros();
-            for &(x, y) in points {
-                let x2 = x * x;
-                let basis = Vector3::new(
-                    1.0,
-                    x,
-                    if curved {
-                        x2 + 3.0 * c0 * c0 * x2 * x2
-                    } else {
-                        0.0
-                    },
-                );
-                m += basis * basis.transpose();
-                r += basis * (y + 2.0 * c0 * c0 * c0 * x2 * x2);
-            }
-            if !curved {
-                m[(2, 2)] = 1.0;
-            }
-            m.lu().solve(&r)
-        };
-        let mut coef = solve(0.0)?;
-        if curved {
-            for _ in 0..3 {
-                coef = solve(coef[2])?;
-            }
-        }
-        let mut poly = Poly {
-            a: coef[0],
-            b: coef[1],
-            c: coef[2],
-            curved,
-            rms_m: 0.0,
-            x_min_m: x_min,
-            x_max_m: x_max,
-        };
-        let sq: f64 = points.iter().map(|&(x, y)| (y - poly.at(x)).powi(2)).sum();
-        poly.rms_m = (sq / points.len() as f64).sqrt();
-        (poly.a.is_finite() && poly.b.is_finite() && poly.c.is_finite()).then_some(poly)
-    }
-
-    pub fn at(&self, x: f64) -> f64 {
-        let x2 = x * x;
-        self.a + self.b * x + self.c * x2 + self.c.powi(3) * x2 * x2
-    }
-
-    pub fn slope_at(&self, x: f64) -> f64 {
-        self.b + 2.0 * self.c * x + 4.0 * self.c.powi(3) * x * x * x
-    }
-}
+/// Gauss-Newton steps of each lane arc fit (the first ones anneal the outlier scale).
+const ARC_ITERATIONS: usize = 8;
 
 /// The fitted model of one marking in one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LineFit {
     pub found: bool,
-    /// The tape's centre line on the floor, robot frame \[m\].
-    pub poly: Poly,
     /// Floor points used.
     pub points: usize,
     /// The paper's angle of this marking's segments \[rad\], positive = heads left.
@@ -190,15 +85,27 @@ pub struct LaneFitter {
     max_range_m: f64,
     /// Lateral position of the lane centre relative to each marking's centre [m, + left].
     centre_shift_m: [f64; 2],
+    /// The configured lane width and the one measured so far \[m\], from the markings'
+    /// separation wherever both were seen: a mat whose lanes are wider than the configuration
+    /// (gym-duckietown's are ~2 cm wider than Duckietown's spec) otherwise tilts every heading
+    /// seen from both markings.
+    nominal_lane_width_m: f64,
+    lane_width_m: f64,
     /// Half the tape width of each marking \[m\].
     half_width_m: [f64; 2],
-    /// Tape-centre floor points (x, y) of the marking being fitted...
+    /// Tape-centre floor points (x, y) of the marking being fitted.
     points: Vec<(f64, f64)>,
-    /// ... and the floor direction of the segment each came from [rad, −π/2..π/2].
-    directions: Vec<f64>,
-    /// Lane-centre floor points of both markings, yellow first.
-    centre: Vec<(f64, f64)>,
-    yellow_centre_points: usize,
+    /// Tape-centre floor points of both markings with the distance each keeps from the lane
+    /// centre, yellow first: what the lane arc is fitted to.
+    arc_points: Vec<ArcPoint>,
+    /// The lane arc of the last frame that had one: the first start of the next fit.
+    last_arc: Option<LaneArc>,
+    /// The lane arc of the last frame (for drawing).
+    arc: Option<ArcFit>,
+    /// How many of `arc_points` are yellow.
+    yellow_points: usize,
+    /// The lane shapes tried first \[1/m\]: straight, the left bend and the right bend.
+    bend_curvatures: [f64; 3],
     /// The image angle (as [`paper_angle`] measures it) of each marking seen by a robot on its
     /// lane centre heading straight down a straight lane: the zero of the paper's deviation.
     straight_angle_rad: [f64; 2],
@@ -218,11 +125,15 @@ impl LaneFitter {
             min_curve_span_m: cfg.min_curve_span_m,
             max_range_m: cfg.max_range_m,
             centre_shift_m,
+            nominal_lane_width_m: cfg.lane_width_m,
+            lane_width_m: cfg.lane_width_m,
             half_width_m: [cfg.yellow_width_m / 2.0, cfg.white_width_m / 2.0],
             points: Vec::with_capacity(MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
-            directions: Vec::with_capacity(MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
-            centre: Vec::with_capacity(2 * MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
-            yellow_centre_points: 0,
+            arc_points: Vec::with_capacity(2 * MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
+            last_arc: None,
+            arc: None,
+            yellow_points: 0,
+            bend_curvatures: [0.0, 1.0 / cfg.curve_radii_m[0], -1.0 / cfg.curve_radii_m[1]],
             straight_angle_rad: [0.0; 2],
         };
         for (i, shift) in centre_shift_m.iter().enumerate() {
@@ -285,17 +196,27 @@ impl LaneFitter {
         masks: [&[u8]; 2],
         mask_width: usize,
     ) -> ([LineFit; 2], LaneEstimate) {
-        self.centre.clear();
+        self.arc_points.clear();
+        let half_lane = self.lane_width_m / 2.0;
+        self.centre_shift_m = [
+            -(half_lane + self.half_width_m[0]),
+            half_lane + self.half_width_m[1],
+        ];
         let mut fits = [LineFit::default(); 2];
         for kind in LineKind::BOTH {
             let i = kind.index();
             fits[i] = self.fit_marking(kind, segments[i], masks[i], mask_width);
             if kind == LineKind::Yellow {
-                self.yellow_centre_points = self.centre.len();
+                self.yellow_points = self.arc_points.len();
             }
         }
-        let est = self.estimate(&fits);
+        let est = self.estimate(&mut fits);
         (fits, est)
+    }
+
+    /// The lane arc of the last frame, if one was fitted.
+    pub fn arc(&self) -> Option<&ArcFit> {
+        self.arc.as_ref()
     }
 
     fn fit_marking(
@@ -318,7 +239,6 @@ impl LaneFitter {
         }
 
         self.points.clear();
-        self.directions.clear();
         let half_width = self.half_width_m[kind.index()];
         let shift_m = self.centre_shift_m[kind.index()];
         for seg in segments {
@@ -331,7 +251,6 @@ impl LaneFitter {
                 continue;
             };
             let to_tape = self.toward_tape(seg, g1, g2, mask, mask_width, half_width);
-            let direction = ((g2.1 - g1.1) / (g2.0 - g1.0)).atan();
             let n =
                 ((len / SAMPLE_SPACING_PX).ceil() as usize).clamp(1, MAX_SAMPLES_PER_SEGMENT - 1);
             for k in 0..=n {
@@ -341,96 +260,146 @@ impl LaneFitter {
                     && p.0 <= self.max_range_m
                 {
                     self.points.push((p.0 + to_tape.0, p.1 + to_tape.1));
-                    self.directions.push(direction);
                 }
             }
         }
         if self.points.len() < MIN_POINTS {
             return fit;
         }
-        let Some(first) = Poly::fit(&self.points, self.min_curve_span_m) else {
-            return fit;
-        };
-        // Drop the segments that run across the fitted line (the ends of yellow dashes, seen as
-        // long horizontal edges near the robot) and fit again.
-        let mut kept = 0;
-        for i in 0..self.points.len() {
-            let along = first.slope_at(self.points[i].0).atan();
-            let mut diff = (self.directions[i] - along).abs();
-            if diff > std::f64::consts::FRAC_PI_2 {
-                diff = std::f64::consts::PI - diff;
-            }
-            if diff <= MAX_CROSSING_RAD {
-                self.points[kept] = self.points[i];
-                kept += 1;
-            }
-        }
-        self.points.truncate(kept);
-        if self.points.len() < MIN_POINTS {
-            return fit;
-        }
-        let Some(poly) = Poly::fit(&self.points, self.min_curve_span_m) else {
-            return fit;
-        };
-        // Across the road to the lane centre, along the tape's own normal at each point (not the
-        // segment's: the end of a dash runs across the tape).
-        for &(x, y) in &self.points {
-            let slope = poly.slope_at(x);
-            let norm = (1.0 + slope * slope).sqrt();
-            self.centre
-                .push((x - shift_m * slope / norm, y + shift_m / norm));
-        }
-        fit.poly = poly;
+        self.arc_points
+            .extend(self.points.iter().map(|&(x, y)| ArcPoint {
+                x,
+                y,
+                shift: -shift_m,
+                side: -shift_m.signum(),
+            }));
         fit.points = self.points.len();
         fit.found = true;
-        fit.confidence = ((fit.points as f64 / 24.0).min(1.0) * (-poly.rms_m / 0.01).exp()) as f32;
         fit
     }
 
-    /// Combine the markings into the lane estimate (frame fields left at 0).
-    fn estimate(&self, fits: &[LineFit; 2]) -> LaneEstimate {
-        let mut est = LaneEstimate {
-            found: LinesFound {
-                yellow: fits[0].found,
-                white: fits[1].found,
-            },
-            paper_angle_rad: if fits[0].found {
-                fits[0].paper_angle_rad
-            } else {
-                None
-            },
-            ..LaneEstimate::default()
+    /// Combine the markings into the lane estimate (frame fields left at 0): the lane arc
+    /// fitted to both markings' points from several starts (the last frame's arc, each
+    /// marking alone, straight ahead), the one that explains the most points kept. A marking
+    /// counts as found when enough of its points fit that arc. Budget: ≤ 60 µs for 2 × 128
+    /// segments.
+    fn estimate(&mut self, fits: &mut [LineFit; 2]) -> LaneEstimate {
+        let mut est = LaneEstimate::default();
+        self.arc = None;
+        // A curvature is fitted when the points extend far enough (in any direction: a curve
+        // seen from its entry runs across the view), and kept when it explains them
+        // significantly better than a straight lane does.
+        let extent = {
+            let (x0, x1, y0, y1) = self.arc_points.iter().fold(
+                (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
+                |(x0, x1, y0, y1), p| (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y)),
+            );
+            (x1 - x0).hypot(y1 - y0)
         };
-        let Some(lane) = Poly::fit(&self.centre, self.min_curve_span_m) else {
+        let yellow_points = self.yellow_points;
+        let prior = ArcPrior::default();
+        let starts = [
+            self.last_arc,
+            principal_line(&self.arc_points[..yellow_points]),
+            principal_line(&self.arc_points[yellow_points..]),
+            Some(LaneArc::default()),
+        ];
+        let fit = |start: LaneArc, curved: bool| {
+            fit_arc(
+                &self.arc_points,
+                start,
+                &prior,
+                curved,
+                ARC_ITERATIONS,
+                MIN_POINTS,
+            )
+        };
+        // The road's own shapes first (straight, the left and the right bend), each from every
+        // start, then the curvature left free from the best of them, kept if it pays for itself.
+        let bends: &[f64] = if extent >= self.min_curve_span_m {
+            &self.bend_curvatures
+        } else {
+            &[0.0]
+        };
+        let mut best = lowest_cost(bends.iter().flat_map(|&kappa| {
+            starts
+                .iter()
+                .flatten()
+                .map(move |s| fit(LaneArc { kappa, ..*s }, false))
+        }));
+        let mut curved = best.is_some_and(|b| b.arc.kappa != 0.0);
+        if extent >= self.min_curve_span_m
+            && let Some(b) = best
+            && let Some(free) = fit(b.arc, true)
+            && free.cost + FREE_CURVATURE_COST < b.cost
+        {
+            best = Some(free);
+            curved = true;
+        }
+        self.last_arc = best.map(|b| b.arc);
+        let Some(arc) = best else {
+            for fit in fits.iter_mut() {
+                fit.found = false;
+            }
             return est;
         };
-        let slope = lane.b.atan();
-        est.heading_rad = -slope as f32;
-        est.offset_m = (-lane.a * slope.cos()) as f32;
-        est.curvature_per_m = lane
-            .curved
-            .then(|| (2.0 * lane.c / (1.0 + lane.b * lane.b).powf(1.5)) as f32);
-        let mut conf = 1.0 - (1.0 - fits[0].confidence) * (1.0 - fits[1].confidence);
-        if fits[0].found && fits[1].found {
-            // Each marking's own lane-centre points, fitted alone, must describe the same lane
-            // where the points are (not at the robot: extrapolating a short or dashed run is
-            // noisy).
-            let (yellow, white) = self.centre.split_at(self.yellow_centre_points);
-            if let (Some(y), Some(w)) = (
-                Poly::fit(yellow, self.min_curve_span_m),
-                Poly::fit(white, self.min_curve_span_m),
-            ) {
-                let x = (lane.x_min_m + lane.x_max_m) / 2.0;
-                if (y.slope_at(x).atan() - w.slope_at(x).atan()).abs() > 0.2
-                    || (y.at(x) - w.at(x)).abs() > 0.05
-                {
-                    conf *= 0.5;
-                }
+        // Each marking's share of the arc's inliers.
+        let mut inliers = [0usize; 2];
+        for p in &self.arc_points {
+            if (arc.arc.distance(p.x, p.y) - p.shift).abs() < TUKEY_C_M {
+                inliers[(p.shift < 0.0) as usize] += 1;
             }
         }
-        est.confidence = conf.clamp(0.0, 1.0);
+        let mut miss = 1.0;
+        for (i, fit) in fits.iter_mut().enumerate() {
+            fit.found = inliers[i] >= MIN_POINTS;
+            fit.confidence = if fit.found {
+                (inliers[i] as f64 / 24.0).min(1.0) as f32
+            } else {
+                0.0
+            };
+            miss *= 1.0 - fit.confidence as f64;
+        }
+        est.found = LinesFound {
+            yellow: fits[0].found,
+            white: fits[1].found,
+        };
+        if est.found.yellow && est.found.white {
+            self.lane_width_m = (self.lane_width_m + LANE_WIDTH_GAIN * arc.width_delta_m).clamp(
+                self.nominal_lane_width_m - MAX_LANE_WIDTH_CHANGE_M,
+                self.nominal_lane_width_m + MAX_LANE_WIDTH_CHANGE_M,
+            );
+        }
+        est.paper_angle_rad = if fits[0].found {
+            fits[0].paper_angle_rad
+        } else {
+            None
+        };
+        if !est.found.any() {
+            return est;
+        }
+        est.heading_rad = arc.arc.theta as f32;
+        est.offset_m = arc.arc.d as f32;
+        est.curvature_per_m = curved.then_some(arc.arc.kappa as f32);
+        est.confidence = ((1.0 - miss) * (-arc.rms_m / 0.02).exp()).clamp(0.0, 1.0) as f32;
+        let c = &arc.covariance;
+        est.std = LaneStd {
+            offset_m: c[(0, 0)].max(0.0).sqrt() as f32,
+            heading_rad: c[(1, 1)].max(0.0).sqrt() as f32,
+            curvature_per_m: if curved {
+                c[(2, 2)].max(0.0).sqrt() as f32
+            } else {
+                0.0
+            },
+        };
+        self.arc = Some(arc);
         est
     }
+}
+
+/// The fit of lowest cost among `fits`.
+fn lowest_cost(fits: impl Iterator<Item = Option<ArcFit>>) -> Option<ArcFit> {
+    fits.flatten().min_by(|a, b| a.cost.total_cmp(&b.cost))
 }
 
 impl LaneFitter {

@@ -30,6 +30,7 @@ pub mod canny;
 pub mod colour;
 pub mod hough;
 pub mod inspect;
+pub mod lane_model;
 pub mod lines;
 pub mod pipeline;
 pub mod roi;

@@ -1,0 +1,499 @@
+//! The lane as one arc: offset `d`, heading `θ` and curvature `κ` of the lane centre, fitted to
+//! the tape-centre floor points of both markings at once.
+//!
+//! Duckietown roads are straight lines and quarter circles, so a circle through the lane centre
+//! is the road's own shape, even on a curve that turns 90° within the view (a polynomial
+//! `y(x)` cannot follow that, and extrapolating one back to the robot tilts the heading). Each
+//! point carries the signed lateral distance its marking keeps from the lane centre (yellow left,
+//! white right), so both markings pull on the same three numbers and a segment that fits neither
+//! is an outlier by the lane's own geometry: the fit is iteratively reweighted Gauss-Newton with
+//! Tukey's biweight, which gives such points zero weight. It returns the covariance of the three
+//! numbers, which the lane filter uses as the measurement noise.
+//!
+//! Signed distance of a floor point from the lane centre arc (robot frame, x ahead, y left; the
+//! sign convention of `lane.rs`): with the foot point `P₀ = −d·n`, the lane direction
+//! `u = (cos θ, −sin θ)` and its left normal `n = (sin θ, cos θ)`, and `a = (q − P₀)·n`,
+//! `b = (q − P₀)·u`, the distance is `s = (2a − κ(a² + b²)) / (1 + √((1 − κa)² + κ²b²))`,
+//! exact for a circle and well-conditioned as `κ → 0` (where it is `a`).
+
+use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
+
+/// The lane centre relative to the robot, in the convention of `lane.rs`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LaneArc {
+    /// Offset of the robot from the lane centre \[m\], positive = robot left of centre.
+    pub d: f64,
+    /// Heading of the robot relative to the lane \[rad\], positive = robot points left.
+    pub theta: f64,
+    /// Curvature of the lane \[1/m\], positive = bends left.
+    pub kappa: f64,
+}
+
+impl LaneArc {
+    /// Signed lateral distance of floor point (x, y) from the lane centre \[m\], + left.
+    #[inline]
+    pub fn distance(&self, x: f64, y: f64) -> f64 {
+        self.evaluator().distance(x, y)
+    }
+
+    /// The arc with its trigonometry done once, for many [`ArcEval::distance`] calls.
+    #[inline]
+    pub fn evaluator(&self) -> ArcEval {
+        let (sin, cos) = self.theta.sin_cos();
+        ArcEval {
+            sin,
+            cos,
+            d: self.d,
+            kappa: self.kappa,
+        }
+    }
+
+    /// The lane centre point `s` metres along the lane from the robot's foot point (robot frame).
+    pub fn point_along(&self, s: f64) -> (f64, f64) {
+        let (sn, cs) = self.theta.sin_cos();
+        let (p0x, p0y) = (-self.d * sn, -self.d * cs);
+        let (ux, uy, nx, ny) = (cs, -sn, sn, cs);
+        let k = self.kappa;
+        let (along, across) = if (k * s).abs() < 1e-6 {
+            (s, k * s * s / 2.0)
+        } else {
+            ((k * s).sin() / k, (1.0 - (k * s).cos()) / k)
+        };
+        (
+            p0x + along * ux + across * nx,
+            p0y + along * uy + across * ny,
+        )
+    }
+
+    fn with(self, delta: &Vector3<f64>) -> LaneArc {
+        LaneArc {
+            d: self.d + delta[0],
+            theta: self.theta + delta[1],
+            kappa: self.kappa + delta[2],
+        }
+    }
+}
+
+/// A [`LaneArc`] ready for evaluation: ~15 flops and one square root per point.
+#[derive(Clone, Copy, Debug)]
+pub struct ArcEval {
+    sin: f64,
+    cos: f64,
+    d: f64,
+    kappa: f64,
+}
+
+impl ArcEval {
+    /// See [`LaneArc::distance`].
+    #[inline]
+    pub fn distance(&self, x: f64, y: f64) -> f64 {
+        let (wx, wy) = (x + self.d * self.sin, y + self.d * self.cos);
+        let a = wx * self.sin + wy * self.cos;
+        let b = wx * self.cos - wy * self.sin;
+        let k = self.kappa;
+        let root = ((1.0 - k * a) * (1.0 - k * a) + k * k * b * b).sqrt();
+        (2.0 * a - k * (a * a + b * b)) / (1.0 + root)
+    }
+}
+
+/// One floor point and the lateral distance its marking keeps from the lane centre.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArcPoint {
+    pub x: f64,
+    pub y: f64,
+    /// Expected signed distance from the lane centre \[m\], + left (yellow > 0, white < 0), at
+    /// the prior's lane width.
+    pub shift: f64,
+    /// +1 for a marking left of the lane centre, −1 right of it: a lane wider by `Δw` moves the
+    /// point's expected distance by `side·Δw/2`.
+    pub side: f64,
+}
+
+impl ArcPoint {
+    /// The expected distance from the lane centre for a lane `width_delta` wider than the
+    /// prior's.
+    #[inline]
+    fn expected(&self, width_delta: f64) -> f64 {
+        self.shift + 0.5 * self.side * width_delta
+    }
+}
+
+/// The result of [`fit_arc`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArcFit {
+    pub arc: LaneArc,
+    /// How much wider the lane is than the prior's width \[m\] (the markings' separation,
+    /// measured where both are seen; the prior's value, 0, where one is).
+    pub width_delta_m: f64,
+    /// Covariance of (d, θ, κ) \[m², rad², m⁻²\] (and cross terms).
+    pub covariance: Matrix3<f64>,
+    /// Points with non-zero weight in the last iteration.
+    pub inliers: usize,
+    /// Weighted RMS residual of the inliers \[m\].
+    pub rms_m: f64,
+    /// Robust cost (Tukey's ρ over the points, in units of an observation's variance, plus the
+    /// prior's χ²): lower explains the points better.
+    pub cost: f64,
+}
+
+/// Largest |κ| the fit may return \[1/m\]: tighter than any Duckietown curve (lane centre radius
+/// ≥ 0.14 m), so a diverging step is caught.
+pub const MAX_KAPPA: f64 = 8.0;
+/// Tukey's biweight tuning constant \[m\]: residuals beyond it get zero weight. A fifth of the
+/// distance between the two markings' lane-centre hypotheses of one tape (~0.23 m).
+pub const TUKEY_C_M: f64 = 0.04;
+/// The constant of the first iteration \[m\], halved each step down to [`TUKEY_C_M`], so that a
+/// start far from the truth (a tight curve fitted from a straight start) still sees its points.
+pub const TUKEY_C_START_M: f64 = 0.16;
+/// Standard deviation assumed for one floor point's lateral position \[m\] (pixel footprint
+/// at mid-range plus tape edge noise); scales the covariance.
+pub const POINT_SIGMA_M: f64 = 0.01;
+/// Samples along one segment share its errors: one independent observation per this many.
+pub const POINTS_PER_OBSERVATION: f64 = 4.0;
+
+/// What is known of the lane before a frame is seen: the robot drives on it, roughly along it.
+/// Added to the fit as pseudo-observations, so that of two explanations of the same points the
+/// plausible one wins: dashes running across the view are a curve ahead, not a straight lane
+/// crossing the robot's path at 60°.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArcPrior {
+    pub mean: LaneArc,
+    /// Standard deviations of d \[m\], θ \[rad\], κ \[1/m\] and of the lane width \[m\].
+    pub std: [f64; 4],
+}
+
+impl Default for ArcPrior {
+    /// A robot within a lane width of its lane centre, within ~25° of its direction, on a road
+    /// of Duckietown curves (|κ| ≤ ~7 m⁻¹: the curvature is hardly constrained).
+    fn default() -> Self {
+        ArcPrior {
+            mean: LaneArc::default(),
+            std: [0.1, 0.45, 10.0, 0.03],
+        }
+    }
+}
+
+/// Fits the lane arc to `points` from `start` by Tukey-weighted Gauss-Newton (`iterations`
+/// steps) under `prior`. `fit_curvature = false` holds κ at `start.kappa`. `None` if fewer than
+/// `min_inliers` points keep a weight, or the normal equations are singular. Budget: ~25 ns per
+/// point and iteration; no allocation.
+pub fn fit_arc(
+    points: &[ArcPoint],
+    start: LaneArc,
+    prior: &ArcPrior,
+    fit_curvature: bool,
+    iterations: usize,
+    min_inliers: usize,
+) -> Option<ArcFit> {
+    // One independent observation per POINTS_PER_OBSERVATION samples, each of POINT_SIGMA_M.
+    let sigma2 = POINT_SIGMA_M * POINT_SIGMA_M * POINTS_PER_OBSERVATION;
+    let prior_info = Vector4::from_fn(|i, _| sigma2 / (prior.std[i] * prior.std[i]));
+    let mut arc = start;
+    let mut width = 0.0;
+    let mut c = TUKEY_C_START_M;
+    for _ in 0..iterations.max(1) {
+        let mut m = Matrix4::<f64>::zeros();
+        let mut r = Vector4::<f64>::zeros();
+        let mut inliers = 0usize;
+        let here = arc.evaluator();
+        let nudged = nudged(&arc);
+        for p in points {
+            let distance = here.distance(p.x, p.y);
+            let e = distance - p.expected(width);
+            let u = e / c;
+            if u.abs() >= 1.0 {
+                continue;
+            }
+            let w = (1.0 - u * u).powi(2);
+            let j = jacobian(&nudged, p, distance, fit_curvature);
+            m += w * j * j.transpose();
+            r += w * j * e;
+            inliers += 1;
+        }
+        if inliers < min_inliers {
+            return None;
+        }
+        let offset = Vector4::new(
+            arc.d - prior.mean.d,
+            arc.theta - prior.mean.theta,
+            arc.kappa - prior.mean.kappa,
+            width,
+        );
+        for k in 0..4 {
+            m[(k, k)] += prior_info[k];
+            r[k] += prior_info[k] * offset[k];
+        }
+        if !fit_curvature {
+            m[(2, 2)] = 1.0;
+            r[2] = 0.0;
+        }
+        let step = m.lu().solve(&r)?;
+        arc = arc.with(&Vector3::new(-step[0], -step[1], -step[2]));
+        arc.kappa = arc.kappa.clamp(-MAX_KAPPA, MAX_KAPPA);
+        width -= step[3];
+        let converged = c <= TUKEY_C_M && step.amax() < 1e-6;
+        c = (c / 2.0).max(TUKEY_C_M);
+        if converged {
+            break;
+        }
+    }
+    score(points, arc, width, prior, fit_curvature, min_inliers)
+}
+
+/// The arc nudged in each of d, θ, κ, for the finite-difference Jacobian.
+fn nudged(arc: &LaneArc) -> [ArcEval; 3] {
+    [
+        arc.with(&Vector3::new(H[0], 0.0, 0.0)).evaluator(),
+        arc.with(&Vector3::new(0.0, H[1], 0.0)).evaluator(),
+        arc.with(&Vector3::new(0.0, 0.0, H[2])).evaluator(),
+    ]
+}
+
+/// ∂e/∂(d, θ, κ, Δw) of point `p`, whose distance from the arc is `distance`.
+#[inline]
+fn jacobian(
+    nudged: &[ArcEval; 3],
+    p: &ArcPoint,
+    distance: f64,
+    fit_curvature: bool,
+) -> Vector4<f64> {
+    let mut j = Vector4::zeros();
+    for k in 0..if fit_curvature { 3 } else { 2 } {
+        j[k] = (nudged[k].distance(p.x, p.y) - distance) / H[k];
+    }
+    j[3] = -0.5 * p.side;
+    j
+}
+
+/// Finite-difference steps of d \[m\], θ \[rad\] and κ \[1/m\].
+const H: [f64; 3] = [1e-5, 1e-5, 1e-4];
+
+/// The fit's statistics at `arc` (and lane `width` delta): inliers, RMS, covariance and the
+/// robust cost.
+fn score(
+    points: &[ArcPoint],
+    arc: LaneArc,
+    width: f64,
+    prior: &ArcPrior,
+    fit_curvature: bool,
+    min_inliers: usize,
+) -> Option<ArcFit> {
+    let sigma2 = POINT_SIGMA_M * POINT_SIGMA_M * POINTS_PER_OBSERVATION;
+    let c = TUKEY_C_M;
+    let here = arc.evaluator();
+    let nudged = nudged(&arc);
+    let mut info = Matrix4::<f64>::zeros();
+    let (mut inliers, mut sw, mut swr2, mut rho) = (0usize, 0.0, 0.0, 0.0);
+    for p in points {
+        let distance = here.distance(p.x, p.y);
+        let e = distance - p.expected(width);
+        let u = e / c;
+        if u.abs() >= 1.0 {
+            rho += c * c / 6.0;
+            continue;
+        }
+        let w = (1.0 - u * u).powi(2);
+        rho += c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
+        let j = jacobian(&nudged, p, distance, fit_curvature);
+        info += w * j * j.transpose();
+        inliers += 1;
+        sw += w;
+        swr2 += w * e * e;
+    }
+    if inliers < min_inliers {
+        return None;
+    }
+    let rms = (swr2 / sw.max(1e-12)).sqrt();
+    let mut prior_cost = 0.0;
+    let values = [arc.d, arc.theta, arc.kappa, width];
+    let means = [prior.mean.d, prior.mean.theta, prior.mean.kappa, 0.0];
+    for k in 0..4 {
+        let z = (values[k] - means[k]) / prior.std[k];
+        prior_cost += z * z;
+        info[(k, k)] += sigma2 / (prior.std[k] * prior.std[k]);
+    }
+    if !fit_curvature {
+        info[(2, 2)] = 1.0;
+    }
+    // Residual variance: the nominal one, or the fit's own when worse.
+    let scale = (rms * rms * POINTS_PER_OBSERVATION).max(sigma2);
+    let full = info.try_inverse()? * scale;
+    let mut covariance = full.fixed_view::<3, 3>(0, 0).into_owned();
+    if !fit_curvature {
+        for k in 0..3 {
+            covariance[(2, k)] = 0.0;
+            covariance[(k, 2)] = 0.0;
+        }
+    }
+    let finite = [arc.d, arc.theta, arc.kappa, width]
+        .iter()
+        .all(|v| v.is_finite());
+    finite.then_some(ArcFit {
+        arc,
+        width_delta_m: width,
+        covariance,
+        inliers,
+        rms_m: rms,
+        cost: rho / sigma2 + prior_cost,
+    })
+}
+
+/// The straight lane through `points` by their principal axis (total least squares), pointing
+/// ahead: a start for [`fit_arc`] that does not depend on which way the points run across the
+/// view (a curve seen from its entry runs across it). `None` for fewer than two points.
+pub fn principal_line(points: &[ArcPoint]) -> Option<LaneArc> {
+    let n = points.len() as f64;
+    if points.len() < 2 {
+        return None;
+    }
+    let (mx, my, ms) = points.iter().fold((0.0, 0.0, 0.0), |(x, y, s), p| {
+        (x + p.x / n, y + p.y / n, s + p.shift / n)
+    });
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dx, dy) = (p.x - mx, p.y - my);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    // The lane direction in the robot frame, then the robot's heading relative to it.
+    let mut phi = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    if phi.cos() < 0.0 {
+        phi += std::f64::consts::PI;
+    }
+    let theta = -phi;
+    // On a straight lane the distance is x·sin θ + y·cos θ + d; at the mean point it is the
+    // mean shift.
+    let (sin, cos) = theta.sin_cos();
+    Some(LaneArc {
+        d: ms - (mx * sin + my * cos),
+        theta,
+        kappa: 0.0,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points of the lane centre of `arc`, moved by `shift` across it, `s` from 0.1 to 0.4 m.
+    fn marking(arc: &LaneArc, shift: f64) -> Vec<ArcPoint> {
+        (0..30)
+            .map(|i| {
+                let s = 0.1 + 0.01 * i as f64;
+                let (x, y) = arc.point_along(s);
+                let (x2, y2) = arc.point_along(s + 1e-4);
+                let (tx, ty) = ((x2 - x) / 1e-4, (y2 - y) / 1e-4);
+                let len = (tx * tx + ty * ty).sqrt();
+                ArcPoint {
+                    x: x - shift * ty / len,
+                    y: y + shift * tx / len,
+                    shift,
+                    side: shift.signum(),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn distance_has_the_conventions_of_lane_rs() {
+        // Robot 5 cm left of a straight lane's centre, pointing along it: the centre line is at
+        // y = -0.05, so the robot's own position is +0.05 from it.
+        let arc = LaneArc {
+            d: 0.05,
+            theta: 0.0,
+            kappa: 0.0,
+        };
+        assert!((arc.distance(0.0, 0.0) - 0.05).abs() < 1e-12);
+        assert!((arc.distance(0.3, -0.05)).abs() < 1e-12);
+        // Heading left of the lane: the lane runs off to the robot's right.
+        let arc = LaneArc {
+            d: 0.0,
+            theta: 0.2,
+            kappa: 0.0,
+        };
+        let (x, y) = arc.point_along(0.3);
+        assert!(y < 0.0 && (y / x + 0.2f64.tan()).abs() < 1e-9);
+        // On a left bend of radius 0.5 m the centre a quarter turn on is at (0.5, 0.5).
+        let arc = LaneArc {
+            d: 0.0,
+            theta: 0.0,
+            kappa: 2.0,
+        };
+        let (x, y) = arc.point_along(std::f64::consts::FRAC_PI_2 * 0.5);
+        assert!((x - 0.5).abs() < 1e-9 && (y - 0.5).abs() < 1e-9);
+        // 0.4 m from the bend's centre (0, 0.5): 0.1 m inside it, which is to the left.
+        assert!(
+            (arc.distance(0.4, 0.5) - 0.1).abs() < 1e-9,
+            "inside the bend = left"
+        );
+        assert!(
+            (arc.distance(0.6, 0.5) + 0.1).abs() < 1e-9,
+            "outside the bend = right"
+        );
+    }
+
+    #[test]
+    fn recovers_a_tight_curve_from_both_markings_and_ignores_an_outlier_marking() {
+        for truth in [
+            LaneArc {
+                d: 0.03,
+                theta: -0.3,
+                kappa: -6.0,
+            },
+            LaneArc {
+                d: -0.02,
+                theta: 0.15,
+                kappa: 2.2,
+            },
+            LaneArc {
+                d: 0.0,
+                theta: 0.05,
+                kappa: 0.0,
+            },
+        ] {
+            let mut points = marking(&truth, 0.117);
+            points.extend(marking(&truth, -0.129));
+            // The far lane's white edge, labelled as this lane's: 0.42 m off.
+            let mut far = marking(&truth, 0.117 + 0.21 + 0.024);
+            for p in &mut far {
+                p.shift = -0.129;
+                p.side = -1.0;
+            }
+            points.extend(far);
+            // From the road's own shape nearest the truth (the fitter's bend hypotheses).
+            let start = LaneArc {
+                kappa: truth.kappa.round(),
+                ..LaneArc::default()
+            };
+            let fit = fit_arc(&points, start, &ArcPrior::default(), true, 12, 10).unwrap();
+            // Within the prior's pull on the curve's heading-curvature trade-off.
+            assert!(
+                (fit.arc.d - truth.d).abs() < 0.01
+                    && (fit.arc.theta - truth.theta).abs() < 0.05
+                    && (fit.arc.kappa - truth.kappa).abs() < 0.5,
+                "{:?} vs {truth:?}",
+                fit.arc
+            );
+            assert_eq!(fit.inliers, 60, "the far edge has no weight");
+            let sd = fit.covariance[(0, 0)].sqrt();
+            assert!(sd > 1e-4 && sd < 0.02, "offset std {sd}");
+        }
+    }
+
+    #[test]
+    fn too_few_inliers_is_no_fit() {
+        let points = marking(&LaneArc::default(), 0.117);
+        assert!(
+            fit_arc(
+                &points[..5],
+                LaneArc::default(),
+                &ArcPrior::default(),
+                true,
+                5,
+                10
+            )
+            .is_none()
+        );
+    }
+}
