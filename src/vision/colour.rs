@@ -7,6 +7,10 @@
 //! * `hsv`: OpenCV's 8-bit `cvtColor(RGB2HSV)` (H 0..=180, exact integer port with its division
 //!   tables) and `inRange` with the configured inclusive bands (dt-core's presets).
 //!
+//! * `adaptive` (the default): the same HSV bands, on colours first balanced against the
+//!   frame's own road ([`Balance`]), and a pixel yellow enough for the yellow band is never
+//!   white (pale yellow dashes pass a white band's low saturation).
+//!
 //! A mask byte is 255 (marking) or 0. Only the columns of the marking's region are written; the
 //! rest of the buffer stays 0 and is never read by the later stages.
 
@@ -14,6 +18,10 @@ use std::ops::Range;
 
 use super::spans::{Span, nonzero_span};
 use crate::config::{MaskMode, VisionConfig};
+
+/// `adaptive` mode: a pixel of the yellow band's hue with at least this saturation is not
+/// white (a grey tape reads S ≤ ~25 after balancing; the gym's palest dashes S ≈ 70).
+const YELLOWISH_S: u8 = 40;
 
 /// OpenCV's `hsv_shift`: the division tables are Q12.
 const HSV_SHIFT: u32 = 12;
@@ -41,6 +49,10 @@ pub struct ColourMasks {
     needs_hue: u8,
     sdiv: [i32; 256],
     hdiv: [i32; 256],
+    /// `adaptive` mode: this frame's colour balance.
+    balance: Balance,
+    /// The V floor of the bands, before balancing (the balanced floor, see `v_floor`).
+    band_v_floor: u8,
 }
 
 impl ColourMasks {
@@ -58,7 +70,7 @@ impl ColourMasks {
         ];
         let v_floor = match cfg.mask {
             MaskMode::Grey => cfg.grey_threshold,
-            MaskMode::Hsv => bands[0][0][2].min(bands[1][0][2]),
+            MaskMode::Hsv | MaskMode::Adaptive => bands[0][0][2].min(bands[1][0][2]),
         };
         let saturation =
             |diff: usize, v: usize| (diff as i32 * sdiv[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT;
@@ -84,7 +96,14 @@ impl ColourMasks {
                 .fold(0, |bits, k| bits | 1 << k),
             sdiv,
             hdiv,
+            balance: Balance::identity(),
+            band_v_floor: v_floor,
         }
+    }
+
+    /// The colour balance of the last frame (`adaptive` mode; the identity otherwise).
+    pub fn balance(&self) -> &Balance {
+        &self.balance
     }
 
     /// OpenCV `COLOR_RGB2HSV` of one 8-bit pixel: [H 0..=180, S, V].
@@ -132,21 +151,41 @@ impl ColourMasks {
                     0
                 }
             }
-            MaskMode::Hsv => {
-                let v = r.max(g).max(b);
-                let diff = v - r.min(g).min(b);
-                let mut kinds = self.sv_kinds[(v as usize) << 8 | diff as usize];
-                if kinds & self.needs_hue != 0 {
-                    let h = self.hue(r as i32, g as i32, b as i32, v as i32, diff as i32);
-                    for (k, [low, high]) in self.bands.iter().enumerate() {
-                        if self.needs_hue & (1 << k) != 0 && (h < low[0] || h > high[0]) {
-                            kinds &= !(1 << k);
-                        }
-                    }
+            MaskMode::Adaptive => {
+                let [r, g, b] = self.balance.apply(r, g, b);
+                let kinds = self.classify_hsv(r, g, b);
+                if kinds & 0b10 == 0 {
+                    return kinds;
                 }
-                kinds
+                // A pale yellow dash passes the white band's low saturation: a pixel of yellow
+                // hue that is not grey is never white.
+                let [h, s, _] = self.hsv(r, g, b);
+                let [low, high] = self.bands[0];
+                if (h >= low[0] && h <= high[0] && s >= YELLOWISH_S) || kinds & 1 != 0 {
+                    kinds & 1
+                } else {
+                    kinds
+                }
+            }
+            MaskMode::Hsv => self.classify_hsv(r, g, b),
+        }
+    }
+
+    /// The HSV bands' verdict on one pixel (see [`Self::classify`]).
+    #[inline]
+    fn classify_hsv(&self, r: u8, g: u8, b: u8) -> u8 {
+        let v = r.max(g).max(b);
+        let diff = v - r.min(g).min(b);
+        let mut kinds = self.sv_kinds[(v as usize) << 8 | diff as usize];
+        if kinds & self.needs_hue != 0 {
+            let h = self.hue(r as i32, g as i32, b as i32, v as i32, diff as i32);
+            for (k, [low, high]) in self.bands.iter().enumerate() {
+                if self.needs_hue & (1 << k) != 0 && (h < low[0] || h > high[0]) {
+                    kinds &= !(1 << k);
+                }
             }
         }
+        kinds
     }
 
     /// Write both markings' masks of an RGB image (`width` px per row): each mask gets its
@@ -156,7 +195,7 @@ impl ColourMasks {
     /// marking pixels of mask `k`'s row `y`, relative to the region's first column (what the
     /// blur and Canny need to skip the rest). Budget: ~1 ns per pixel of that union.
     pub fn apply(
-        &self,
+        &mut self,
         rgb: &[u8],
         width: usize,
         regions: [Range<usize>; 2],
@@ -164,6 +203,10 @@ impl ColourMasks {
         row: &mut MaskRow,
         spans: [&mut [Span]; 2],
     ) {
+        if self.mode == MaskMode::Adaptive {
+            self.balance.estimate(rgb, width);
+            self.v_floor = self.balance.raw_floor(self.band_v_floor);
+        }
         let union = regions[0].start.min(regions[1].start)..regions[0].end.max(regions[1].end);
         let [yellow, white] = masks;
         let [yellow_spans, white_spans] = spans;
@@ -251,6 +294,117 @@ impl ColourMasks {
     }
 }
 
+/// The `adaptive` mode's colour balance, estimated from each frame before its masks: per
+/// channel, a gain that makes the road's median colour grey (a coloured light tints the road as
+/// much as the tape; the road is most of the region of interest), then one contrast stretch of
+/// all channels that puts the road at [`Balance::ROAD_LEVEL`] and the frame's brightest
+/// percentile at [`Balance::BRIGHT_LEVEL`] (a dark room's white tape becomes as bright as a lit
+/// one's). The bands then hold in any light. Three 256-byte tables applied per pixel; estimated
+/// from a 1-in-16 sample of the pixels (~2400 at the default config, a few µs). As dt-core's
+/// anti-instagram, but per frame and without its k-means.
+#[derive(Clone, Debug)]
+pub struct Balance {
+    /// Per channel, raw byte → balanced byte.
+    tables: [[u8; 256]; 3],
+    /// Sample histograms per channel, and of the brightest channel.
+    histograms: [[u32; 256]; 4],
+    /// The last estimate, for `inspect` and tests: road median per channel, bright percentile.
+    pub road: [u8; 3],
+    pub bright: u8,
+}
+
+impl Balance {
+    /// Where the road's median lands after balancing.
+    pub const ROAD_LEVEL: f32 = 40.0;
+    /// Where the brightest [`Balance::BRIGHT_FRACTION`] of the samples begins after balancing.
+    pub const BRIGHT_LEVEL: f32 = 230.0;
+    /// The brightest fraction of the samples taken as the markings' level.
+    pub const BRIGHT_FRACTION: f32 = 0.01;
+    /// Largest contrast stretch: a frame with nothing bright is not stretched into noise.
+    pub const MAX_STRETCH: f32 = 4.0;
+    /// Channel gains are kept within [1/MAX_GAIN, MAX_GAIN].
+    pub const MAX_GAIN: f32 = 2.5;
+
+    pub fn identity() -> Balance {
+        let mut id = [0u8; 256];
+        for (i, v) in id.iter_mut().enumerate() {
+            *v = i as u8;
+        }
+        Balance {
+            tables: [id; 3],
+            histograms: [[0; 256]; 4],
+            road: [0; 3],
+            bright: 255,
+        }
+    }
+
+    #[inline]
+    pub fn apply(&self, r: u8, g: u8, b: u8) -> [u8; 3] {
+        [
+            self.tables[0][r as usize],
+            self.tables[1][g as usize],
+            self.tables[2][b as usize],
+        ]
+    }
+
+    /// The smallest raw byte that some channel balances to at least `floor`: a raw pixel
+    /// none of whose bytes reaches it is below `floor` after balancing too.
+    pub fn raw_floor(&self, floor: u8) -> u8 {
+        (0..3)
+            .filter_map(|c| self.tables[c].iter().position(|&v| v >= floor))
+            .min()
+            .unwrap_or(255) as u8
+    }
+
+    /// Estimate the balance of an RGB image of `width` px per row from every 4th pixel of
+    /// every 4th row. Allocation-free.
+    pub fn estimate(&mut self, rgb: &[u8], width: usize) {
+        for h in self.histograms.iter_mut() {
+            h.fill(0);
+        }
+        let mut n = 0u32;
+        for row in rgb.chunks_exact(width * 3).step_by(4) {
+            for p in row.chunks_exact(3).step_by(4) {
+                for c in 0..3 {
+                    self.histograms[c][p[c] as usize] += 1;
+                }
+                self.histograms[3][p[0].max(p[1]).max(p[2]) as usize] += 1;
+                n += 1;
+            }
+        }
+        if n == 0 {
+            return;
+        }
+        let percentile = |h: &[u32; 256], q: f32| {
+            let target = (q * n as f32).ceil().max(1.0) as u32;
+            let mut sum = 0;
+            for (v, &count) in h.iter().enumerate() {
+                sum += count;
+                if sum >= target {
+                    return v as u8;
+                }
+            }
+            255
+        };
+        let road = [0, 1, 2].map(|c| percentile(&self.histograms[c], 0.5));
+        let bright = percentile(&self.histograms[3], 1.0 - Self::BRIGHT_FRACTION);
+        let grey = road.iter().map(|&v| v as f32).sum::<f32>() / 3.0;
+        let gains = road.map(|v| {
+            (grey.max(1.0) / (v as f32).max(1.0)).clamp(1.0 / Self::MAX_GAIN, Self::MAX_GAIN)
+        });
+        let span = (bright as f32 - grey).max(1.0);
+        let stretch = ((Self::BRIGHT_LEVEL - Self::ROAD_LEVEL) / span).min(Self::MAX_STRETCH);
+        for c in 0..3 {
+            for (x, out) in self.tables[c].iter_mut().enumerate() {
+                let v = (x as f32 * gains[c] - grey) * stretch + Self::ROAD_LEVEL;
+                *out = v.clamp(0.0, 255.0) as u8;
+            }
+        }
+        self.road = road;
+        self.bright = bright;
+    }
+}
+
 /// One ROI row's working buffers for [`ColourMasks::apply`], sized at start-up.
 #[derive(Clone, Debug)]
 pub struct MaskRow {
@@ -309,12 +463,14 @@ mod tests {
     fn classify_agrees_with_convert_then_in_range() {
         // The default bands and dt-core's default.yaml yellow (S and V bands that do not start
         // at 0), over every colour on a 3-level-step grid (5.6 M colours) plus the extremes.
-        let mut tight = Config::default().vision;
+        let mut hsv = Config::default().vision;
+        hsv.mask = MaskMode::Hsv;
+        let mut tight = hsv.clone();
         tight.yellow_hsv_low = [25, 140, 100];
         tight.yellow_hsv_high = [45, 255, 255];
         tight.white_hsv_low = [0, 0, 150];
         tight.white_hsv_high = [180, 60, 250];
-        for cfg in [Config::default().vision, tight] {
+        for cfg in [hsv, tight] {
             let m = ColourMasks::new(&cfg);
             let levels = (0..=255u8).step_by(3).chain([254, 255]);
             for r in levels.clone() {
@@ -336,7 +492,7 @@ mod tests {
     fn apply_writes_only_each_region() {
         let mut cfg = Config::default().vision;
         cfg.mask = MaskMode::Grey;
-        let m = ColourMasks::new(&cfg);
+        let mut m = ColourMasks::new(&cfg);
         let mut rgb = [255u8; 4 * 2 * 3];
         rgb[3..6].fill(0);
         rgb[15..18].fill(0);
