@@ -24,7 +24,6 @@ pub struct ControlConfig {
     pub ki: f64,
     pub kd: f64,
     pub integral_limit_radps: f64,
-    pub offset_gain_rad_per_m: f64,
     pub lost_line_speed_fraction: f64,
     pub lost_line_omega_radps: f64,
     pub lost_line_timeout_s: f64,
@@ -50,12 +49,6 @@ impl ControlConfig {
         v.range("ki", self.ki, 0.0, 100.0);
         v.range("kd", self.kd, 0.0, 100.0);
         v.range("integral_limit_radps", self.integral_limit_radps, 0.0, 10.0);
-        v.range(
-            "offset_gain_rad_per_m",
-            self.offset_gain_rad_per_m,
-            0.0,
-            50.0,
-        );
         v.range(
             "lost_line_speed_fraction",
             self.lost_line_speed_fraction,

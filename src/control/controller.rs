@@ -8,25 +8,31 @@
 //! the last command, as a frame-driven loop would.
 //!
 //! ## `fused` mode (the default)
-//! Uses the lateral offset and heading measured from both lines, and compensates the latency the
-//! paper blames for its late turns. The estimate describes the lane at the frame's capture time;
-//! the wheels will act on the command computed now only after `actuation_delay_s`. So the pose is
-//! first predicted from the capture instant to `now + actuation_delay_s` in lane coordinates
-//! (ḋ = v·sin θ, θ̇ = ω − v·κ), replaying the commands in flight through the forward kinematics
-//! (a command issued at t acts from t + delay). Then the PID acts on
-//! e = θ + atan(offset_gain · d) (a Stanley-like error that bounds the approach angle for large
-//! offsets), with curvature feed-forward ω = PID + v·κ, and speed v = base/(1 + g_e·|e| + g_κ·|κ|).
-//! Cycles without a new frame coast on the same prediction from the last estimate; after
-//! `coast_s` without a usable estimate the direction memory takes over.
+//! Uses both markings' lane estimate through the lane state filter ([`LaneFilter`]) and
+//! compensates the latency the paper blames for its late turns. Each estimate describes the lane
+//! at its frame's capture time: the filter is first predicted to that instant with the commands
+//! that were acting on the wheels (each acts `actuation_delay_s` after it was issued), takes the
+//! estimate as a gated measurement, and is then predicted on, in a copy, to `now +
+//! actuation_delay_s`, when the command computed now will act. The command is pure pursuit on
+//! that predicted lane: the lane-centre point `lookahead_m` along the lane, and the arc through
+//! it, `ω = v·2y/(x² + y²)`, which needs no heading extrapolated to the robot and tolerates
+//! the delay of a heavy motor (a PD on offset and heading with gains `2v/L²`, `2v/L` and the
+//! curvature feed-forward, in effect). Speed `v = base/(1 + g_e·|θ| + g_κ·|κ|)`. Without
+//! measurements the filter's prediction drives for `coast_s` (through an intersection, a gap in
+//! the dashes); then the direction memory takes over.
 //!
 //! `update` never allocates: the command history is a ring buffer sized in `new`.
 
+use nalgebra::{Matrix3, Vector3};
+
 use super::direction::{DirectionMemory, Turn};
 use super::kinematics::Kinematics;
+use super::lane_filter::{Gate, LaneFilter, ProcessNoise};
 use super::pid::Pid;
 use crate::config::{Config, ControlMode};
 use crate::hal::WheelDuty;
 use crate::lane::LaneEstimate;
+use crate::vision::lane_model::LaneArc;
 
 /// What the controller is doing this cycle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,6 +59,14 @@ pub struct Command {
 
 /// Prediction step [s]: small against the lane dynamics (≈ 1 s), cheap (≤ 30 steps per cycle).
 const PREDICT_STEP_S: f64 = 0.01;
+/// The longest stretch the filter is predicted over \[s\]: a timestamp further away (a stale
+/// or jumping clock) costs at most this many steps.
+const MAX_PREDICT_S: f64 = 2.0;
+/// Floors of a measurement's standard deviations (offset \[m\], heading \[rad\], curvature
+/// \[1/m\]): the fit's own covariance ignores the ground projection's errors.
+const MIN_STD: [f64; 3] = [0.01, 0.03, 0.5];
+/// A measurement without curvature: its curvature's standard deviation \[1/m\].
+const NO_CURVATURE_STD: f64 = 100.0;
 
 /// (issue time \[ns\], v [m/s], ω [rad/s]) of past commands, newest last, fixed capacity.
 #[derive(Clone, Debug)]
@@ -103,14 +117,17 @@ pub struct Controller {
     memory: DirectionMemory,
     base_speed_mps: f64,
     min_speed_mps: f64,
-    offset_gain_rad_per_m: f64,
     speed_error_gain: f64,
     speed_curvature_gain_m: f64,
     actuation_delay_ns: u64,
     coast_ns: u64,
     min_confidence: f32,
     lookahead_m: f64,
-    last_good: Option<LaneEstimate>,
+    filter: LaneFilter,
+    /// The instant the filter's state describes \[ns\].
+    filter_ns: u64,
+    /// When the filter last took a measurement \[ns, loop clock\].
+    measured_ns: u64,
     last_pid_ns: Option<u64>,
     history: History,
     last: Command,
@@ -136,14 +153,15 @@ impl Controller {
             ),
             base_speed_mps: c.base_speed_mps,
             min_speed_mps: c.min_speed_mps,
-            offset_gain_rad_per_m: c.offset_gain_rad_per_m,
             speed_error_gain: c.speed_error_gain,
             speed_curvature_gain_m: c.speed_curvature_gain_m,
             actuation_delay_ns: (c.actuation_delay_s * 1e9) as u64,
             coast_ns: (c.coast_s * 1e9) as u64,
             min_confidence: c.min_confidence as f32,
             lookahead_m: config.control.lookahead_m,
-            last_good: None,
+            filter: LaneFilter::new(ProcessNoise::default()),
+            filter_ns: 0,
+            measured_ns: 0,
             last_pid_ns: None,
             history: History::new(capacity),
             last: Command {
@@ -201,7 +219,10 @@ impl Controller {
         self.last_pid_ns = None;
         match self.memory.lost(now_ns, self.base_speed_mps) {
             Some((v, w)) => (v, w, ControlState::LostLine, 0.0, 0.0),
-            None => (0.0, 0.0, ControlState::Stopped, 0.0, 0.0),
+            None => {
+                self.filter.clear();
+                (0.0, 0.0, ControlState::Stopped, 0.0, 0.0)
+            }
         }
     }
 
@@ -241,55 +262,83 @@ impl Controller {
         now_ns: u64,
     ) -> (f64, f64, ControlState, f64, f64) {
         if let Some(e) = fresh {
-            self.last_good = Some(e);
+            self.measure(&e, now_ns);
         }
-        let Some(e) = self.last_good else {
+        if !self.filter.started() || now_ns.saturating_sub(self.measured_ns) > self.coast_ns {
             return self.lost(now_ns);
+        }
+        let mut predicted = self.filter;
+        self.predict(
+            &mut predicted,
+            self.filter_ns,
+            now_ns.saturating_add(self.actuation_delay_ns),
+        );
+        let lane = LaneArc {
+            d: predicted.x[0],
+            theta: predicted.x[1],
+            kappa: predicted.x[2],
         };
-        if now_ns.saturating_sub(e.frame_timestamp_ns) > self.coast_ns + self.actuation_delay_ns
-            && fresh.is_none()
-        {
-            return self.lost(now_ns);
-        }
-        let kappa = e.curvature_per_m.unwrap_or(0.0) as f64;
-        let (d, theta) = self.predict(&e, kappa, now_ns + self.actuation_delay_ns);
-        let error = theta + (self.offset_gain_rad_per_m * d).atan();
+        let (x, y) = lane.point_along(self.lookahead_m);
+        let pursuit = 2.0 * y / (x * x + y * y).max(1e-6);
         if fresh.is_some() {
-            // The lane's direction a lookahead ahead, relative to the robot: what the direction
-            // memory remembers in case the lines vanish.
-            self.memory
-                .observe(-error + kappa * self.lookahead_m, now_ns);
+            // Where the lane goes, relative to the robot: what the direction memory remembers
+            // in case the lines vanish.
+            self.memory.observe(y.atan2(x), now_ns);
         }
         let v = (self.base_speed_mps
             / (1.0
-                + self.speed_error_gain * error.abs()
-                + self.speed_curvature_gain_m * kappa.abs()))
+                + self.speed_error_gain * lane.theta.abs()
+                + self.speed_curvature_gain_m * lane.kappa.abs()))
         .clamp(
             self.min_speed_mps.min(self.base_speed_mps),
             self.base_speed_mps,
         );
-        let dt = self.dt_s(now_ns);
-        let omega = self.pid.update(0.0, error, dt) + v * kappa;
-        (v, omega, ControlState::Tracking, d, theta)
+        (v, v * pursuit, ControlState::Tracking, lane.d, lane.theta)
     }
 
-    /// Lane pose (offset, heading) at `target_ns`, from the estimate at its capture time and the
-    /// commands in force in between (each acting `actuation_delay` after it was issued).
-    fn predict(&self, e: &LaneEstimate, kappa: f64, target_ns: u64) -> (f64, f64) {
-        let (mut d, mut theta) = (e.offset_m as f64, e.heading_rad as f64);
-        let mut t = e.frame_timestamp_ns;
+    /// The filter takes estimate `e`: predicted to its capture instant, then updated.
+    fn measure(&mut self, e: &LaneEstimate, now_ns: u64) {
+        let mut filter = self.filter;
+        self.predict(&mut filter, self.filter_ns, e.frame_timestamp_ns);
+        self.filter = filter;
+        self.filter_ns = self.filter_ns.max(e.frame_timestamp_ns);
+        let weight = (e.confidence as f64).clamp(0.05, 1.0);
+        let std = [
+            e.std.offset_m as f64,
+            e.std.heading_rad as f64,
+            if e.curvature_per_m.is_some() {
+                e.std.curvature_per_m as f64
+            } else {
+                NO_CURVATURE_STD
+            },
+        ];
+        let r = Matrix3::from_diagonal(&Vector3::from_fn(|i, _| {
+            std[i].max(MIN_STD[i]).powi(2) / weight
+        }));
+        let z = Vector3::new(
+            e.offset_m as f64,
+            e.heading_rad as f64,
+            e.curvature_per_m.map_or(self.filter.x[2], |k| k as f64),
+        );
+        if self.filter.update(z, r) != Gate::Refused {
+            self.measured_ns = now_ns;
+        }
+    }
+
+    /// Predict `filter` from `from_ns` to `to_ns` with the commands acting on the wheels then
+    /// (each `actuation_delay` after it was issued); at most [`MAX_PREDICT_S`] of it.
+    fn predict(&self, filter: &mut LaneFilter, from_ns: u64, to_ns: u64) {
+        let max_ns = (MAX_PREDICT_S * 1e9) as u64;
+        let mut t = from_ns.max(to_ns.saturating_sub(max_ns));
         let step_ns = (PREDICT_STEP_S * 1e9) as u64;
-        while t < target_ns {
-            let h_ns = step_ns.min(target_ns - t);
-            let h = h_ns as f64 * 1e-9;
+        while t < to_ns {
+            let h_ns = step_ns.min(to_ns - t);
             let (v, w) = self
                 .history
                 .at((t + h_ns / 2).saturating_sub(self.actuation_delay_ns));
-            d += v * theta.sin() * h;
-            theta += (w - v * kappa) * h;
+            filter.predict(v, w, h_ns as f64 * 1e-9);
             t += h_ns;
         }
-        (d, theta)
     }
 
     fn finish(&mut self, c: (f64, f64, ControlState, f64, f64), now_ns: u64) -> WheelDuty {
@@ -320,7 +369,8 @@ impl crate::executor::Decide for Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lane::LinesFound;
+    use crate::control::lane_filter::RESET_AFTER_REFUSALS;
+    use crate::lane::{LaneStd, LinesFound};
 
     fn config(mode: ControlMode) -> Config {
         let mut c = Config::default();
@@ -335,6 +385,11 @@ mod tests {
             curvature_per_m: Some(0.0),
             paper_angle_rad: Some(-heading_rad),
             confidence: 1.0,
+            std: LaneStd {
+                offset_m: 0.01,
+                heading_rad: 0.03,
+                curvature_per_m: 0.5,
+            },
             found: LinesFound {
                 yellow: true,
                 white: true,
@@ -379,36 +434,52 @@ mod tests {
 
     #[test]
     fn fused_prediction_accounts_for_the_commands_in_flight() {
-        // Turning left for a while, then a frame that says "heading 0": by the time the new
-        // command acts, the commands already sent will have turned the robot further left, so
-        // the controller must steer right of what the raw estimate alone would ask.
+        // The robot has been commanded to turn left for the last 0.3 s; a frame captured now
+        // says "on the centre, heading 0". By the time a new command acts, the commands already
+        // sent will have turned it further left, so the controller must steer right of what the
+        // frame alone asks.
+        let t = 10_000_000_000u64;
         let cfg = config(ControlMode::Fused);
         let mut c = Controller::new(&cfg);
-        let mut t = 1_000_000_000;
-        let period = 33_333_333;
-        let e_left = estimate(0.0, -0.4, t);
-        for _ in 0..6 {
-            c.update(
-                Some(&LaneEstimate {
-                    frame_timestamp_ns: t,
-                    ..e_left
-                }),
-                t,
-            );
-            t += period;
+        for i in 0..10u64 {
+            c.history.push(t - 300_000_000 + i * 30_000_000, 0.3, 1.5);
         }
-        assert!(c.last_command().omega_radps > 0.5);
-        c.update(Some(&estimate(0.0, 0.0, t - period)), t);
+        c.update(Some(&estimate(0.0, 0.0, t)), t);
         let predicted = c.last_command();
         assert!(
-            predicted.heading_rad > 0.05,
+            (predicted.heading_rad - 1.5 * 0.15).abs() < 0.02,
             "predicted heading {predicted:?}"
         );
         let mut no_delay = cfg.clone();
         no_delay.control.actuation_delay_s = 0.0;
         let mut raw = Controller::new(&no_delay);
         raw.update(Some(&estimate(0.0, 0.0, t)), t);
-        assert!(predicted.omega_radps < raw.last_command().omega_radps);
+        assert!(raw.last_command().omega_radps.abs() < 1e-9);
+        assert!(predicted.omega_radps < -0.1, "{predicted:?}");
+    }
+
+    #[test]
+    fn fused_filter_refuses_a_jump_then_follows_a_persistent_one() {
+        let mut c = Controller::new(&config(ControlMode::Fused));
+        let period = 33_333_333u64;
+        let mut t = 1_000_000_000u64;
+        for _ in 0..5 {
+            c.update(Some(&estimate(0.0, 0.0, t)), t);
+            t += period;
+        }
+        // One frame that puts the lane 15 cm to the side (a marking mistaken for the other).
+        c.update(Some(&estimate(0.15, 0.0, t)), t);
+        assert!(
+            c.last_command().offset_m.abs() < 0.02,
+            "{:?}",
+            c.last_command()
+        );
+        // The same again and again: the filter restarts from it.
+        for _ in 0..RESET_AFTER_REFUSALS {
+            t += period;
+            c.update(Some(&estimate(0.15, 0.0, t)), t);
+        }
+        assert!(c.last_command().offset_m > 0.1, "{:?}", c.last_command());
     }
 
     #[test]
@@ -420,10 +491,12 @@ mod tests {
         e.curvature_per_m = Some(3.0);
         c.update(Some(&e), t0);
         assert_eq!(c.remembered_turn(), Turn::Left);
+        assert!(c.last_command().omega_radps > 0.5, "pursuit of a left bend");
         c.update(None, t0 + 300_000_000);
         assert_eq!(c.last_command().state, ControlState::Tracking, "coasting");
-        let lost = EstimateLost::new(t0 + 1_000_000_000);
-        c.update(Some(&lost.0), t0 + 1_000_000_000);
+        let late = t0 + 1_600_000_000;
+        let lost = EstimateLost::new(late);
+        c.update(Some(&lost.0), late);
         let cmd = c.last_command();
         assert_eq!(cmd.state, ControlState::LostLine);
         assert!(

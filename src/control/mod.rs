@@ -8,6 +8,7 @@
 pub mod controller;
 pub mod direction;
 pub mod kinematics;
+pub mod lane_filter;
 pub mod pid;
 
 pub use controller::{Command, ControlState, Controller};
