@@ -64,7 +64,21 @@ impl Default for Config {
     }
 }
 
+/// `config/paper.toml`: the paper's whole algorithm as an overrides file.
+pub const PAPER_TOML: &str = include_str!("../config/paper.toml");
+
 impl Config {
+    /// Switch to the paper's whole algorithm, as `config/paper.toml` states it: its controller
+    /// and its image pipeline (crop the top half, greyscale and threshold, each marking in its
+    /// half of the view). What `ducklane sim --mode paper` runs.
+    pub fn use_paper_mode(&mut self) {
+        self.control.mode = ControlMode::Paper;
+        self.vision.mask = MaskMode::Grey;
+        self.vision.roi_top_fraction = 0.5;
+        self.vision.yellow_region = [0.0, 0.5];
+        self.vision.white_region = [0.5, 1.0];
+    }
+
     /// Load `path` on top of the defaults.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text = read_text(path)?;

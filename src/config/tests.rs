@@ -212,3 +212,11 @@ fn the_effective_config_round_trips_through_toml() {
     let again = load(&c.to_toml()).unwrap();
     assert_eq!(again, c);
 }
+
+#[test]
+fn paper_toml_is_what_paper_mode_switches_to() {
+    let from_file = Config::from_str_named(Path::new("config/paper.toml"), PAPER_TOML).unwrap();
+    let mut switched = Config::default();
+    switched.use_paper_mode();
+    assert_eq!(from_file, switched);
+}

@@ -156,11 +156,10 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
     {
         bail!("--delay {d} is out of range; allowed 0..=1 s");
     }
-    if let Some(m) = args.mode {
-        config.control.mode = match m {
-            ModeArg::Paper => ControlMode::Paper,
-            ModeArg::Fused => ControlMode::Fused,
-        };
+    match args.mode {
+        Some(ModeArg::Paper) => config.use_paper_mode(),
+        Some(ModeArg::Fused) => config.control.mode = ControlMode::Fused,
+        None => {}
     }
     let map_name = args.map.clone().unwrap_or_else(|| config.sim.map.clone());
     let track = Arc::new(Track::new(load_map(&map_name)?));
