@@ -23,6 +23,7 @@ fn estimate(i: u64) -> Option<LaneEstimate> {
         curvature_per_m: (i != 2).then_some(0.5),
         paper_angle_rad: (i != 2).then_some(-0.125 * i as f32),
         confidence: 0.75,
+        std: Default::default(),
         found: LinesFound {
             yellow: i != 2,
             white: true,

@@ -102,13 +102,14 @@ fn fused_stays_in_lane_with_randomisation_and_the_gyms_delay() {
 
 #[test]
 fn without_latency_compensation_a_long_delay_hurts_more() {
-    // The fused mode's prediction is what makes a 0.3 s delay tolerable: the same controller
+    // The fused mode's prediction is what makes a long delay tolerable: the same controller
     // assuming no delay tracks visibly worse on the zigzag.
     let s = SeriesSpec {
-        delay_s: Some(0.3),
+        delay_s: Some(0.5),
         ..spec(1, 30.0)
     };
-    let compensated = Config::default();
+    let mut compensated = Config::default();
+    compensated.control.actuation_delay_s = 0.5;
     let mut naive = Config::default();
     naive.control.actuation_delay_s = 0.0;
     let a = series("zigzag", &compensated, &s)[0].metrics;

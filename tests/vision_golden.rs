@@ -256,7 +256,7 @@ fn only_one_marking() {
 }
 
 #[test]
-fn no_line_and_dark_frames_find_nothing() {
+fn a_frame_without_lines_finds_nothing() {
     let mut rig = Rig::new();
     let none = rig.estimate(
         &straight(false, false),
@@ -264,22 +264,32 @@ fn no_line_and_dark_frames_find_nothing() {
         &DEFAULT_PALETTE,
         PixelFormat::Rgb24,
     );
+    assert!(!none.found.any(), "{none:?}");
+    assert_eq!(none.confidence, 0.0);
+    assert_eq!(none.paper_angle_rad, None);
+    assert_eq!(
+        (none.heading_rad, none.offset_m, none.curvature_per_m),
+        (0.0, 0.0, None)
+    );
+}
+
+#[test]
+fn a_dark_frame_is_balanced_and_its_lines_found() {
+    // At 15 % of the light (white tape at ~38 of 255, raw Bayer) the adaptive colour stretches
+    // the frame against its own road: both markings, at the right pose.
+    let mut rig = Rig::new();
     let dark = scaled(&DEFAULT_PALETTE, 0.15, 0.0);
-    let dim = rig.estimate(
+    let e = rig.estimate(
         &straight(true, true),
         pose(0.0, 0.0),
         &dark,
         PixelFormat::BayerRggb10,
     );
-    for e in [none, dim] {
-        assert!(!e.found.any(), "{e:?}");
-        assert_eq!(e.confidence, 0.0);
-        assert_eq!(e.paper_angle_rad, None);
-        assert_eq!(
-            (e.heading_rad, e.offset_m, e.curvature_per_m),
-            (0.0, 0.0, None)
-        );
-    }
+    assert!(e.found.yellow && e.found.white, "{e:?}");
+    assert!(
+        e.heading_rad.to_degrees().abs() < 2.0 && e.offset_m.abs() < 0.02,
+        "{e:?}"
+    );
 }
 
 #[test]
