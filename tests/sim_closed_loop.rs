@@ -141,18 +141,21 @@ fn the_same_seed_gives_the_same_trajectory() {
 }
 
 #[test]
-fn paper_mode_runs_and_is_scored_whatever_it_scores() {
+fn paper_mode_scores_what_it_was_measured_to_score() {
+    // The paper's whole algorithm (greyscale mask, its controller) on the default `loop`, 5 runs
+    // of 60 s from the protocol's start tiles, vision on rendered frames: measured 13.8 s and
+    // 5 tiles in all (2.0-3.2 s per run, each leaving the lane within its first tile: the
+    // centre-line angle alone reacts too late to the first curve). The margins allow a change
+    // of about a third either way before this fails and the README's figure must be re-measured.
     let mut config = Config::default();
-    config.control.mode = ControlMode::Paper;
-    let results = series("loop", &config, &spec(2, 20.0));
+    config.use_paper_mode();
+    let results = series_with("loop", &config, &spec(5, 60.0), Perception::Vision);
+    let survived: f64 = results.iter().map(|r| r.metrics.survival_s).sum();
+    let tiles: u64 = results.iter().map(|r| r.metrics.tiles as u64).sum();
+    assert!((9.0..=19.0).contains(&survived), "{survived} s");
+    assert!((3..=8).contains(&tiles), "{tiles} tiles");
     for r in &results {
-        let m = &r.metrics;
-        assert!(m.survival_s > 0.0 && m.survival_s <= 20.0 + 1e-9, "{m:?}");
-        // Either it ran the full time or it ended for a reason the metrics name.
-        assert!(
-            m.ended.is_some() || (m.survival_s - 20.0).abs() < 1e-6,
-            "{m:?}"
-        );
+        assert!(r.metrics.ended.is_some(), "{:?}", r.metrics);
     }
 }
 
