@@ -365,8 +365,8 @@ impl Balance {
         let mut n = 0u32;
         for row in rgb.chunks_exact(width * 3).step_by(4) {
             for p in row.chunks_exact(3).step_by(4) {
-                for c in 0..3 {
-                    self.histograms[c][p[c] as usize] += 1;
+                for (h, &v) in self.histograms.iter_mut().zip(p) {
+                    h[v as usize] += 1;
                 }
                 self.histograms[3][p[0].max(p[1]).max(p[2]) as usize] += 1;
                 n += 1;
@@ -394,9 +394,9 @@ impl Balance {
         });
         let span = (bright as f32 - grey).max(1.0);
         let stretch = ((Self::BRIGHT_LEVEL - Self::ROAD_LEVEL) / span).min(Self::MAX_STRETCH);
-        for c in 0..3 {
-            for (x, out) in self.tables[c].iter_mut().enumerate() {
-                let v = (x as f32 * gains[c] - grey) * stretch + Self::ROAD_LEVEL;
+        for (table, gain) in self.tables.iter_mut().zip(gains) {
+            for (x, out) in table.iter_mut().enumerate() {
+                let v = (x as f32 * gain - grey) * stretch + Self::ROAD_LEVEL;
                 *out = v.clamp(0.0, 255.0) as u8;
             }
         }

@@ -107,6 +107,8 @@ pub struct ArcPoint {
     /// +1 for a marking left of the lane centre, −1 right of it: a lane wider by `Δw` moves the
     /// point's expected distance by `side·Δw/2`.
     pub side: f64,
+    /// How much the point counts (1 = one sample).
+    pub weight: f64,
 }
 
 impl ArcPoint {
@@ -168,7 +170,7 @@ impl Default for ArcPrior {
     fn default() -> Self {
         ArcPrior {
             mean: LaneArc::default(),
-            std: [0.1, 0.45, 10.0, 0.03],
+            std: [0.1, 0.3, 10.0, 0.03],
         }
     }
 }
@@ -204,7 +206,7 @@ pub fn fit_arc(
             if u.abs() >= 1.0 {
                 continue;
             }
-            let w = (1.0 - u * u).powi(2);
+            let w = p.weight * (1.0 - u * u).powi(2);
             let j = jacobian(&nudged, p, distance, fit_curvature);
             m += w * j * j.transpose();
             r += w * j * e;
@@ -289,11 +291,11 @@ fn score(
         let e = distance - p.expected(width);
         let u = e / c;
         if u.abs() >= 1.0 {
-            rho += c * c / 6.0;
+            rho += p.weight * c * c / 6.0;
             continue;
         }
-        let w = (1.0 - u * u).powi(2);
-        rho += c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
+        let w = p.weight * (1.0 - u * u).powi(2);
+        rho += p.weight * c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
         let j = jacobian(&nudged, p, distance, fit_curvature);
         info += w * j * j.transpose();
         inliers += 1;
@@ -390,6 +392,7 @@ mod tests {
                     y: y + shift * tx / len,
                     shift,
                     side: shift.signum(),
+                    weight: 1.0,
                 }
             })
             .collect()

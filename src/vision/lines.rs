@@ -45,6 +45,12 @@ use crate::lane::{LaneEstimate, LaneStd, LinesFound};
 
 /// Most samples taken along one segment.
 const MAX_SAMPLES_PER_SEGMENT: usize = 9;
+/// A bend is kept only if it fits at least this share of the yellow points the straight lane
+/// fits.
+const YELLOW_KEPT: f64 = 0.8;
+/// The most a point of the marking with fewer points is weighted up, so that both markings have
+/// the same say in the lane arc.
+const MAX_MARKING_WEIGHT: f64 = 4.0;
 /// The share of each frame's measured lane width that the running estimate takes.
 const LANE_WIDTH_GAIN: f64 = 0.1;
 /// The running lane width stays within this of the configured one \[m\].
@@ -272,6 +278,7 @@ impl LaneFitter {
                 y,
                 shift: -shift_m,
                 side: -shift_m.signum(),
+                weight: 1.0,
             }));
         fit.points = self.points.len();
         fit.found = true;
@@ -297,6 +304,14 @@ impl LaneFitter {
             (x1 - x0).hypot(y1 - y0)
         };
         let yellow_points = self.yellow_points;
+        // Each marking has the same say, however many points it has: white's points include
+        // side roads' edges at an intersection, which must not outvote the centre line.
+        let counts = [yellow_points, self.arc_points.len() - yellow_points];
+        let most = counts[0].max(counts[1]) as f64;
+        for (i, p) in self.arc_points.iter_mut().enumerate() {
+            let n = counts[(i >= yellow_points) as usize] as f64;
+            p.weight = (most / n.max(1.0)).min(MAX_MARKING_WEIGHT);
+        }
         let prior = ArcPrior::default();
         let starts = [
             self.last_arc,
@@ -321,21 +336,38 @@ impl LaneFitter {
         } else {
             &[0.0]
         };
-        let mut best = lowest_cost(bends.iter().flat_map(|&kappa| {
-            starts
-                .iter()
-                .flatten()
-                .map(move |s| fit(LaneArc { kappa, ..*s }, false))
-        }));
-        let mut curved = best.is_some_and(|b| b.arc.kappa != 0.0);
+        let by_shape = |kappa: f64| {
+            lowest_cost(
+                starts
+                    .iter()
+                    .flatten()
+                    .map(|s| fit(LaneArc { kappa, ..*s }, false)),
+            )
+        };
+        let straight = by_shape(0.0);
+        let mut best = lowest_cost(
+            std::iter::once(straight).chain(bends.iter().skip(1).map(|&kappa| by_shape(kappa))),
+        );
         if extent >= self.min_curve_span_m
             && let Some(b) = best
             && let Some(free) = fit(b.arc, true)
             && free.cost + FREE_CURVATURE_COST < b.cost
         {
             best = Some(free);
-            curved = true;
         }
+        // The centre line decides the road's shape: a bend that the yellow line does not follow
+        // as well as the straight lane does is a side road's white edge at an intersection.
+        if let (Some(b), Some(s)) = (best, straight)
+            && b.arc.kappa != 0.0
+        {
+            let yellow_straight = self.inliers_by_marking(&s)[0];
+            if yellow_straight >= MIN_POINTS
+                && (self.inliers_by_marking(&b)[0] as f64) < YELLOW_KEPT * yellow_straight as f64
+            {
+                best = straight;
+            }
+        }
+        let curved = best.is_some_and(|b| b.arc.kappa != 0.0);
         self.last_arc = best.map(|b| b.arc);
         let Some(arc) = best else {
             for fit in fits.iter_mut() {
@@ -343,13 +375,7 @@ impl LaneFitter {
             }
             return est;
         };
-        // Each marking's share of the arc's inliers.
-        let mut inliers = [0usize; 2];
-        for p in &self.arc_points {
-            if (arc.arc.distance(p.x, p.y) - p.shift).abs() < TUKEY_C_M {
-                inliers[(p.shift < 0.0) as usize] += 1;
-            }
-        }
+        let inliers = self.inliers_by_marking(&arc);
         let mut miss = 1.0;
         for (i, fit) in fits.iter_mut().enumerate() {
             fit.found = inliers[i] >= MIN_POINTS;
@@ -403,6 +429,19 @@ fn lowest_cost(fits: impl Iterator<Item = Option<ArcFit>>) -> Option<ArcFit> {
 }
 
 impl LaneFitter {
+    /// How many points of each marking fit `arc` (within [`TUKEY_C_M`]).
+    fn inliers_by_marking(&self, arc: &ArcFit) -> [usize; 2] {
+        let eval = arc.arc.evaluator();
+        let mut inliers = [0usize; 2];
+        for (i, p) in self.arc_points.iter().enumerate() {
+            let expected = p.shift + 0.5 * p.side * arc.width_delta_m;
+            if (eval.distance(p.x, p.y) - expected).abs() < TUKEY_C_M {
+                inliers[(i >= self.yellow_points) as usize] += 1;
+            }
+        }
+        inliers
+    }
+
     /// The floor vector (half a tape width long) from an edge segment towards its tape's centre,
     /// or (0, 0) if the mask is on both sides or neither (a thin far tape whose edges merged, a
     /// dash end).
