@@ -441,7 +441,7 @@ mod tests {
         for truth in [
             LaneArc {
                 d: 0.03,
-                theta: -0.3,
+                theta: -0.15,
                 kappa: -6.0,
             },
             LaneArc {

@@ -31,7 +31,7 @@
 //!
 //! ## Confidence
 //! Per marking: `min(1, inliers / 24)` of its points that fit the arc; a marking counts as found
-//! with at least [`MIN_POINTS`] of them. Combined: `1 − (1 − c_yellow)(1 − c_white)` times
+//! with at least `MIN_POINTS` (10) of them. Combined: `1 − (1 − c_yellow)(1 − c_white)` times
 //! `exp(−rms / 2 cm)` of the arc's residuals. The estimate also carries the arc's standard
 //! deviations, the lane filter's measurement noise.
 
