@@ -233,7 +233,7 @@ pub fn fit_arc(
         arc = arc.with(&Vector3::new(-step[0], -step[1], -step[2]));
         arc.kappa = arc.kappa.clamp(-MAX_KAPPA, MAX_KAPPA);
         width -= step[3];
-        let converged = c <= TUKEY_C_M && step.amax() < 1e-6;
+        let converged = c <= TUKEY_C_M && step.amax() < CONVERGED_STEP;
         c = (c / 2.0).max(TUKEY_C_M);
         if converged {
             break;
@@ -267,6 +267,8 @@ fn jacobian(
     j
 }
 
+/// A Gauss-Newton step this small in every parameter (0.1 mm, 0.1 mrad, 10⁻⁴ m⁻¹) ends the fit.
+const CONVERGED_STEP: f64 = 1e-4;
 /// Finite-difference steps of d \[m\], θ \[rad\] and κ \[1/m\].
 const H: [f64; 3] = [1e-5, 1e-5, 1e-4];
 

@@ -63,6 +63,8 @@ const FREE_CURVATURE_COST: f64 = 1.0;
 const MIN_POINTS: usize = 10;
 /// Sample spacing along a segment [px of the ROI].
 const SAMPLE_SPACING_PX: f64 = 4.0;
+/// The most floor points of one marking the lane arc is fitted to.
+const MAX_ARC_POINTS: usize = 64;
 /// Gauss-Newton steps of each lane arc fit (the first ones anneal the outlier scale).
 const ARC_ITERATIONS: usize = 8;
 
@@ -272,8 +274,11 @@ impl LaneFitter {
         if self.points.len() < MIN_POINTS {
             return fit;
         }
+        // Evenly thinned to at most MAX_ARC_POINTS per marking: the arc fit's cost is linear in
+        // its points, and samples along one segment share its errors anyway.
+        let stride = self.points.len().div_ceil(MAX_ARC_POINTS);
         self.arc_points
-            .extend(self.points.iter().map(|&(x, y)| ArcPoint {
+            .extend(self.points.iter().step_by(stride).map(|&(x, y)| ArcPoint {
                 x,
                 y,
                 shift: -shift_m,
