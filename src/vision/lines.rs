@@ -108,8 +108,6 @@ pub struct LaneFitter {
     arc_points: Vec<ArcPoint>,
     /// The lane arc of the last frame that had one: the first start of the next fit.
     last_arc: Option<LaneArc>,
-    /// The lane arc of the last frame (for drawing).
-    arc: Option<ArcFit>,
     /// How many of `arc_points` are yellow.
     yellow_points: usize,
     /// The lane shapes tried first \[1/m\]: straight, the left bend and the right bend.
@@ -139,7 +137,6 @@ impl LaneFitter {
             points: Vec::with_capacity(MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             arc_points: Vec::with_capacity(2 * MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             last_arc: None,
-            arc: None,
             yellow_points: 0,
             bend_curvatures: [0.0, 1.0 / cfg.curve_radii_m[0], -1.0 / cfg.curve_radii_m[1]],
             straight_angle_rad: [0.0; 2],
@@ -222,11 +219,6 @@ impl LaneFitter {
         (fits, est)
     }
 
-    /// The lane arc of the last frame, if one was fitted.
-    pub fn arc(&self) -> Option<&ArcFit> {
-        self.arc.as_ref()
-    }
-
     fn fit_marking(
         &mut self,
         kind: LineKind,
@@ -292,15 +284,13 @@ impl LaneFitter {
 
     /// Combine the markings into the lane estimate (frame fields left at 0): the lane arc
     /// fitted to both markings' points from several starts (the last frame's arc, each
-    /// marking alone, straight ahead), the one that explains the most points kept. A marking
-    /// counts as found when enough of its points fit that arc. Budget: ≤ 60 µs for 2 × 128
-    /// segments.
+    /// marking alone, straight ahead) in each of the road's shapes, the one of lowest robust
+    /// cost kept. A marking counts as found when enough of its points fit that arc. Budget:
+    /// ≤ 1 ms at the default config (`ducklane bench` prints the lines stage); no allocation.
     fn estimate(&mut self, fits: &mut [LineFit; 2]) -> LaneEstimate {
         let mut est = LaneEstimate::default();
-        self.arc = None;
-        // A curvature is fitted when the points extend far enough (in any direction: a curve
-        // seen from its entry runs across the view), and kept when it explains them
-        // significantly better than a straight lane does.
+        // A curvature is fitted only when the points extend far enough (in any direction: a
+        // curve seen from its entry runs across the view).
         let extent = {
             let (x0, x1, y0, y1) = self.arc_points.iter().fold(
                 (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
@@ -423,7 +413,6 @@ impl LaneFitter {
                 0.0
             },
         };
-        self.arc = Some(arc);
         est
     }
 }
