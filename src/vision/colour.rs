@@ -101,11 +101,6 @@ impl ColourMasks {
         }
     }
 
-    /// The colour balance of the last frame (`adaptive` mode; the identity otherwise).
-    pub fn balance(&self) -> &Balance {
-        &self.balance
-    }
-
     /// OpenCV `COLOR_RGB2HSV` of one 8-bit pixel: [H 0..=180, S, V].
     #[inline]
     pub fn hsv(&self, r: u8, g: u8, b: u8) -> [u8; 3] {
@@ -308,9 +303,6 @@ pub struct Balance {
     tables: [[u8; 256]; 3],
     /// Sample histograms per channel, and of the brightest channel.
     histograms: [[u32; 256]; 4],
-    /// The last estimate, for `inspect` and tests: road median per channel, bright percentile.
-    pub road: [u8; 3],
-    pub bright: u8,
 }
 
 impl Balance {
@@ -333,8 +325,6 @@ impl Balance {
         Balance {
             tables: [id; 3],
             histograms: [[0; 256]; 4],
-            road: [0; 3],
-            bright: 255,
         }
     }
 
@@ -400,8 +390,6 @@ impl Balance {
                 *out = v.clamp(0.0, 255.0) as u8;
             }
         }
-        self.road = road;
-        self.bright = bright;
     }
 }
 

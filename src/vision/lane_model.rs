@@ -129,8 +129,9 @@ pub struct ArcFit {
     pub width_delta_m: f64,
     /// Covariance of (d, θ, κ) \[m², rad², m⁻²\] (and cross terms).
     pub covariance: Matrix3<f64>,
-    /// Points with non-zero weight in the last iteration.
-    pub inliers: usize,
+    /// Points within [`TUKEY_C_M`] of their place on the arc: of the marking left of the lane
+    /// centre (yellow), and of the one right of it (white).
+    pub inliers: [usize; 2],
     /// Weighted RMS residual of the inliers \[m\].
     pub rms_m: f64,
     /// Robust cost (Tukey's ρ over the points, in units of an observation's variance, plus the
@@ -175,6 +176,17 @@ impl Default for ArcPrior {
     }
 }
 
+/// One independent observation's variance \[m²\]: POINTS_PER_OBSERVATION samples share one
+/// error of POINT_SIGMA_M.
+const OBSERVATION_VARIANCE: f64 = POINT_SIGMA_M * POINT_SIGMA_M * POINTS_PER_OBSERVATION;
+
+impl ArcPrior {
+    /// The prior's information on (d, θ, κ, Δw), in units of one observation's.
+    fn information(&self) -> Vector4<f64> {
+        Vector4::from_fn(|i, _| OBSERVATION_VARIANCE / (self.std[i] * self.std[i]))
+    }
+}
+
 /// Fits the lane arc to `points` from `start` by Tukey-weighted Gauss-Newton (`iterations`
 /// steps) under `prior`. `fit_curvature = false` holds κ at `start.kappa`. `None` if fewer than
 /// `min_inliers` points keep a weight, or the normal equations are singular. Budget: ~25 ns per
@@ -187,32 +199,13 @@ pub fn fit_arc(
     iterations: usize,
     min_inliers: usize,
 ) -> Option<ArcFit> {
-    // One independent observation per POINTS_PER_OBSERVATION samples, each of POINT_SIGMA_M.
-    let sigma2 = POINT_SIGMA_M * POINT_SIGMA_M * POINTS_PER_OBSERVATION;
-    let prior_info = Vector4::from_fn(|i, _| sigma2 / (prior.std[i] * prior.std[i]));
+    let prior_info = prior.information();
     let mut arc = start;
     let mut width = 0.0;
     let mut c = TUKEY_C_START_M;
     for _ in 0..iterations.max(1) {
-        let mut m = Matrix4::<f64>::zeros();
-        let mut r = Vector4::<f64>::zeros();
-        let mut inliers = 0usize;
-        let here = arc.evaluator();
-        let nudged = nudged(&arc);
-        for p in points {
-            let distance = here.distance(p.x, p.y);
-            let e = distance - p.expected(width);
-            let u = e / c;
-            if u.abs() >= 1.0 {
-                continue;
-            }
-            let w = p.weight * (1.0 - u * u).powi(2);
-            let j = jacobian(&nudged, p, distance, fit_curvature);
-            m += w * j * j.transpose();
-            r += w * j * e;
-            inliers += 1;
-        }
-        if inliers < min_inliers {
+        let mut sums = Sums::of(points, &arc, width, c, fit_curvature);
+        if sums.total_inliers() < min_inliers {
             return None;
         }
         let offset = Vector4::new(
@@ -222,14 +215,14 @@ pub fn fit_arc(
             width,
         );
         for k in 0..4 {
-            m[(k, k)] += prior_info[k];
-            r[k] += prior_info[k] * offset[k];
+            sums.information[(k, k)] += prior_info[k];
+            sums.gradient[k] += prior_info[k] * offset[k];
         }
         if !fit_curvature {
-            m[(2, 2)] = 1.0;
-            r[2] = 0.0;
+            sums.information[(2, 2)] = 1.0;
+            sums.gradient[2] = 0.0;
         }
-        let step = m.lu().solve(&r)?;
+        let step = sums.information.lu().solve(&sums.gradient)?;
         arc = arc.with(&Vector3::new(-step[0], -step[1], -step[2]));
         arc.kappa = arc.kappa.clamp(-MAX_KAPPA, MAX_KAPPA);
         width -= step[3];
@@ -240,6 +233,57 @@ pub fn fit_arc(
         }
     }
     score(points, arc, width, prior, fit_curvature, min_inliers)
+}
+
+/// One pass of Tukey-weighted sums over the points at `arc` (and lane `width` delta), with
+/// Tukey constant `c`: what a Gauss-Newton step and the final score are made of.
+struct Sums {
+    /// Σ w·j·jᵀ and Σ w·j·e over (d, θ, κ, Δw).
+    information: Matrix4<f64>,
+    gradient: Vector4<f64>,
+    /// Points within `c` of their place, left (yellow) and right (white) of the lane centre.
+    inliers: [usize; 2],
+    /// Σ w, Σ w·e² and Tukey's Σ ρ(e).
+    weight: f64,
+    weighted_square: f64,
+    rho: f64,
+}
+
+impl Sums {
+    fn of(points: &[ArcPoint], arc: &LaneArc, width: f64, c: f64, fit_curvature: bool) -> Sums {
+        let here = arc.evaluator();
+        let nudged = nudged(arc);
+        let mut sums = Sums {
+            information: Matrix4::zeros(),
+            gradient: Vector4::zeros(),
+            inliers: [0; 2],
+            weight: 0.0,
+            weighted_square: 0.0,
+            rho: 0.0,
+        };
+        for p in points {
+            let distance = here.distance(p.x, p.y);
+            let e = distance - p.expected(width);
+            let u = e / c;
+            if u.abs() >= 1.0 {
+                sums.rho += p.weight * c * c / 6.0;
+                continue;
+            }
+            let w = p.weight * (1.0 - u * u).powi(2);
+            let j = jacobian(&nudged, p, distance, fit_curvature);
+            sums.information += w * j * j.transpose();
+            sums.gradient += w * j * e;
+            sums.inliers[(p.side < 0.0) as usize] += 1;
+            sums.weight += w;
+            sums.weighted_square += w * e * e;
+            sums.rho += p.weight * c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
+        }
+        sums
+    }
+
+    fn total_inliers(&self) -> usize {
+        self.inliers[0] + self.inliers[1]
+    }
 }
 
 /// The arc nudged in each of d, θ, κ, for the finite-difference Jacobian.
@@ -282,45 +326,26 @@ fn score(
     fit_curvature: bool,
     min_inliers: usize,
 ) -> Option<ArcFit> {
-    let sigma2 = POINT_SIGMA_M * POINT_SIGMA_M * POINTS_PER_OBSERVATION;
-    let c = TUKEY_C_M;
-    let here = arc.evaluator();
-    let nudged = nudged(&arc);
-    let mut info = Matrix4::<f64>::zeros();
-    let (mut inliers, mut sw, mut swr2, mut rho) = (0usize, 0.0, 0.0, 0.0);
-    for p in points {
-        let distance = here.distance(p.x, p.y);
-        let e = distance - p.expected(width);
-        let u = e / c;
-        if u.abs() >= 1.0 {
-            rho += p.weight * c * c / 6.0;
-            continue;
-        }
-        let w = p.weight * (1.0 - u * u).powi(2);
-        rho += p.weight * c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
-        let j = jacobian(&nudged, p, distance, fit_curvature);
-        info += w * j * j.transpose();
-        inliers += 1;
-        sw += w;
-        swr2 += w * e * e;
-    }
-    if inliers < min_inliers {
+    let sums = Sums::of(points, &arc, width, TUKEY_C_M, fit_curvature);
+    if sums.total_inliers() < min_inliers {
         return None;
     }
-    let rms = (swr2 / sw.max(1e-12)).sqrt();
+    let rms = (sums.weighted_square / sums.weight.max(1e-12)).sqrt();
+    let mut info = sums.information;
+    let prior_info = prior.information();
     let mut prior_cost = 0.0;
     let values = [arc.d, arc.theta, arc.kappa, width];
     let means = [prior.mean.d, prior.mean.theta, prior.mean.kappa, 0.0];
     for k in 0..4 {
         let z = (values[k] - means[k]) / prior.std[k];
         prior_cost += z * z;
-        info[(k, k)] += sigma2 / (prior.std[k] * prior.std[k]);
+        info[(k, k)] += prior_info[k];
     }
     if !fit_curvature {
         info[(2, 2)] = 1.0;
     }
     // Residual variance: the nominal one, or the fit's own when worse.
-    let scale = (rms * rms * POINTS_PER_OBSERVATION).max(sigma2);
+    let scale = (rms * rms * POINTS_PER_OBSERVATION).max(OBSERVATION_VARIANCE);
     let full = info.try_inverse()? * scale;
     let mut covariance = full.fixed_view::<3, 3>(0, 0).into_owned();
     if !fit_curvature {
@@ -329,16 +354,14 @@ fn score(
             covariance[(k, 2)] = 0.0;
         }
     }
-    let finite = [arc.d, arc.theta, arc.kappa, width]
-        .iter()
-        .all(|v| v.is_finite());
+    let finite = values.iter().all(|v| v.is_finite());
     finite.then_some(ArcFit {
         arc,
         width_delta_m: width,
         covariance,
-        inliers,
+        inliers: sums.inliers,
         rms_m: rms,
-        cost: rho / sigma2 + prior_cost,
+        cost: sums.rho / OBSERVATION_VARIANCE + prior_cost,
     })
 }
 
@@ -480,7 +503,7 @@ mod tests {
                 "{:?} vs {truth:?}",
                 fit.arc
             );
-            assert_eq!(fit.inliers, 60, "the far edge has no weight");
+            assert_eq!(fit.inliers, [30, 30], "the far edge has no weight");
             let sd = fit.covariance[(0, 0)].sqrt();
             assert!(sd > 1e-4 && sd < 0.02, "offset std {sd}");
         }

@@ -37,7 +37,7 @@
 
 use super::LineKind;
 use super::hough::Segment;
-use super::lane_model::{ArcFit, ArcPoint, ArcPrior, LaneArc, TUKEY_C_M, fit_arc, principal_line};
+use super::lane_model::{ArcFit, ArcPoint, ArcPrior, LaneArc, fit_arc, principal_line};
 use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::CameraModel;
@@ -110,8 +110,8 @@ pub struct LaneFitter {
     last_arc: Option<LaneArc>,
     /// How many of `arc_points` are yellow.
     yellow_points: usize,
-    /// The lane shapes tried first \[1/m\]: straight, the left bend and the right bend.
-    bend_curvatures: [f64; 3],
+    /// The bends tried beside the straight lane \[1/m\]: the left one and the right one.
+    bend_curvatures: [f64; 2],
     /// The image angle (as [`paper_angle`] measures it) of each marking seen by a robot on its
     /// lane centre heading straight down a straight lane: the zero of the paper's deviation.
     straight_angle_rad: [f64; 2],
@@ -138,7 +138,7 @@ impl LaneFitter {
             arc_points: Vec::with_capacity(2 * MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             last_arc: None,
             yellow_points: 0,
-            bend_curvatures: [0.0, 1.0 / cfg.curve_radii_m[0], -1.0 / cfg.curve_radii_m[1]],
+            bend_curvatures: [1.0 / cfg.curve_radii_m[0], -1.0 / cfg.curve_radii_m[1]],
             straight_angle_rad: [0.0; 2],
         };
         for (i, shift) in centre_shift_m.iter().enumerate() {
@@ -326,11 +326,8 @@ impl LaneFitter {
         };
         // The road's own shapes first (straight, the left and the right bend), each from every
         // start, then the curvature left free from the best of them, kept if it pays for itself.
-        let bends: &[f64] = if extent >= self.min_curve_span_m {
-            &self.bend_curvatures
-        } else {
-            &[0.0]
-        };
+        let curvable = extent >= self.min_curve_span_m;
+        let bends: &[f64] = if curvable { &self.bend_curvatures } else { &[] };
         let by_shape = |kappa: f64| {
             lowest_cost(
                 starts
@@ -340,10 +337,9 @@ impl LaneFitter {
             )
         };
         let straight = by_shape(0.0);
-        let mut best = lowest_cost(
-            std::iter::once(straight).chain(bends.iter().skip(1).map(|&kappa| by_shape(kappa))),
-        );
-        if extent >= self.min_curve_span_m
+        let mut best =
+            lowest_cost(std::iter::once(straight).chain(bends.iter().map(|&k| by_shape(k))));
+        if curvable
             && let Some(b) = best
             && let Some(free) = fit(b.arc, true)
             && free.cost + FREE_CURVATURE_COST < b.cost
@@ -354,13 +350,10 @@ impl LaneFitter {
         // as well as the straight lane does is a side road's white edge at an intersection.
         if let (Some(b), Some(s)) = (best, straight)
             && b.arc.kappa != 0.0
+            && s.inliers[0] >= MIN_POINTS
+            && (b.inliers[0] as f64) < YELLOW_KEPT * s.inliers[0] as f64
         {
-            let yellow_straight = self.inliers_by_marking(&s)[0];
-            if yellow_straight >= MIN_POINTS
-                && (self.inliers_by_marking(&b)[0] as f64) < YELLOW_KEPT * yellow_straight as f64
-            {
-                best = straight;
-            }
+            best = straight;
         }
         let curved = best.is_some_and(|b| b.arc.kappa != 0.0);
         self.last_arc = best.map(|b| b.arc);
@@ -370,7 +363,7 @@ impl LaneFitter {
             }
             return est;
         };
-        let inliers = self.inliers_by_marking(&arc);
+        let inliers = arc.inliers;
         let mut miss = 1.0;
         for (i, fit) in fits.iter_mut().enumerate() {
             fit.found = inliers[i] >= MIN_POINTS;
@@ -423,19 +416,6 @@ fn lowest_cost(fits: impl Iterator<Item = Option<ArcFit>>) -> Option<ArcFit> {
 }
 
 impl LaneFitter {
-    /// How many points of each marking fit `arc` (within [`TUKEY_C_M`]).
-    fn inliers_by_marking(&self, arc: &ArcFit) -> [usize; 2] {
-        let eval = arc.arc.evaluator();
-        let mut inliers = [0usize; 2];
-        for (i, p) in self.arc_points.iter().enumerate() {
-            let expected = p.shift + 0.5 * p.side * arc.width_delta_m;
-            if (eval.distance(p.x, p.y) - expected).abs() < TUKEY_C_M {
-                inliers[(i >= self.yellow_points) as usize] += 1;
-            }
-        }
-        inliers
-    }
-
     /// The floor vector (half a tape width long) from an edge segment towards its tape's centre,
     /// or (0, 0) if the mask is on both sides or neither (a thin far tape whose edges merged, a
     /// dash end).
