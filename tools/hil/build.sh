@@ -37,20 +37,30 @@ apt_update() {
     apt_updated=1
   fi
 }
+# usage: apt_need [-t RELEASE] PACKAGE...
 apt_need() {
-  local missing=() p
+  local missing=() release=() p
+  if [ "${1:-}" = -t ]; then release=(-t "$2"); shift 2; fi
   for p in "$@"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   if [ ${#missing[@]} -gt 0 ]; then
     apt_update
     say "apt-get install ${missing[*]}"
-    apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+    apt-get install -y -qq --no-install-recommends "${release[@]}" "${missing[@]}" >/dev/null
   fi
 }
 
 # ---- host tools ---------------------------------------------------------------------------------
-apt_need qemu-system-x86 busybox-static kmod i2c-tools v4l-utils cpio dkms xz-utils file time binutils
+apt_need busybox-static kmod i2c-tools v4l-utils cpio dkms xz-utils file time binutils
+# qemu-system-x86 comes from the suite the qemu packages already here come from: .ci/run takes
+# qemu-user 10 from bookworm-backports, and that suite's qemu-utils breaks bookworm's
+# qemu-system-common 7.2 (apt: "pkgProblemResolver::Resolve generated breaks").
+if dpkg-query -W -f='${Version}\n' qemu-user qemu-user-static qemu-utils 2>/dev/null | grep -q '~bpo12'; then
+  apt_need -t bookworm-backports qemu-system-x86
+else
+  apt_need qemu-system-x86
+fi
 
 # ---- kernel version ------------------------------------------------------------------------------
 # Debian moves linux-image-amd64 forward over time: resolve the version now, and fetch image and
