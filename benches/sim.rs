@@ -20,7 +20,7 @@ use ducklane::config::Config;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
 use ducklane::sim::{Perception, load_map, run_series};
 use ducklane_hal::sim::world::START_NS;
-use ducklane_hal::sim::{SimWorld, Track};
+use ducklane_hal::sim::{Effects, SimWorld, Track};
 use ducklane_hal::{Camera, Clock, PixelFormat};
 
 fn main() {
@@ -29,7 +29,7 @@ fn main() {
     let spec = SeriesSpec {
         runs: 5,
         seconds: 60.0,
-        randomize: false,
+        randomize: Effects::NONE,
         delay_s: None,
         realtime: false,
     };
@@ -43,7 +43,7 @@ fn main() {
     );
 
     let (start, _) = start_poses(&track, 1, 1, false)[0];
-    for randomize in [false, true] {
+    for randomize in [Effects::NONE, Effects::ALL] {
         for format in PixelFormat::ALL {
             let mut c = config.clone();
             c.camera.pixel_format = format;
@@ -52,7 +52,7 @@ fn main() {
                 ..spec.clone()
             };
             let mut params = sim_params(&c, &s, 0);
-            if randomize {
+            if randomize == Effects::ALL {
                 params.appearance.blur = true;
             }
             let world = SimWorld::new(params, track.clone(), start);
@@ -70,8 +70,8 @@ fn main() {
             println!(
                 "render+encode 640x480 {:<6} {}: {:.2} ms/frame",
                 format.config_name(),
-                if randomize {
-                    "randomized+blur"
+                if randomize == Effects::ALL {
+                    "randomized (all)+blur"
                 } else {
                     "nominal"
                 },

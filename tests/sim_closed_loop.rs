@@ -9,7 +9,14 @@ use std::sync::Arc;
 
 use ducklane::config::{Config, ControlMode};
 use ducklane::sim::{BUILTIN_MAPS, Perception, SeriesSpec, load_map, run_series};
-use ducklane_hal::sim::Track;
+use ducklane_hal::sim::{Effects, Track};
+
+/// The randomisation of the first milestone: colours, camera mounting, motors and start poses,
+/// without the harder world's textures, uneven light, bright floors and lens.
+const FIRST_RANDOMISATION: Effects = Effects::COLOUR
+    .union(Effects::MOUNT)
+    .union(Effects::MOTORS)
+    .union(Effects::START);
 
 fn series(map: &str, config: &Config, spec: &SeriesSpec) -> Vec<ducklane::sim::RunResult> {
     series_with(map, config, spec, Perception::Oracle)
@@ -29,7 +36,7 @@ fn spec(runs: usize, seconds: f64) -> SeriesSpec {
     SeriesSpec {
         runs,
         seconds,
-        randomize: false,
+        randomize: Effects::NONE,
         delay_s: None,
         realtime: false,
     }
@@ -78,7 +85,7 @@ fn real_vision_stays_in_its_lane_on_every_shipped_map() {
 fn real_vision_stays_in_lane_with_randomisation_and_the_gyms_delay() {
     let config = Config::default();
     let s = SeriesSpec {
-        randomize: true,
+        randomize: FIRST_RANDOMISATION,
         delay_s: Some(0.15),
         ..spec(2, 12.0)
     };
@@ -91,7 +98,7 @@ fn fused_stays_in_lane_with_randomisation_and_the_gyms_delay() {
     let config = Config::default();
     for (map, _) in BUILTIN_MAPS {
         let s = SeriesSpec {
-            randomize: true,
+            randomize: FIRST_RANDOMISATION,
             delay_s: Some(0.15),
             ..spec(2, 20.0)
         };
@@ -122,7 +129,7 @@ fn without_latency_compensation_a_long_delay_hurts_more() {
 fn the_same_seed_gives_the_same_trajectory() {
     let config = Config::default();
     let s = SeriesSpec {
-        randomize: true,
+        randomize: FIRST_RANDOMISATION,
         ..spec(2, 10.0)
     };
     let a = series("zigzag", &config, &s);

@@ -42,7 +42,7 @@ fn a_cycle_allocates_nothing_after_start() {
     let spec = SeriesSpec {
         runs: 1,
         seconds: 20.0,
-        randomize: true,
+        randomize: ducklane_hal::sim::Effects::ALL,
         delay_s: None,
         realtime: false,
     };

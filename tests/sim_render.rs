@@ -20,7 +20,7 @@ fn yellow_left_white_right_from_every_start_pose_on_every_map() {
     let spec = SeriesSpec {
         runs: 5,
         seconds: 1.0,
-        randomize: false,
+        randomize: ducklane_hal::sim::Effects::NONE,
         delay_s: None,
         realtime: false,
     };

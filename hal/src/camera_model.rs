@@ -29,6 +29,9 @@ pub struct CameraModel {
     pub forward_offset_m: f64,
     /// Optical axis below horizontal \[rad\].
     pub pitch_rad: f64,
+    /// Optical axis turned left of the robot's heading \[rad\] (a mounting error, about the
+    /// robot's z axis through the optical centre).
+    pub yaw_rad: f64,
 }
 
 impl CameraModel {
@@ -57,6 +60,7 @@ impl CameraModel {
             mount_height_m,
             forward_offset_m,
             pitch_rad,
+            yaw_rad: 0.0,
         }
     }
 
@@ -126,16 +130,21 @@ impl CameraModel {
             return None;
         }
         let t = self.mount_height_m / -dz;
-        Some((self.forward_offset_m + t * dx, t * dy))
+        let (sy, cy) = self.yaw_rad.sin_cos();
+        let (ax, ay) = (t * dx, t * dy);
+        Some((self.forward_offset_m + cy * ax - sy * ay, sy * ax + cy * ay))
     }
 
     /// The pixel (u, v) that sees floor point (x, y) of the robot frame, or `None` if the point
     /// is behind the camera. The result may lie outside the image.
     pub fn ground_to_pixel(&self, x_m: f64, y_m: f64) -> Option<(f64, f64)> {
         let (s, c) = self.pitch_rad.sin_cos();
-        let px = x_m - self.forward_offset_m;
+        let (sy, cy) = self.yaw_rad.sin_cos();
+        let (ax, ay) = (x_m - self.forward_offset_m, y_m);
+        let px = cy * ax + sy * ay;
+        let py = -sy * ax + cy * ay;
         let pz = -self.mount_height_m;
-        let cam_x = -y_m;
+        let cam_x = -py;
         let cam_y = -px * s - pz * c;
         let cam_z = px * c - pz * s;
         if cam_z <= 1e-9 {
@@ -214,6 +223,26 @@ mod tests {
                     "k1={k1}: ({u},{v}) -> ({u2},{v2})"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_yawed_camera_sees_the_floor_turned_about_its_optical_centre() {
+        let straight = db21m(-0.1);
+        let yawed = CameraModel {
+            yaw_rad: 5f64.to_radians(),
+            ..straight
+        };
+        let (x0, y0) = straight.pixel_to_ground(320.0, 240.0).unwrap();
+        let (x1, y1) = yawed.pixel_to_ground(320.0, 240.0).unwrap();
+        let reach = x0 - 0.066;
+        assert!(y0.abs() < 1e-12 && y1 > 0.0, "turned left");
+        assert!((y1.atan2(x1 - 0.066) - 5f64.to_radians()).abs() < 1e-9);
+        assert!(((x1 - 0.066).hypot(y1) - reach).abs() < 1e-9);
+        for &(u, v) in &[(60.0, 440.0), (600.0, 250.0)] {
+            let (x, y) = yawed.pixel_to_ground(u, v).unwrap();
+            let (u2, v2) = yawed.ground_to_pixel(x, y).unwrap();
+            assert!((u - u2).abs() < 1e-6 && (v - v2).abs() < 1e-6);
         }
     }
 

@@ -7,9 +7,11 @@
 //! * [`FloorTexture`]: the scene rasterised once into a palette-indexed texture (default 5 mm per
 //!   texel: the 2.4 cm yellow tape is ~5 texels wide). Rasterising costs milliseconds at start-up
 //!   and makes a frame cost one texel fetch per pixel.
+//!   A texture may also carry a grain ([`FloorTexture::add_grain`]): a shade per texel, fixed to
+//!   the floor, that a [`Shading`] turns into the look of a worn foam mat.
 //! * [`Renderer`]: for every pixel, the floor point it sees in the robot frame is computed once
 //!   from the [`CameraModel`]; a frame is then "rotate + translate by the robot pose, fetch the
-//!   texel, look up the palette". About 3-5 ns per pixel; no allocation per frame.
+//!   texel and its shade, look up the colour". About 3-5 ns per pixel; no allocation per frame.
 //!
 //! [`encode`] turns the rendered RGB image into any [`PixelFormat`] the camera could deliver.
 
@@ -43,6 +45,64 @@ pub const DEFAULT_PALETTE: Palette = [
     [70, 90, 70],    // outside (a greenish-grey mat)
     [120, 120, 125], // sky / walls
 ];
+
+/// The shade of a texel without grain.
+pub const NEUTRAL_SHADE: u8 = 128;
+
+/// How much of the grain each paint shows: matte floor and mats all of it, tape a little, the
+/// sky none.
+const GRAIN_SHARE: [f64; 6] = [1.0, 0.25, 0.25, 0.25, 1.0, 0.0];
+
+/// The colour of every (paint, shade) pair: a [`Palette`] with the grain folded in, so that a
+/// pixel costs one table fetch whatever the texture. 4.6 KB; built per frame in microseconds.
+#[derive(Clone, Debug)]
+pub struct Shading {
+    rgb: [[u8; 3]; 6 * 256],
+}
+
+impl Shading {
+    /// `palette` modulated by the texels' shade: colour × (1 + `grain` · share · (shade − 128)/127),
+    /// share per paint as [`GRAIN_SHARE`]. `grain` 0 is the flat palette.
+    pub fn new(palette: &Palette, grain: f64) -> Shading {
+        let mut rgb = [[0u8; 3]; 6 * 256];
+        for (p, colour) in palette.iter().enumerate() {
+            for shade in 0..256 {
+                let gain =
+                    1.0 + grain * GRAIN_SHARE[p] * (shade as f64 - NEUTRAL_SHADE as f64) / 127.0;
+                for (out, &c) in rgb[p * 256 + shade].iter_mut().zip(colour) {
+                    *out = (c as f64 * gain).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        Shading { rgb }
+    }
+
+    #[inline]
+    fn colour(&self, paint: u8, shade: u8) -> &[u8; 3] {
+        &self.rgb[(paint as usize) << 8 | shade as usize]
+    }
+}
+
+/// A hash of lattice point (i, j) to [-1, 1] (SplitMix64's finaliser).
+fn lattice(i: i64, j: i64, seed: u64) -> f64 {
+    let mut z = seed
+        ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// Smoothly interpolated lattice noise at (x, y) in lattice units, in [-1, 1].
+fn value_noise(x: f64, y: f64, seed: u64) -> f64 {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (i, j) = (fx as i64, fy as i64);
+    let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
+    let (tx, ty) = (smooth(x - fx), smooth(y - fy));
+    let row = |j| lattice(i, j, seed) * (1.0 - tx) + lattice(i + 1, j, seed) * tx;
+    row(j) * (1.0 - ty) + row(j + 1) * ty
+}
 
 /// A shape on the floor plane, in metres.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -256,9 +316,11 @@ impl Scene {
 
 /// The scene as a grid of [`Paint`] bytes. Texel (i, j) covers world
 /// `[x0 + i·res, x0 + (i+1)·res) × [y0 + j·res, …)`; points outside the grid are `Outside`.
+/// Beside each paint, a shade byte ([`NEUTRAL_SHADE`] unless [`FloorTexture::add_grain`] ran).
 #[derive(Clone, Debug)]
 pub struct FloorTexture {
     texels: Vec<u8>,
+    shades: Vec<u8>,
     cols: usize,
     rows: usize,
     x0: f64,
@@ -309,12 +371,41 @@ impl FloorTexture {
             }
         }
         FloorTexture {
+            shades: vec![NEUTRAL_SHADE; texels.len()],
             texels,
             cols,
             rows,
             x0,
             y0,
             inv_res: 1.0 / resolution_m,
+        }
+    }
+
+    /// Give every texel a shade fixed to the floor, from `seed`: grain at the texel (5 mm), mottling
+    /// at ~4 cm, worn and stained patches at ~40 cm, and a dark seam along the edges of the
+    /// `mat_m`-square foam mats the road is laid on. How strongly it shows is the [`Shading`]'s
+    /// `grain`. Milliseconds per square metre, at start-up.
+    pub fn add_grain(&mut self, seed: u64, mat_m: f64) {
+        let res = 1.0 / self.inv_res;
+        let seam_half_m = 0.003;
+        for j in 0..self.rows {
+            let y = self.y0 + (j as f64 + 0.5) * res;
+            for i in 0..self.cols {
+                let x = self.x0 + (i as f64 + 0.5) * res;
+                let on_seam = [x, y].iter().any(|&c| {
+                    let d = c.rem_euclid(mat_m);
+                    d.min(mat_m - d) < seam_half_m
+                });
+                let v = if on_seam {
+                    -0.9
+                } else {
+                    0.35 * lattice(i as i64, j as i64, seed)
+                        + 0.35 * value_noise(x / 0.04, y / 0.04, seed ^ 0x4D07)
+                        + 0.30 * value_noise(x / 0.4, y / 0.4, seed ^ 0x57A1)
+                };
+                self.shades[j * self.cols + i] =
+                    (NEUTRAL_SHADE as f64 + 127.0 * v).round().clamp(0.0, 255.0) as u8;
+            }
         }
     }
 
@@ -377,14 +468,25 @@ impl Renderer {
         self.height
     }
 
-    /// Render into `rgb` (width·height·3 bytes, rows top first). ~1-3 ns per pixel, no
-    /// allocation. Panics if `rgb` has the wrong length. Agrees with [`FloorTexture::paint_index`]
-    /// at every pixel's floor point (up to f32 rounding exactly on a texel edge).
+    /// Render in the flat colours of `palette`, ignoring any grain (see [`Renderer::render_shaded`]).
     pub fn render_rgb(
         &self,
         texture: &FloorTexture,
         pose: Pose2,
         palette: &Palette,
+        rgb: &mut [u8],
+    ) {
+        self.render_shaded(texture, pose, &Shading::new(palette, 0.0), rgb);
+    }
+
+    /// Render into `rgb` (width·height·3 bytes, rows top first). ~1-3 ns per pixel, no
+    /// allocation. Panics if `rgb` has the wrong length. Agrees with [`FloorTexture::paint_index`]
+    /// at every pixel's floor point (up to f32 rounding exactly on a texel edge).
+    pub fn render_shaded(
+        &self,
+        texture: &FloorTexture,
+        pose: Pose2,
+        shading: &Shading,
         rgb: &mut [u8],
     ) {
         assert_eq!(rgb.len(), self.ground.len() * 3, "RGB buffer size");
@@ -407,18 +509,19 @@ impl Renderer {
         );
         let (cols, rows) = (t.cols as f32, t.rows as f32);
         for (px, &(gx, gy)) in rgb.chunks_exact_mut(3).zip(&self.ground) {
-            let paint = if gx.is_nan() {
-                Paint::Sky as u8
+            let (paint, shade) = if gx.is_nan() {
+                (Paint::Sky as u8, NEUTRAL_SHADE)
             } else {
                 let u = u0 + ux * gx + uy * gy;
                 let v = v0 + vx * gx + vy * gy;
                 if u >= 0.0 && v >= 0.0 && u < cols && v < rows {
-                    t.texels[v as usize * t.cols + u as usize]
+                    let k = v as usize * t.cols + u as usize;
+                    (t.texels[k], t.shades[k])
                 } else {
-                    Paint::Outside as u8
+                    (Paint::Outside as u8, NEUTRAL_SHADE)
                 }
             };
-            px.copy_from_slice(&palette[paint as usize]);
+            px.copy_from_slice(shading.colour(paint, shade));
         }
     }
 }
@@ -641,6 +744,48 @@ mod tests {
             }
             assert!(mismatches <= 2, "{mismatches} pixels differ at {pose:?}");
         }
+    }
+
+    #[test]
+    fn grain_shades_floor_and_mats_fully_tape_a_little_and_seams_dark() {
+        let mut t = FloorTexture::rasterize(&straight_road(), 0.005, 0.1);
+        let flat = t.clone();
+        t.add_grain(7, 0.5);
+        let (cols, rows) = (t.cols, t.rows);
+        let spread = |paint: Paint| {
+            let s: Vec<f64> = (0..cols * rows)
+                .filter(|&k| t.texels[k] == paint as u8)
+                .map(|k| t.shades[k] as f64)
+                .collect();
+            let mean = s.iter().sum::<f64>() / s.len() as f64;
+            (s.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / s.len() as f64).sqrt()
+        };
+        assert!(spread(Paint::Floor) > 15.0, "grain on the floor");
+        assert_eq!(t.texels, flat.texels, "paint unchanged");
+        // A texel on a seam (x a multiple of the mat size) is dark in any shading with grain.
+        let i = ((0.5 - t.x0) * t.inv_res) as usize;
+        let seam = t.shades[rows / 2 * cols + i];
+        assert!(seam < 30, "seam shade {seam}");
+        let shaded = Shading::new(&DEFAULT_PALETTE, 0.5);
+        let floor = DEFAULT_PALETTE[Paint::Floor as usize][0] as f64;
+        let white = DEFAULT_PALETTE[Paint::White as usize][0] as f64;
+        let (f, w) = (Paint::Floor as u8, Paint::White as u8);
+        assert!(shaded.colour(f, 0)[0] as f64 <= (floor * 0.5).round());
+        assert!(shaded.colour(w, 0)[0] as f64 >= (white * 0.87).round());
+        assert_eq!(
+            Shading::new(&DEFAULT_PALETTE, 0.0).colour(f, 0),
+            &DEFAULT_PALETTE[0]
+        );
+        // Rendering with grain is deterministic and differs from the flat render.
+        let cam = CameraModel::from_fov(64, 48, 1.3, 0.0, 0.0, 0.1, 0.066, 0.33);
+        let r = Renderer::new(&cam);
+        let (mut a, mut b) = (vec![0; 64 * 48 * 3], vec![0; 64 * 48 * 3]);
+        r.render_shaded(&t, Pose2::default(), &shaded, &mut a);
+        r.render_rgb(&t, Pose2::default(), &DEFAULT_PALETTE, &mut b);
+        assert_ne!(a, b);
+        let mut again = FloorTexture::rasterize(&straight_road(), 0.005, 0.1);
+        again.add_grain(7, 0.5);
+        assert_eq!(again.shades, t.shades, "seeded");
     }
 
     #[test]

@@ -25,6 +25,7 @@ pub struct CameraConfig {
     pub capture: CaptureMode,
     pub mount_height_m: f64,
     pub pitch_deg: f64,
+    pub yaw_deg: f64,
     pub forward_offset_m: f64,
     pub vertical_fov_deg: f64,
     pub distortion_k1: f64,
@@ -81,6 +82,7 @@ impl CameraConfig {
         );
         v.range("mount_height_m", self.mount_height_m, 0.02, 0.5);
         v.range("pitch_deg", self.pitch_deg, 0.0, 60.0);
+        v.range("yaw_deg", self.yaw_deg, -30.0, 30.0);
         v.range("forward_offset_m", self.forward_offset_m, -0.2, 0.3);
         v.range("vertical_fov_deg", self.vertical_fov_deg, 20.0, 170.0);
         v.range("distortion_k1", self.distortion_k1, -1.0, 1.0);
@@ -95,15 +97,18 @@ impl CameraConfig {
     /// The same camera delivering `width`×`height` frames (e.g. a pipe bridge with another size):
     /// the field of view is kept, so the focal length scales with the height.
     pub fn model_for_size(&self, width: u32, height: u32) -> CameraModel {
-        CameraModel::from_fov(
-            width,
-            height,
-            self.vertical_fov_deg.to_radians(),
-            self.distortion_k1,
-            self.distortion_k2,
-            self.mount_height_m,
-            self.forward_offset_m,
-            self.pitch_deg.to_radians(),
-        )
+        CameraModel {
+            yaw_rad: self.yaw_deg.to_radians(),
+            ..CameraModel::from_fov(
+                width,
+                height,
+                self.vertical_fov_deg.to_radians(),
+                self.distortion_k1,
+                self.distortion_k2,
+                self.mount_height_m,
+                self.forward_offset_m,
+                self.pitch_deg.to_radians(),
+            )
+        }
     }
 }

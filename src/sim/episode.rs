@@ -10,7 +10,7 @@ use ducklane_hal::scene::Pose2;
 use ducklane_hal::sim::map::TileKind;
 use ducklane_hal::sim::world::{START_NS, randomize_camera};
 use ducklane_hal::sim::{
-    Appearance, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
+    Appearance, Effects, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
 };
 use ducklane_hal::{Drive, Frame};
 
@@ -87,8 +87,9 @@ impl Observer for EpisodeObserver<'_> {
 pub struct SeriesSpec {
     pub runs: usize,
     pub seconds: f64,
-    pub randomize: bool,
-    /// Overrides `[sim] actuation_delay_s`.
+    /// What is randomised per run (with `[sim] randomize = true`: everything).
+    pub randomize: Effects,
+    /// Overrides `[sim] actuation_delay_s`, also under [`Effects::MOTORS`].
     pub delay_s: Option<f64>,
     pub realtime: bool,
 }
@@ -105,11 +106,26 @@ pub struct RunResult {
     pub trajectory: Vec<Pose2>,
 }
 
+impl SeriesSpec {
+    /// The effects randomised: the spec's, or all of them when the config says so.
+    pub fn effects(&self, config: &Config) -> Effects {
+        if config.sim.randomize {
+            Effects::ALL
+        } else {
+            self.randomize
+        }
+    }
+}
+
 /// The world's parameters for run `run` of a series: the config's robot and camera, randomised
-/// (seeded per run) when asked.
+/// (seeded per run) in the effects asked for. Under [`Effects::MOTORS`] the robot as built
+/// differs from its calibration: motor constant ±5 %, trim ±0.03, baseline ±3 %, and its motors
+/// answer like the gym's: delay 0.10-0.20 s (unless the spec sets it), time constant
+/// 0.03-0.15 s.
 pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
     let s = &config.sim;
     let k = &config.kinematics;
+    let effects = spec.effects(config);
     let mut rng = SplitMix64::stream(s.seed, run as u64 + 1);
     let mut physics = PhysicsParams {
         dt_s: s.physics_dt_s,
@@ -121,18 +137,25 @@ pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
         baseline_m: k.baseline_m,
         encoder_ticks_per_rev: config.hardware.encoder_ticks_per_rev,
     };
-    let mut camera = config.camera.model();
-    let randomize = spec.randomize || s.randomize;
-    let appearance = if randomize {
-        // The robot as built differs from its calibration: motor constant ±5 %, trim ±0.03,
-        // baseline ±3 %; and the camera's mounting a little.
-        physics.motor_k_radps *= rng.range(0.95, 1.05);
-        physics.motor_trim = rng.range(-0.03, 0.03);
-        physics.baseline_m *= rng.range(0.97, 1.03);
-        camera = randomize_camera(&camera, &mut rng);
-        Appearance::randomized(&mut rng, s.noise_std)
-    } else {
+    let motors = [
+        rng.range(0.95, 1.05),
+        rng.range(-0.03, 0.03),
+        rng.range(0.97, 1.03),
+        rng.range(0.10, 0.20),
+        rng.range(0.03, 0.15),
+    ];
+    if effects.contains(Effects::MOTORS) {
+        physics.motor_k_radps *= motors[0];
+        physics.motor_trim = motors[1];
+        physics.baseline_m *= motors[2];
+        physics.actuation_delay_s = spec.delay_s.unwrap_or(motors[3]);
+        physics.motor_time_constant_s = motors[4];
+    }
+    let camera = randomize_camera(&config.camera.model(), &mut rng, effects);
+    let appearance = if effects.is_empty() {
         Appearance::nominal(s.noise_std)
+    } else {
+        Appearance::randomized(&mut rng, s.noise_std, effects)
     };
     SimParams {
         physics,
@@ -144,6 +167,20 @@ pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
         realtime: spec.realtime,
         trajectory_capacity: (spec.seconds * 10.0).ceil() as usize + 2,
     }
+}
+
+/// What the robot of a run believes about itself: `config`, except that under
+/// [`Effects::LENS`] its camera calibration holds the simulated lens's distortion to within
+/// ±5 % per coefficient (a lens nobody calibrated is a configuration error, not a test).
+pub fn robot_config(config: &Config, spec: &SeriesSpec, params: &SimParams, run: usize) -> Config {
+    let mut robot = config.clone();
+    let mut rng = SplitMix64::stream(config.sim.seed ^ 0xCA11B, run as u64 + 1);
+    let (e1, e2) = (rng.range(0.95, 1.05), rng.range(0.95, 1.05));
+    if spec.effects(config).contains(Effects::LENS) {
+        robot.camera.distortion_k1 = params.camera.k1 * e1;
+        robot.camera.distortion_k2 = params.camera.k2 * e2;
+    }
+    robot
 }
 
 /// The start pose of each run: start tiles about 3 tiles apart along the route, straight tiles
@@ -299,11 +336,14 @@ pub fn run_series(
         track,
         spec.runs,
         config.sim.seed,
-        spec.randomize || config.sim.randomize,
+        spec.effects(config).contains(Effects::START),
     );
     let mut out = Vec::with_capacity(spec.runs);
     for (run, (pose, start_tile)) in starts.into_iter().enumerate() {
-        let world = SimWorld::new(sim_params(config, spec, run), track.clone(), pose);
+        let params = sim_params(config, spec, run);
+        let robot = robot_config(config, spec, &params, run);
+        let config = &robot;
+        let world = SimWorld::new(params, track.clone(), pose);
         let recorder = match record {
             Some(path) => Some(crate::record::open_recorder(
                 &run_log_path(path, run + 1, spec.runs),
@@ -338,7 +378,7 @@ mod tests {
         SeriesSpec {
             runs: 5,
             seconds: 60.0,
-            randomize: false,
+            randomize: Effects::NONE,
             delay_s: None,
             realtime: false,
         }
@@ -388,16 +428,42 @@ mod tests {
         );
         assert_eq!(delayed.physics.actuation_delay_s, 0.15);
         let r = SeriesSpec {
-            randomize: true,
+            randomize: Effects::ALL,
             ..spec()
         };
         let (a, b) = (sim_params(&config, &r, 0), sim_params(&config, &r, 1));
         assert_ne!(a.physics.motor_k_radps, config.kinematics.k);
+        assert!((0.10..=0.20).contains(&a.physics.actuation_delay_s));
         assert_ne!(a.camera.pitch_rad, b.camera.pitch_rad, "each run its own");
+        assert!(a.camera.k1 < 0.0 && a.camera.yaw_rad != 0.0);
         assert_eq!(
             a,
             sim_params(&config, &r, 0),
             "the same seed, the same world"
         );
+        let delayed = SeriesSpec {
+            delay_s: Some(0.3),
+            ..r.clone()
+        };
+        assert_eq!(
+            sim_params(&config, &delayed, 0).physics.actuation_delay_s,
+            0.3
+        );
+        // The robot knows its lens from a calibration, not its mounting error.
+        let robot = robot_config(&config, &r, &a, 0).camera;
+        assert!((robot.distortion_k1 / a.camera.k1 - 1.0).abs() <= 0.05);
+        assert_ne!(robot.distortion_k1, a.camera.k1);
+        assert_eq!(robot.pitch_deg, config.camera.pitch_deg);
+        // One effect alone leaves the others nominal.
+        let lens_only = SeriesSpec {
+            randomize: Effects::LENS,
+            ..spec()
+        };
+        let l = sim_params(&config, &lens_only, 0);
+        assert_eq!(
+            (l.camera.k1, l.camera.pitch_rad),
+            (a.camera.k1, nominal.camera.pitch_rad)
+        );
+        assert_eq!(l.physics, nominal.physics);
     }
 }

@@ -21,7 +21,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
-use ducklane_hal::sim::{Map, Track};
+use ducklane_hal::sim::{Effects, Map, Track};
 
 pub use episode::{Perception, RunResult, SeriesSpec, run_episode, run_series};
 
@@ -29,7 +29,7 @@ use crate::config::{Config, ControlMode};
 use crate::exit;
 
 /// The maps shipped in `config/maps/`, compiled in so `--map NAME` works from any directory.
-pub const BUILTIN_MAPS: [(&str, &str); 4] = [
+pub const BUILTIN_MAPS: [(&str, &str); 5] = [
     ("loop", include_str!("../../config/maps/loop.yaml")),
     (
         "small_loop",
@@ -37,6 +37,10 @@ pub const BUILTIN_MAPS: [(&str, &str); 4] = [
     ),
     ("zigzag", include_str!("../../config/maps/zigzag.yaml")),
     ("town", include_str!("../../config/maps/town.yaml")),
+    (
+        "crossings",
+        include_str!("../../config/maps/crossings.yaml"),
+    ),
 ];
 
 /// A map by built-in name or file path.
@@ -73,7 +77,7 @@ pub enum PerceptionArg {
 /// `ducklane sim` arguments.
 #[derive(clap::Args, Debug)]
 pub struct SimArgs {
-    /// Built-in map name (loop, small_loop, zigzag, town) or a Duckietown map YAML file
+    /// Built-in map name (loop, small_loop, zigzag, town, crossings) or a Duckietown map YAML file
     /// [default: `[sim] map`].
     #[arg(long)]
     pub map: Option<String>,
@@ -86,9 +90,14 @@ pub struct SimArgs {
     /// Controller mode [default: `[control] mode`].
     #[arg(long, value_enum)]
     pub mode: Option<ModeArg>,
-    /// Domain randomisation per run: lighting, colours, noise, blur, camera pose, motor constants.
+    /// Domain randomisation per run, seeded: alone, every effect; or a comma-separated list of
+    /// colour, texture, light, floor, lens, mount, motors, start (`ducklane sim --list-effects`
+    /// says what each varies) [default: none, or all with `[sim] randomize = true`].
+    #[arg(long, num_args = 0..=1, default_missing_value = "all", value_parser = Effects::parse)]
+    pub randomize: Option<Effects>,
+    /// Print what each `--randomize` effect varies, and exit.
     #[arg(long)]
-    pub randomize: bool,
+    pub list_effects: bool,
     /// Actuation delay of the simulated robot \[s\], 0..=1 [default: `[sim] actuation_delay_s`].
     #[arg(long)]
     pub delay: Option<f64>,
@@ -116,6 +125,12 @@ pub struct SimArgs {
 /// 1 (`exit::FAILED`) when a run ended early (left its lane or the road), 2 on bad arguments,
 /// configuration or map.
 pub fn main(args: SimArgs) -> i32 {
+    if args.list_effects {
+        for (name, _, what) in Effects::NAMES {
+            println!("{name:<8} {what}");
+        }
+        return exit::OK;
+    }
     match run(&args) {
         Ok(series) => {
             let early = series.runs.iter().filter(|r| r.ended != "time").count();
@@ -166,7 +181,7 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
     let spec = SeriesSpec {
         runs: args.runs,
         seconds: args.seconds,
-        randomize: args.randomize,
+        randomize: args.randomize.unwrap_or(Effects::NONE),
         delay_s: args.delay,
         realtime: args.realtime,
     };
@@ -195,7 +210,7 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
         mode: format!("{:?}", config.control.mode).to_lowercase(),
         perception: format!("{:?}", args.perception).to_lowercase(),
         seconds_per_run: args.seconds,
-        randomize: args.randomize || config.sim.randomize,
+        randomize: spec.effects(&config).to_string(),
         actuation_delay_s: args.delay.unwrap_or(config.sim.actuation_delay_s),
         runs: results.iter().map(report::record).collect(),
         cumulative_survival_s: 0.0,

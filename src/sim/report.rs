@@ -29,7 +29,8 @@ pub struct SeriesRecord {
     pub mode: String,
     pub perception: String,
     pub seconds_per_run: f64,
-    pub randomize: bool,
+    /// The effects randomised: "none", "all" or a list (`ducklane sim --list-effects`).
+    pub randomize: String,
     pub actuation_delay_s: f64,
     pub runs: Vec<RunRecord>,
     pub cumulative_survival_s: f64,
@@ -91,7 +92,11 @@ pub fn table(s: &SeriesRecord) -> String {
         s.runs.len(),
         s.seconds_per_run,
         s.actuation_delay_s,
-        if s.randomize { " · randomized" } else { "" }
+        if s.randomize == "none" {
+            String::new()
+        } else {
+            format!(" · randomized: {}", s.randomize)
+        }
     );
     let _ = write!(out, "{:<14}", "Contestant");
     for r in &s.runs {
@@ -175,7 +180,7 @@ mod tests {
             mode: "fused".into(),
             perception: "oracle".into(),
             seconds_per_run: 60.0,
-            randomize: false,
+            randomize: "none".into(),
             actuation_delay_s: 0.1,
             runs: vec![run(1, 60.0, 30), run(2, 12.8, 4)],
             cumulative_survival_s: 0.0,

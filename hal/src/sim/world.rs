@@ -12,20 +12,23 @@
 //! The camera captures every 1/fps: when the physics passes a capture instant, the robot's pose
 //! is recorded (cheap). [`Camera::latest`](crate::Camera::latest) renders only the newest capture, stamped with its
 //! capture time; captures that were replaced before the loop asked count as dropped (latest
-//! frame wins). Rendering is the renderer's texel fetch per pixel, then the appearance: a palette
-//! per frame (exposure, colour cast, slow lighting drift), optional blur, seeded noise, and the
+//! frame wins). Rendering is the renderer's texel fetch per pixel in the colours of the
+//! [`Appearance`] (a palette per frame with exposure, colour cast, slow lighting drift and the
+//! mat grain folded in), then its uneven [`Light`], optional blur, seeded noise, and the
 //! encoding into the configured pixel format. Every buffer is allocated in `new`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 
+use super::appearance::{Appearance, Light};
+use super::effects::Effects;
 use super::map::{LaneGraph, LanePose, Map};
 use super::metrics::{MetricsState, RunMetrics};
 use super::physics::{Physics, PhysicsParams};
 use super::rng::SplitMix64;
 use super::road;
-use crate::scene::{self, DEFAULT_PALETTE, FloorTexture, Palette, Pose2, Renderer};
+use crate::scene::{self, FloorTexture, Pose2, Renderer, Shading};
 use crate::{CameraModel, CaptureStats, EncoderTicks, Frame, HalError, PixelFormat, WheelDuty};
 
 /// The road, built once per map and shared by every run on it.
@@ -37,10 +40,12 @@ pub struct Track {
 }
 
 impl Track {
-    /// Rasterise the map's road at 5 mm per texel (tens of milliseconds).
+    /// Rasterise the map's road at 5 mm per texel with the grain of its mats, one per tile
+    /// (tens of milliseconds per tile).
     pub fn new(map: Map) -> Track {
         let graph = LaneGraph::new(&map);
-        let texture = FloorTexture::rasterize(&road::scene(&map), 0.005, 1.0);
+        let mut texture = FloorTexture::rasterize(&road::scene(&map), 0.005, 1.0);
+        texture.add_grain(0x3A7, map.tile_size_m);
         Track {
             map,
             graph,
@@ -53,68 +58,31 @@ impl Track {
     }
 }
 
-/// How the camera image looks: everything a domain randomisation varies.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Appearance {
-    /// Colours after exposure and colour cast.
-    pub palette: Palette,
-    /// Standard deviation of the per-pixel noise [8-bit units].
-    pub noise_std: f64,
-    /// A [1 2 1]/4 blur in both directions (defocus, motion).
-    pub blur: bool,
-    /// Slow lighting change: brightness × (1 + amplitude · sin(2π t / period)).
-    pub lighting_amplitude: f64,
-    pub lighting_period_s: f64,
-}
-
-impl Appearance {
-    /// A well-lit Duckietown with sensor noise only.
-    pub fn nominal(noise_std: f64) -> Appearance {
-        Appearance {
-            palette: DEFAULT_PALETTE,
-            noise_std,
-            blur: false,
-            lighting_amplitude: 0.0,
-            lighting_period_s: 10.0,
-        }
+/// The camera as built, from its calibration `model`: with [`Effects::MOUNT`] mounted a little
+/// off it (pitch ±2°, yaw ±2°, height ±8 mm, forward offset ±8 mm); with [`Effects::LENS`] a
+/// barrel-distorting lens (k1 −0.25..−0.05, k2 0..0.04, replacing the model's). As in
+/// [`Appearance::randomized`], every draw is made whatever `effects` holds.
+pub fn randomize_camera(
+    model: &CameraModel,
+    rng: &mut SplitMix64,
+    effects: Effects,
+) -> CameraModel {
+    let pitch = rng.range(-2.0, 2.0f64).to_radians();
+    let height = rng.range(-0.008, 0.008);
+    let forward = rng.range(-0.008, 0.008);
+    let yaw = rng.range(-2.0, 2.0f64).to_radians();
+    let (k1, k2) = (rng.range(-0.25, -0.05), rng.range(0.0, 0.04));
+    let mut c = *model;
+    if effects.contains(Effects::MOUNT) {
+        c.pitch_rad += pitch;
+        c.mount_height_m += height;
+        c.forward_offset_m += forward;
+        c.yaw_rad += yaw;
     }
-
-    /// A random appearance: exposure 0.6-1.4, per-channel colour cast ±15 %, each paint's
-    /// colour jittered by ±15, noise ×0.5-2, blur half of the time, lighting drifting by up to
-    /// ±20 % over 5-20 s.
-    pub fn randomized(rng: &mut SplitMix64, noise_std: f64) -> Appearance {
-        let exposure = rng.range(0.6, 1.4);
-        let cast = [
-            rng.range(0.85, 1.15),
-            rng.range(0.85, 1.15),
-            rng.range(0.85, 1.15),
-        ];
-        let mut palette = DEFAULT_PALETTE;
-        for colour in palette.iter_mut() {
-            for (ch, c) in colour.iter_mut().enumerate() {
-                let v = (*c as f64 + rng.range(-15.0, 15.0)) * exposure * cast[ch];
-                *c = v.round().clamp(0.0, 255.0) as u8;
-            }
-        }
-        Appearance {
-            palette,
-            noise_std: noise_std * rng.range(0.5, 2.0),
-            blur: rng.unit() < 0.5,
-            lighting_amplitude: rng.range(0.0, 0.2),
-            lighting_period_s: rng.range(5.0, 20.0),
-        }
+    if effects.contains(Effects::LENS) {
+        (c.k1, c.k2) = (k1, k2);
     }
-}
-
-/// The camera's mounting as built, which differs a little from its calibration: pitch ±1.5°,
-/// height ±5 mm, forward offset ±5 mm.
-pub fn randomize_camera(model: &CameraModel, rng: &mut SplitMix64) -> CameraModel {
-    CameraModel {
-        pitch_rad: model.pitch_rad + rng.range(-1.5, 1.5).to_radians(),
-        mount_height_m: model.mount_height_m + rng.range(-0.005, 0.005),
-        forward_offset_m: model.forward_offset_m + rng.range(-0.005, 0.005),
-        ..*model
-    }
+    c
 }
 
 /// Everything needed to build a simulated world (the ducklane side maps its config onto this).
@@ -434,6 +402,8 @@ pub struct SimCamera {
     scratch: Vec<u8>,
     out: Vec<u8>,
     noise: Vec<i8>,
+    /// The appearance's uneven light, when it has any.
+    light: Option<Light>,
     rng: SplitMix64,
     /// Render frames (false: blank frames with the right timestamps, see
     /// [`SimWorld::camera_without_rendering`]).
@@ -467,6 +437,10 @@ impl SimCamera {
             scratch: vec![0; (w * h * 3) as usize],
             out: vec![0; scene::frame_len(params.pixel_format, w, h)],
             noise,
+            light: params
+                .appearance
+                .uneven_light()
+                .then(|| Light::new(&params.appearance, w, h)),
             rng,
             rendering,
         }
@@ -485,7 +459,7 @@ impl SimCamera {
 
     /// Render `pose` at time `t_s` into the RGB buffer with the appearance applied.
     /// About 1-2.5 ms of CPU for 640x480 (`cargo bench --bench sim`), most of it the per-pixel
-    /// texel fetch.
+    /// texel fetch; uneven light adds one multiply-add per byte.
     fn render(&mut self, pose: Pose2, t_s: f64) {
         let a = &self.appearance;
         let gain =
@@ -496,8 +470,12 @@ impl SimCamera {
                 *c = (*c as f64 * gain).round().clamp(0.0, 255.0) as u8;
             }
         }
+        let shading = Shading::new(&palette, a.grain);
         self.renderer
-            .render_rgb(&self.track.texture, pose, &palette, &mut self.rgb);
+            .render_shaded(&self.track.texture, pose, &shading, &mut self.rgb);
+        if let Some(light) = &self.light {
+            light.apply(&mut self.rgb);
+        }
         if a.blur {
             let (w, h) = (
                 self.renderer.width() as usize,
