@@ -17,8 +17,12 @@
 //!
 //! and one table with both modes and the ratio thread/drain. The pass criterion is about
 //! correctness, not speed: in each mode the run ends on its time limit (no fault), no capture
-//! error is counted, at least half the cycles process a new frame, and no frame is older than
-//! two periods when it is used. The command exits 1 if any of that fails.
+//! error is counted, at least half the cycles process a new frame, and frames are fresh when
+//! used: 99 % of them at most two periods old, none more than three. (A queue read oldest
+//! first would age every frame by its depth, four periods here; one scheduling hiccup of the
+//! emulated VM on a loaded machine ages one frame by a few milliseconds beyond two periods, as
+//! CI saw once at 67.7 ms, and is not a capture fault.) The command exits 1 if any of that
+//! fails.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -259,11 +263,19 @@ pub fn problems(r: &ModeResult, period_ns: u64) -> Vec<String> {
         ));
     }
     let age = r.frame_age.unwrap_or(r.frame_age_camera);
-    if age.max_ns > 2 * period_ns {
+    let ms = |ns: u64| ns as f64 / 1e6;
+    if age.p99_ns > 2 * period_ns {
         p.push(format!(
-            "{m}: a frame was {:.1} ms old when used, more than two periods ({:.1} ms)",
-            age.max_ns as f64 / 1e6,
-            2.0 * period_ns as f64 / 1e6
+            "{m}: 1 % of the frames were {:.1} ms old or more when used, more than two periods ({:.1} ms)",
+            ms(age.p99_ns),
+            ms(2 * period_ns)
+        ));
+    }
+    if age.max_ns > 3 * period_ns {
+        p.push(format!(
+            "{m}: a frame was {:.1} ms old when used, more than three periods ({:.1} ms)",
+            ms(age.max_ns),
+            ms(3 * period_ns)
         ));
     }
     p
@@ -441,7 +453,7 @@ pub fn run(args: &CaptureBenchArgs) -> anyhow::Result<()> {
         bail!("{} problem(s) in the capture benchmark", problems.len());
     }
     println!(
-        "capture bench: both modes delivered frames, no errors, no frame older than 2 periods"
+        "capture bench: both modes delivered fresh frames (p99 <= 2 periods, max <= 3), no errors"
     );
     Ok(())
 }
@@ -480,16 +492,20 @@ mod tests {
         assert!(problems(&result("drain"), p).is_empty());
         let mut r = result("thread");
         r.frame_age.as_mut().unwrap().max_ns = 70_000_000;
+        assert!(problems(&r, p).is_empty(), "one frame a little late");
+        r.frame_age.as_mut().unwrap().p99_ns = 70_000_000;
+        r.frame_age.as_mut().unwrap().max_ns = 110_000_000;
         r.camera_errors = 1;
         r.frames_processed = 200;
         r.ended_early = Some("hardware fault in capture: camera".into());
         let found = problems(&r, p);
-        assert_eq!(found.len(), 4, "{found:?}");
-        assert!(found[3].contains("70.0 ms old"), "{found:?}");
+        assert_eq!(found.len(), 5, "{found:?}");
+        assert!(found[3].contains("70.0 ms old or more"), "{found:?}");
+        assert!(found[4].contains("110.0 ms old"), "{found:?}");
         // Without the feeder's stamps the camera's timestamps are judged.
         let mut r = result("drain");
         r.frame_age = None;
-        r.frame_age_camera.max_ns = 70_000_000;
+        r.frame_age_camera.max_ns = 110_000_000;
         assert_eq!(problems(&r, p).len(), 1);
     }
 

@@ -64,9 +64,10 @@ enum Command {
     },
     /// Drive the built-in Duckietown simulator and score the runs like the paper and AIDO.
     Sim(ducklane::sim::SimArgs),
-    /// Drive the robot (for now only `--dry-run`: check every device, move nothing).
+    /// Drive the robot (or `--world pipe`: an external simulator); `--dry-run` checks every
+    /// device and moves nothing.
     Run(RunArgs),
-    /// Check the robot's hardware by hand (wheel polarity, LED order).
+    /// Check the robot's hardware by hand (wheel polarity, LED order), or stop its wheels.
     #[command(subcommand)]
     Hw(HwCommand),
     /// Run lane detection on one PNG frame: a PNG per stage into --out, the estimate as JSON.

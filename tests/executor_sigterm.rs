@@ -1,7 +1,8 @@
-//! SIGTERM for real: the executor's handler is installed, another thread sends SIGTERM to the
-//! process mid-run, and the loop must end normally with the wheels' last command being stop.
-//! (Without the handler the signal would kill the test process, so the test cannot pass by
-//! accident.) In its own file because signal dispositions are process-wide.
+//! The stop signals for real (SIGTERM, SIGINT, SIGHUP, SIGQUIT): the executor's handlers are
+//! installed, another thread sends the signal to the process mid-run, and the loop must end
+//! normally with the wheels' last command being stop. (Without a handler each of these signals
+//! would kill the test process, so the test cannot pass by accident.) In its own file because
+//! signal dispositions are process-wide.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicI32, Ordering};
@@ -14,7 +15,17 @@ use ducklane::hal::{Frame, ManualClock, MonotonicClock, WheelDuty};
 use ducklane::lane::LaneEstimate;
 
 #[test]
-fn sigterm_mid_run_stops_the_motors_and_ends_with_exit_0() {
+fn each_stop_signal_mid_run_stops_the_motors_and_ends_with_exit_0() {
+    assert_eq!(
+        ducklane::executor::safety::STOP_SIGNALS,
+        [libc::SIGINT, libc::SIGTERM, libc::SIGHUP, libc::SIGQUIT]
+    );
+    for signal in ducklane::executor::safety::STOP_SIGNALS {
+        signal_mid_run_stops_the_motors(signal);
+    }
+}
+
+fn signal_mid_run_stops_the_motors(signal: libc::c_int) {
     let mut config = Config::default();
     config.executor.rate_hz = 200.0;
     config.executor.watchdog_periods = 100; // 0.5 s: generous for a loaded machine
@@ -41,7 +52,7 @@ fn sigterm_mid_run_stops_the_motors_and_ends_with_exit_0() {
             std::thread::sleep(Duration::from_millis(5));
         }
         // SAFETY: kill(2) on our own pid with a signal whose handler is installed.
-        let rc = unsafe { libc::kill(libc::getpid(), libc::SIGTERM) };
+        let rc = unsafe { libc::kill(libc::getpid(), signal) };
         assert_eq!(rc, 0);
     });
     let report = ex.run(RunLimits::forever());
@@ -49,7 +60,7 @@ fn sigterm_mid_run_stops_the_motors_and_ends_with_exit_0() {
     drop(guard);
 
     println!("{}", report.to_text());
-    assert_eq!(report.reason, StopReason::Stopped);
+    assert_eq!(report.reason, StopReason::Stopped, "signal {signal}");
     assert_eq!(report.exit_code, ducklane::exit::OK);
     assert!(report.monitor.counters.cycles >= 20);
     assert_eq!(

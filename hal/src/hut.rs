@@ -16,7 +16,8 @@
 //! OFF = 16·pwm`. Direction levels as `hat_driver/motor.py` (§1.4): a PCA direction channel is
 //! HIGH = `(ON 4096, OFF 0)`, LOW = `(0, 4096)`; FORWARD = (IN1 H, IN2 L), BACKWARD = (L, H),
 //! RELEASE = (L, H) on the PCA-driven wheel and (H, H) on the GPIO-driven one, always with PWM 0.
-//! Direction is written first, then PWM, wheel by wheel, left then right.
+//! A command writes direction first, then PWM, wheel by wheel, left then right; a stop writes
+//! both PWMs first, then the RELEASE levels.
 //!
 //! Each channel is ONE SMBus I2C-block write of its four registers (`0x06 + 4·ch`, then ON_L,
 //! ON_H, OFF_L, OFF_H): the HUT auto-increments, so a channel changes atomically (the Python
@@ -33,9 +34,19 @@
 //! the hardware-fault exit. The HUT has no command watchdog of its own (§1.3: it holds the last
 //! command forever), so every exit path must end in a stop; [`HutStop`] does that from any thread
 //! on its own I2C file descriptor.
+//!
+//! ## The stop is latched
+//! Once [`HutStop::stop_now`] has run (watchdog, signal, panic hook, fault), [`HutDrive::set`]
+//! refuses every command with [`FaultKind::Stopped`] before touching the bus. A command and the
+//! stop never interleave: `set` writes while holding the stop's gate, and the stop marks itself
+//! tripped, then takes the gate (waiting at most [`GATE_WAIT`] for a command in flight to end)
+//! and writes last. Should the loop be stuck inside a transaction past that wait, the stop
+//! writes anyway rather than not at all.
 
 use std::io;
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
+use std::time::{Duration, Instant};
 
 use crate::encoders::WheelDirections;
 use crate::gpio::OutputLine;
@@ -188,10 +199,7 @@ impl<B: I2cBus + 'static> HutDrive<B> {
         keepalive.set_level(true).map_err(|e| {
             HalError::from_io(DEVICE, "cannot drive the HUT keep-alive line high", &e)
         })?;
-        let estop = Arc::new(HutStop {
-            bus: Mutex::new(stop_bus),
-            right: right.clone(),
-        });
+        let estop = Arc::new(HutStop::new(stop_bus, right.clone()));
         let mut drive = HutDrive {
             bus,
             right,
@@ -302,15 +310,25 @@ impl<B: I2cBus + 'static> HutDrive<B> {
 
 impl<B: I2cBus + 'static> Drive for HutDrive<B> {
     /// Budget: 6 block writes of 5 bytes plus 2 GPIO ioctls, ≈ 3.5 ms on a 100 kHz bus
-    /// (≈ 1 ms at 400 kHz), more only when writes are retried. No allocation.
+    /// (≈ 1 ms at 400 kHz), more only when writes are retried; an uncontended lock. No
+    /// allocation. Refused, writing nothing, once the emergency stop has tripped.
     fn set(&mut self, duty: WheelDuty) -> Result<(), HalError> {
-        let m = self.params.mapping;
-        self.directions.command(duty, m.deadzone);
-        let flip = |invert: bool, d: f32| if invert { -d } else { d };
-        let (ldir, lpwm) = m.map(flip(self.params.invert_left, duty.left));
-        let (rdir, rpwm) = m.map(flip(self.params.invert_right, duty.right));
-        let left = self.command_left(ldir, lpwm);
-        let right = self.command_right(rdir, rpwm);
+        let estop = Arc::clone(&self.estop);
+        let (left, right) = {
+            let _gate = estop.gate();
+            if estop.tripped() {
+                return Err(stopped());
+            }
+            let m = self.params.mapping;
+            self.directions.command(duty, m.deadzone);
+            let flip = |invert: bool, d: f32| if invert { -d } else { d };
+            let (ldir, lpwm) = m.map(flip(self.params.invert_left, duty.left));
+            let (rdir, rpwm) = m.map(flip(self.params.invert_right, duty.right));
+            (
+                self.command_left(ldir, lpwm),
+                self.command_right(rdir, rpwm),
+            )
+        };
         if left.is_ok() && right.is_ok() {
             self.failed_in_a_row = 0;
             return Ok(());
@@ -333,14 +351,26 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
         Ok(())
     }
 
-    /// RELEASE with PWM 0 on both wheels, each write retried; every write is attempted even if
-    /// one fails, and any failure is an error at once.
+    /// PWM 0 on both wheels first, then RELEASE (PWM first: on the left wheel RELEASE has the
+    /// BACKWARD levels, which must never meet the old duty), each write retried; every write is
+    /// attempted even if one fails, and any failure is an error at once. Allowed after the
+    /// emergency stop: it only ever stops.
     fn stop(&mut self) -> Result<(), HalError> {
-        let left = self.command_left(Direction::Release, 0);
-        let right = self.command_right(Direction::Release, 0);
-        match (left, right) {
-            (Ok(()), Ok(())) => Ok(()),
-            _ => Err(self.fault("cannot command the motors to stop")),
+        let estop = Arc::clone(&self.estop);
+        let _gate = estop.gate();
+        let pwm = [LEFT_PWM_CHANNEL, RIGHT_PWM_CHANNEL].map(|ch| self.block(ch, pwm_bytes(0)));
+        let (in1, in2) = Direction::Release.pca_levels();
+        let (r1, r2) = Direction::Release.gpio_levels();
+        let levels = [
+            self.block(LEFT_IN1_CHANNEL, level_bytes(in1)),
+            self.block(LEFT_IN2_CHANNEL, level_bytes(in2)),
+            self.line(true, r1),
+            self.line(false, r2),
+        ];
+        if pwm.iter().chain(&levels).all(Result::is_ok) {
+            Ok(())
+        } else {
+            Err(self.fault("cannot command the motors to stop"))
         }
     }
 
@@ -363,11 +393,62 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
 pub struct HutStop<B: I2cBus> {
     bus: Mutex<B>,
     right: RightLines,
+    tripped: AtomicBool,
+    /// Held by the drive for the length of each command, and by the stop while it writes.
+    gate: Mutex<()>,
+}
+
+/// How long the stop waits for a command in flight (≈ 3.5 ms at 100 kHz) before writing anyway.
+pub const GATE_WAIT: Duration = Duration::from_millis(50);
+
+fn stopped() -> HalError {
+    HalError {
+        kind: FaultKind::Stopped,
+        device: DEVICE,
+        what: "the emergency stop has tripped; the command was refused",
+        errno: None,
+    }
 }
 
 impl<B: I2cBus> HutStop<B> {
-    /// Write stop on every channel; the number of writes that failed.
+    fn new(bus: B, right: RightLines) -> HutStop<B> {
+        HutStop {
+            bus: Mutex::new(bus),
+            right,
+            tripped: AtomicBool::new(false),
+            gate: Mutex::new(()),
+        }
+    }
+
+    /// Whether the stop has tripped (it never un-trips).
+    pub fn tripped(&self) -> bool {
+        self.tripped.load(Ordering::SeqCst)
+    }
+
+    fn gate(&self) -> MutexGuard<'_, ()> {
+        self.gate.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The gate within [`GATE_WAIT`], or `None` (a command stuck in a transaction).
+    fn gate_within_wait(&self) -> Option<MutexGuard<'_, ()>> {
+        let until = Instant::now() + GATE_WAIT;
+        loop {
+            match self.gate.try_lock() {
+                Ok(g) => return Some(g),
+                Err(TryLockError::Poisoned(p)) => return Some(p.into_inner()),
+                Err(TryLockError::WouldBlock) if Instant::now() < until => {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                Err(TryLockError::WouldBlock) => return None,
+            }
+        }
+    }
+
+    /// Trip the latch, wait for a command in flight to end, then write stop on every channel;
+    /// the number of writes that failed.
     pub fn stop_counting_failures(&self) -> u32 {
+        self.tripped.store(true, Ordering::SeqCst);
+        let _gate = self.gate_within_wait();
         let mut failed = 0;
         let mut bus = self.bus.lock().unwrap_or_else(|p| p.into_inner());
         let (in1, in2) = Direction::Release.pca_levels();
@@ -482,24 +563,79 @@ mod tests {
         ]
     }
 
+    /// The full, ordered traffic of a stop (the drive's and the emergency stop's): both PWMs
+    /// to 0, then RELEASE.
+    fn stop_traffic() -> Vec<Tx> {
+        vec![
+            i2c(8, pwm_bytes(0)),
+            i2c(13, pwm_bytes(0)),
+            i2c(10, L),
+            i2c(9, H),
+            gpio(IN1, true),
+            gpio(IN2, true),
+        ]
+    }
+
     #[test]
-    fn start_up_raises_keepalive_then_releases_both_motors() {
+    fn start_up_raises_keepalive_then_stops_both_motors_pwm_first() {
         let r = rig(params());
         let mut want = vec![gpio(KEEP, true)];
-        want.extend(cycle((Direction::Release, 0), (Direction::Release, 0)));
+        want.extend(stop_traffic());
         assert_eq!(r.log.take(), want);
-        // Exact bytes of the release: left IN1 LOW, IN2 HIGH, PWM 0; right IN1 = IN2 = HIGH.
+        // Exact bytes: PWM 0 on both, then left IN1 LOW, IN2 HIGH; right IN1 = IN2 = HIGH.
         assert_eq!(
             want[1..],
             [
+                at_register(0x26, [0, 0, 0, 0]),
+                at_register(0x3A, [0, 0, 0, 0]),
                 at_register(0x2E, [0, 0, 0, 0x10]),
                 at_register(0x2A, [0, 0x10, 0, 0]),
-                at_register(0x26, [0, 0, 0, 0]),
                 gpio(38, true),
                 gpio(200, true),
-                at_register(0x3A, [0, 0, 0, 0]),
             ]
         );
+    }
+
+    #[test]
+    fn after_the_emergency_stop_every_command_is_refused_before_the_bus() {
+        let mut r = rig(params());
+        r.drive.set(WheelDuty::new(0.5, 0.5)).unwrap();
+        r.drive.emergency_stop().stop_now();
+        r.log.take();
+        let err = r.drive.set(WheelDuty::new(0.5, 0.5)).unwrap_err();
+        assert_eq!(err.kind, FaultKind::Stopped);
+        assert_eq!(r.log.take(), vec![], "nothing written");
+        r.drive.stop().unwrap();
+        assert_eq!(r.log.take(), stop_traffic(), "stopping is still allowed");
+    }
+
+    #[test]
+    fn a_stop_from_another_thread_is_the_last_traffic_and_never_splits_a_command() {
+        for _ in 0..20 {
+            let mut r = rig(params());
+            let estop = r.drive.emergency_stop();
+            r.log.take();
+            let loop_thread = std::thread::spawn(move || {
+                let mut sent = 0u32;
+                while r.drive.set(WheelDuty::new(0.6, -0.6)).is_ok() {
+                    sent += 1;
+                }
+                (r, sent)
+            });
+            std::thread::sleep(Duration::from_micros(300));
+            estop.stop_now();
+            let (r, _) = loop_thread.join().unwrap();
+            let log = r.log.take();
+            assert_eq!(log[log.len() - 6..], stop_traffic()[..], "the stop is last");
+            // Everything before the stop is whole commands.
+            let command = cycle(
+                PwmMapping::DUCKIETOWN.map(0.6),
+                PwmMapping::DUCKIETOWN.map(-0.6),
+            );
+            let before = &log[..log.len() - 6];
+            assert_eq!(before.len() % 6, 0, "no split command");
+            assert!(before.chunks(6).all(|c| c == command));
+        }
     }
 
     #[test]
@@ -533,10 +669,7 @@ mod tests {
             ]
         );
         r.drive.stop().unwrap();
-        assert_eq!(
-            r.log.take(),
-            cycle((Direction::Release, 0), (Direction::Release, 0))
-        );
+        assert_eq!(r.log.take(), stop_traffic());
     }
 
     #[test]
@@ -706,18 +839,7 @@ mod tests {
         assert_eq!(err.device, "HUT motor board");
         // The third failed cycle ends with the emergency stop on the stop bus, which works.
         let log = r.log.take();
-        let tail = &log[log.len() - 6..];
-        assert_eq!(
-            tail,
-            [
-                i2c(8, pwm_bytes(0)),
-                i2c(13, pwm_bytes(0)),
-                i2c(10, L),
-                i2c(9, H),
-                gpio(IN1, true),
-                gpio(IN2, true),
-            ]
-        );
+        assert_eq!(log[log.len() - 6..], stop_traffic()[..]);
         assert_eq!(r.drive.bus_stats().failed_cycles, 3);
     }
 
@@ -728,17 +850,7 @@ mod tests {
         let estop = r.drive.emergency_stop();
         // From another thread, while the loop owns the drive.
         std::thread::spawn(move || estop.stop_now()).join().unwrap();
-        assert_eq!(
-            r.log.take(),
-            vec![
-                i2c(8, pwm_bytes(0)),
-                i2c(13, pwm_bytes(0)),
-                i2c(10, L),
-                i2c(9, H),
-                gpio(IN1, true),
-                gpio(IN2, true),
-            ]
-        );
+        assert_eq!(r.log.take(), stop_traffic());
         // With the first two writes failing, the rest are still attempted.
         r.stop_bus.fail_next(2);
         assert_eq!(r.drive.estop.stop_counting_failures(), 2);

@@ -314,6 +314,8 @@ pub enum FaultKind {
     BadData,
     /// The world ended normally (a replayed log or a pipe reached its end).
     EndOfStream,
+    /// The emergency stop has tripped: the drive refuses every command from then on.
+    Stopped,
 }
 
 /// A device fault: what failed, on which device, and the OS error number if there was one.

@@ -197,35 +197,41 @@ pub(crate) fn spawn_reporter(
     }
 }
 
-/// Keeps the SIGINT/SIGTERM handlers registered; unregisters them on drop. (After that the
+/// The signals that end a run the orderly way (stop the wheels, report, exit 0): SIGINT and
+/// SIGTERM, and SIGHUP (the SSH session of `sudo ./ducklane run` dropped) and SIGQUIT, whose
+/// default actions would end the process with the wheels turning.
+pub const STOP_SIGNALS: [libc::c_int; 4] =
+    [libc::SIGINT, libc::SIGTERM, libc::SIGHUP, libc::SIGQUIT];
+
+/// Keeps the [`STOP_SIGNALS`] handlers registered; unregisters them on drop. (After that the
 /// signals are caught and ignored rather than restored to their default action, a limitation of
 /// `signal-hook`; by then the process is about to exit anyway.)
 pub struct SignalGuard {
-    ids: [signal_hook::SigId; 2],
+    ids: Vec<signal_hook::SigId>,
 }
 
 impl Drop for SignalGuard {
     fn drop(&mut self) {
-        for id in self.ids {
+        for &id in &self.ids {
             signal_hook::low_level::unregister(id);
         }
     }
 }
 
-/// SIGINT and SIGTERM set `stop`. The handler does nothing else (it must be async-signal-safe);
-/// the loop sees the flag at the start of its next cycle, stops the wheels and reports. If the
-/// loop is stuck instead, the watchdog stops the wheels.
+/// Each of [`STOP_SIGNALS`] sets `stop`. The handler does nothing else (it must be
+/// async-signal-safe); the loop sees the flag at the start of its next cycle, stops the wheels
+/// and reports. If the loop is stuck instead, the watchdog stops the wheels.
 pub fn install_signal_handlers(stop: &Arc<AtomicBool>) -> std::io::Result<SignalGuard> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
-    let int = signal_hook::flag::register(SIGINT, Arc::clone(stop))?;
-    let term = match signal_hook::flag::register(SIGTERM, Arc::clone(stop)) {
-        Ok(id) => id,
-        Err(e) => {
-            signal_hook::low_level::unregister(int);
-            return Err(e);
-        }
+    let mut guard = SignalGuard {
+        ids: Vec::with_capacity(STOP_SIGNALS.len()),
     };
-    Ok(SignalGuard { ids: [int, term] })
+    for sig in STOP_SIGNALS {
+        // On an error the guard unregisters what was registered.
+        guard
+            .ids
+            .push(signal_hook::flag::register(sig, Arc::clone(stop))?);
+    }
+    Ok(guard)
 }
 
 /// Puts back the panic hook that was installed before [`install_panic_hook`] when dropped, so a

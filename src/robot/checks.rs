@@ -24,10 +24,11 @@ extern "C" fn on_signal(_: libc::c_int) {
     INTERRUPTED.store(true, Ordering::SeqCst);
 }
 
-/// Route SIGINT and SIGTERM to the [`INTERRUPTED`] flag.
+/// Route the executor's stop signals (SIGINT, SIGTERM, SIGHUP, SIGQUIT) to the [`INTERRUPTED`]
+/// flag.
 fn catch_signals() -> &'static AtomicBool {
     INTERRUPTED.store(false, Ordering::SeqCst);
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in crate::executor::safety::STOP_SIGNALS {
         // SAFETY: installing a handler that only stores to an atomic.
         unsafe { libc::signal(sig, on_signal as *const () as libc::sighandler_t) };
     }

@@ -58,6 +58,12 @@ pub enum HwCommand {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Command both wheels to stop (PWM 0, RELEASE) from a fresh process: the systemd unit's
+    /// ExecStopPost, or by hand after a crash. Needs only the motor board and GPIO.
+    Stop {
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 fn load(path: &Option<PathBuf>) -> Result<Config, i32> {
@@ -144,6 +150,14 @@ pub fn hw(cmd: &HwCommand) -> i32 {
         }
         HwCommand::Leds { config } => match load(config) {
             Ok(c) => hardware_result(super::checks::leds(&c)),
+            Err(code) => code,
+        },
+        HwCommand::Stop { config } => match load(config) {
+            Ok(c) => hardware_result(super::stop_motors(&c).map(|report| {
+                for line in report {
+                    println!("{line}");
+                }
+            })),
             Err(code) => code,
         },
     }

@@ -120,10 +120,10 @@ fn probe(bus: &mut LinuxI2c, what: &str) -> Result<u8> {
         })
 }
 
-/// Open the GPIO lines, the motor board (stopped) and the LEDs.
-pub fn bring_up_board(c: &Config) -> Result<Board> {
+/// Open the GPIO lines and the motor board, and command both motors to stop (what
+/// `HutDrive::new` does first). `report` gets one line per device.
+fn bring_up_motors(c: &Config, report: &mut Vec<String>) -> Result<(Gpio, HutDrive<LinuxI2c>)> {
     let h = &c.hardware;
-    let mut report = Vec::new();
     let mut gpio = Gpio::open(&gpio_params(c)).with_context(|| match gpio_params(c) {
         GpioParams::Cdev { chip } => format!("GPIO chip {}", chip.display()),
         GpioParams::File { path } => format!("GPIO level file {}", path.display()),
@@ -146,26 +146,12 @@ pub fn bring_up_board(c: &Config) -> Result<Board> {
     ] {
         report.push(format!("gpio {what}: {}", gpio.line_info(offset)));
     }
-    let open = |addr: u16| {
-        LinuxI2c::open(&h.i2c_bus, addr)
-            .with_context(|| format!("I2C bus {} address 0x{addr:02x}", h.i2c_bus.display()))
-    };
-    let (mut motor, motor_stop, mut led) = (
-        open(h.motor_address)?,
-        open(h.motor_address)?,
-        open(h.led_address)?,
-    );
+    let (mut motor, motor_stop) = (open_i2c(c, h.motor_address)?, open_i2c(c, h.motor_address)?);
     let mode1 = probe(&mut motor, "the HUT motor board")?;
     report.push(format!(
         "i2c {} 0x{:02x}: motor board answers (MODE1 0x{mode1:02x})",
         h.i2c_bus.display(),
         h.motor_address
-    ));
-    let mode1 = probe(&mut led, "the HUT LED controller")?;
-    report.push(format!(
-        "i2c {} 0x{:02x}: LED controller answers (MODE1 0x{mode1:02x})",
-        h.i2c_bus.display(),
-        h.led_address
     ));
     let drive = HutDrive::new(
         motor,
@@ -176,6 +162,36 @@ pub fn bring_up_board(c: &Config) -> Result<Board> {
     )
     .context("commanding the motors to stop at start-up")?;
     report.push("motors: both commanded to RELEASE, PWM 0".into());
+    Ok((gpio, drive))
+}
+
+fn open_i2c(c: &Config, addr: u16) -> Result<LinuxI2c> {
+    let bus = &c.hardware.i2c_bus;
+    LinuxI2c::open(bus, addr)
+        .with_context(|| format!("I2C bus {} address 0x{addr:02x}", bus.display()))
+}
+
+/// `ducklane hw stop`: open the motor board and command both wheels to stop, from a fresh
+/// process (the systemd unit's `ExecStopPost`, or by hand after a crash). Needs neither the
+/// camera nor the LED controller.
+pub fn stop_motors(c: &Config) -> Result<Vec<String>> {
+    let mut report = Vec::new();
+    let (_gpio, _drive) = bring_up_motors(c, &mut report)?;
+    Ok(report)
+}
+
+/// Open the GPIO lines, the motor board (stopped) and the LEDs.
+pub fn bring_up_board(c: &Config) -> Result<Board> {
+    let mut report = Vec::new();
+    let (gpio, drive) = bring_up_motors(c, &mut report)?;
+    let h = &c.hardware;
+    let mut led = open_i2c(c, h.led_address)?;
+    let mode1 = probe(&mut led, "the HUT LED controller")?;
+    report.push(format!(
+        "i2c {} 0x{:02x}: LED controller answers (MODE1 0x{mode1:02x})",
+        h.i2c_bus.display(),
+        h.led_address
+    ));
     Ok(Board {
         gpio,
         drive,
