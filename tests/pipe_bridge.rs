@@ -169,6 +169,35 @@ fn bad_input_sends_a_stop_command_and_exits_with_the_input_code() {
 }
 
 #[test]
+fn frame_time_that_jumps_or_goes_backwards_is_an_input_error_answered_with_a_stop() {
+    let (w, h, frame) = road_frame(PixelFormat::Grey, 0.0);
+    for (times, why) in [
+        (
+            [1_000_000_000, 1_000_000_000_000_000_000, 1_200_000_000],
+            "jumps more than 10 s ahead",
+        ),
+        (
+            [1_000_000_000, 1_000_000_000 + P, 900_000_000],
+            "goes backwards",
+        ),
+        ([u64::MAX, 0, 0], "is beyond 2^62 ns"),
+    ] {
+        let mut input = Vec::new();
+        for (i, t) in times.into_iter().enumerate() {
+            input.extend(frame_bytes(i as u32, t, w, h, PixelFormat::Grey, &frame));
+        }
+        let (code, cmds, err) = bridge(input);
+        assert_eq!(code, 3, "{why}: {err}");
+        assert!(err.contains(why), "{err}");
+        assert_eq!(
+            cmds.last().map(|c| c.2),
+            Some(WheelDuty::STOP),
+            "{why}: {cmds:?}"
+        );
+    }
+}
+
+#[test]
 fn a_truncated_payload_and_an_absurd_size_are_input_errors() {
     let (w, h, frame) = road_frame(PixelFormat::Grey, 0.0);
     let mut cut = frame_bytes(0, 1_000_000_000, w, h, PixelFormat::Grey, &frame);

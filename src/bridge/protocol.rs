@@ -36,6 +36,11 @@ pub const COMMAND_LEN: usize = 24;
 /// The largest width or height accepted \[px\].
 pub const MAX_SIDE_PX: u16 = 4096;
 
+/// Latest frame time accepted \[ns\] (2^62 ns, 146 years): far below where `t + delay` sums overflow.
+pub const MAX_T_NS: u64 = 1 << 62;
+/// Longest step of frame time from one frame to the next \[ns\]: 10 s of simulated time.
+pub const MAX_STEP_NS: u64 = 10_000_000_000;
+
 /// What is wrong with the input stream. Each names the frame index and byte offset where the
 /// problem was found, and the offending value.
 #[derive(Debug, thiserror::Error)]
@@ -96,6 +101,15 @@ pub enum PipeError {
         first_width: u16,
         first_height: u16,
         first_format: PixelFormat,
+    },
+    #[error("frame {index} at byte {offset}: t_ns {t_ns} {why} (previous frame: {previous})")]
+    BadTime {
+        index: u64,
+        offset: u64,
+        t_ns: u64,
+        /// The previous frame's t_ns (0 for the first frame).
+        previous: u64,
+        why: &'static str,
     },
     #[error("reading frame {index} at byte {offset}: {source}")]
     Io {
@@ -238,6 +252,7 @@ pub struct FrameReader<R> {
     input: R,
     payload: Vec<u8>,
     first: Option<FrameHeader>,
+    previous_t_ns: Option<u64>,
     index: u64,
     offset: u64,
 }
@@ -248,6 +263,7 @@ impl<R: Read> FrameReader<R> {
             input,
             payload: Vec::new(),
             first: None,
+            previous_t_ns: None,
             index: 0,
             offset: 0,
         }
@@ -277,6 +293,26 @@ impl<R: Read> FrameReader<R> {
             });
         }
         let header = parse_header(&head, index, offset)?;
+        let previous = self.previous_t_ns.unwrap_or(0);
+        let bad_time = |why| PipeError::BadTime {
+            index,
+            offset,
+            t_ns: header.t_ns,
+            previous,
+            why,
+        };
+        if header.t_ns > MAX_T_NS {
+            return Err(bad_time("is beyond 2^62 ns"));
+        }
+        if let Some(prev) = self.previous_t_ns {
+            if header.t_ns < prev {
+                return Err(bad_time("goes backwards"));
+            }
+            if header.t_ns - prev > MAX_STEP_NS {
+                return Err(bad_time("jumps more than 10 s ahead"));
+            }
+        }
+        self.previous_t_ns = Some(header.t_ns);
         match self.first {
             None => {
                 self.payload = vec![0; header.payload_len as usize];

@@ -160,6 +160,17 @@ impl<O: Observer> Observer for Option<O> {
     }
 }
 
+/// Oldest frame the loop uses \[ns\]: older ones are stale (the controller coasts instead).
+pub const MAX_FRAME_AGE_NS: u64 = 1_000_000_000;
+
+/// Whether a frame stamped `t_ns` may be used at `now_ns`: not from the future, at most
+/// [`MAX_FRAME_AGE_NS`] old, not before the last frame used. A frame that fails is counted
+/// (`bad_frame_times`) and treated as no frame, so a driver that sends zero, stale or jumping
+/// timestamps cannot make the controller predict across years.
+fn frame_time_ok(t_ns: u64, now_ns: u64, last_ns: Option<u64>) -> bool {
+    t_ns <= now_ns && now_ns - t_ns <= MAX_FRAME_AGE_NS && last_ns.is_none_or(|l| t_ns >= l)
+}
+
 /// Whether a camera fault is worth a reopen: a device that vanished, failed or timed out may
 /// come back; the end of a stream or malformed input will not.
 fn recoverable(error: &HalError) -> bool {
@@ -490,6 +501,13 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
             return Err(StopReason::Watchdog);
         }
 
+        let last_frame_ns = self.last_frame_ns;
+        let counters = &mut self.monitor.counters;
+        let frame = frame.filter(|f| {
+            let ok = frame_time_ok(f.timestamp_ns, t1, last_frame_ns);
+            counters.bad_frame_times += u64::from(!ok);
+            ok
+        });
         let estimate = frame.as_ref().map(|f| {
             self.last_frame_ns = Some(f.timestamp_ns);
             self.perceive.perceive(f, t1)

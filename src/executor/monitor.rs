@@ -51,6 +51,9 @@ pub struct Counters {
     pub retries: u64,
     /// Times the camera failed and was reopened (the wheels were stopped each time).
     pub camera_recoveries: u64,
+    /// Frames not used because their timestamp was in the future, more than a second old or
+    /// before the last frame's (see `executor::MAX_FRAME_AGE_NS`).
+    pub bad_frame_times: u64,
 }
 
 /// Histograms of one run.

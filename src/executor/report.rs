@@ -86,8 +86,9 @@ impl RunReport {
         );
         let _ = writeln!(
             s,
-            "drive I/O errors {}, retries {}; camera errors {}, camera reopened {} times",
-            c.io_errors, c.retries, c.camera_errors, c.camera_recoveries
+            "drive I/O errors {}, retries {}; camera errors {}, camera reopened {} times, \
+             frames with a bad timestamp {}",
+            c.io_errors, c.retries, c.camera_errors, c.camera_recoveries, c.bad_frame_times
         );
         let r = &self.realtime;
         let _ = writeln!(

@@ -34,6 +34,10 @@ use crate::lane::{LaneEstimate, LaneStd, LinesFound};
 pub const MAGIC: [u8; 8] = *b"DUCKLOG\0";
 pub const VERSION: u32 = 2;
 pub const KIND_CYCLE: u8 = 1;
+/// Largest frame side the format allows (the pipe protocol's limit too) \[px\].
+pub const MAX_FRAME_SIDE: u32 = 4096;
+/// Largest frame the format allows: 4096 × 4096 at 3 bytes per pixel (RGB).
+pub const MAX_FRAME_BYTES: usize = (MAX_FRAME_SIDE * MAX_FRAME_SIDE * 3) as usize;
 /// Number of counters in each cycle record.
 pub const COUNTERS: usize = 6;
 /// Bytes of a cycle body without frame pixels.
@@ -164,6 +168,14 @@ pub enum BodyError {
     UnknownFormat([u8; 4]),
     #[error("{0} trailing bytes after the record")]
     Trailing(usize),
+    #[error(
+        "frame of {width}x{height} with {bytes} bytes of pixels (sides 1..=4096, pixels 0 or one whole frame)"
+    )]
+    FrameSize {
+        width: u32,
+        height: u32,
+        bytes: usize,
+    },
 }
 
 struct Cursor<'a> {
@@ -223,6 +235,15 @@ pub fn decode_cycle(body: &[u8]) -> Result<CycleLog<'_>, BodyError> {
             let code = c.arr::<4>()?;
             let format = PixelFormat::from_fourcc(code).ok_or(BodyError::UnknownFormat(code))?;
             let n = c.u32()? as usize;
+            let whole = format.min_stride(width) * height as usize;
+            let sides = 1..=MAX_FRAME_SIDE;
+            if !sides.contains(&width) || !sides.contains(&height) || (n != 0 && n != whole) {
+                return Err(BodyError::FrameSize {
+                    width,
+                    height,
+                    bytes: n,
+                });
+            }
             let pixels = c.take(n)?;
             Some(LoggedFrame {
                 sequence,
@@ -374,5 +395,38 @@ mod tests {
         let mut longer = buf.clone();
         longer.push(0);
         assert_eq!(decode_cycle(&longer), Err(BodyError::Trailing(1)));
+    }
+
+    #[test]
+    fn frames_beyond_4096_or_of_the_wrong_byte_count_are_refused() {
+        let pixels = [0u8; 8];
+        let mut c = sample(&pixels);
+        let mut buf = Vec::new();
+        let mut decode = |c: &CycleLog<'_>| {
+            buf.clear();
+            encode_cycle(c, &mut buf);
+            decode_cycle(&buf).err()
+        };
+        assert_eq!(decode(&c), None, "4x2 grey, 8 bytes");
+        let f = c.frame.as_mut().unwrap();
+        f.width = 65535;
+        f.height = 65535;
+        assert_eq!(
+            decode(&c),
+            Some(BodyError::FrameSize {
+                width: 65535,
+                height: 65535,
+                bytes: 8
+            })
+        );
+        let f = c.frame.as_mut().unwrap();
+        (f.width, f.height, f.pixels) = (4, 3, &pixels);
+        assert!(
+            matches!(decode(&c), Some(BodyError::FrameSize { .. })),
+            "8 bytes for 4x3"
+        );
+        let f = c.frame.as_mut().unwrap();
+        (f.width, f.height, f.pixels) = (4096, 4096, &[]);
+        assert_eq!(decode(&c), None, "pixels not kept");
     }
 }

@@ -1,12 +1,26 @@
 //! Reading a log back, record by record, tolerating a cut-off tail.
+//!
+//! Every length is checked against the format's own limits before anything is allocated, and a
+//! record body is read into memory only as far as the file really has bytes. A damaged record
+//! (a bad CRC, or a length of 0 or beyond [`MAX_RECORD_LEN`]) ends the log quietly when nothing
+//! but zero bytes follows it: that is how a log cut short by power loss looks (a short file, or
+//! a tail of zero-filled blocks). Followed by anything else it is corruption in the middle of
+//! the log, an error that names its byte offset.
 
 use std::fs::File;
-use std::io::{self, BufReader};
+use std::io::{self, BufReader, Read};
 use std::path::{Path, PathBuf};
 
 use crate::stream::read_full;
 
-use super::format::{BodyError, CycleLog, MAGIC, VERSION, decode_cycle};
+use super::format::{
+    BodyError, CYCLE_FIXED_LEN, CycleLog, MAGIC, MAX_FRAME_BYTES, VERSION, decode_cycle,
+};
+
+/// Longest configuration text a header may carry.
+pub const MAX_CONFIG_TEXT: usize = 1 << 20;
+/// Longest record body: a cycle with the largest frame the format allows.
+pub const MAX_RECORD_LEN: usize = CYCLE_FIXED_LEN + MAX_FRAME_BYTES;
 
 /// Why a log cannot be read.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +33,19 @@ pub enum LogError {
     Version { path: PathBuf, found: u32 },
     #[error("{path}: the configuration text in the header is not UTF-8")]
     ConfigText { path: PathBuf },
+    #[error(
+        "{path}: the header's configuration text claims {found} bytes; at most {MAX_CONFIG_TEXT}"
+    )]
+    ConfigLength { path: PathBuf, found: u64 },
+    #[error(
+        "{path}: record {index} at byte {offset} is damaged ({what}) and more data follows: the log is corrupt in the middle"
+    )]
+    Corrupt {
+        path: PathBuf,
+        index: u64,
+        offset: u64,
+        what: String,
+    },
     #[error("{path}: record {index} at byte {offset}: {source}")]
     Body {
         path: PathBuf,
@@ -71,6 +98,12 @@ impl LogReader {
             });
         }
         let n = u32::from_le_bytes(head[12..16].try_into().expect("4 bytes")) as usize;
+        if n > MAX_CONFIG_TEXT {
+            return Err(LogError::ConfigLength {
+                path: path.to_path_buf(),
+                found: n as u64,
+            });
+        }
         let mut text = vec![0u8; n];
         if read_full(&mut input, &mut text).map_err(io)? < n {
             return Err(LogError::NotALog {
@@ -97,8 +130,9 @@ impl LogReader {
         &self.config_text
     }
 
-    /// The next whole record, or `Ok(None)` at the end of the log. A record cut short or with a
-    /// bad CRC ends the log there (see [`LogReader::truncated`]).
+    /// The next whole record, or `Ok(None)` at the end of the log. A record cut short, or a
+    /// damaged one followed only by zeros, ends the log there (see [`LogReader::truncated`]); a
+    /// damaged record followed by more data is [`LogError::Corrupt`].
     pub fn next_cycle(&mut self) -> Result<Option<CycleLog<'_>>, LogError> {
         if self.truncated.is_some() {
             return Ok(None);
@@ -122,11 +156,37 @@ impl LogReader {
             self.truncated = Some(cut);
             return Ok(None);
         }
-        self.body.resize(len, 0);
-        let got = read_full(&mut self.input, &mut self.body).map_err(io)?;
-        if got < len || crc32fast::hash(&self.body) != crc {
-            self.truncated = Some(cut);
-            return Ok(None);
+        let damage = if len == 0 || len > MAX_RECORD_LEN {
+            Some(format!(
+                "length {len}; a record has 1..={MAX_RECORD_LEN} bytes"
+            ))
+        } else {
+            self.body.clear();
+            let got = (&mut self.input)
+                .take(len as u64)
+                .read_to_end(&mut self.body)
+                .map_err(io)?;
+            if got < len {
+                self.truncated = Some(cut);
+                return Ok(None);
+            }
+            (crc32fast::hash(&self.body) != crc).then(|| "CRC mismatch".to_string())
+        };
+        if let Some(what) = damage {
+            let rest_is_zero = rest_is_zero(&mut self.input).map_err(|source| LogError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
+            if rest_is_zero {
+                self.truncated = Some(cut);
+                return Ok(None);
+            }
+            return Err(LogError::Corrupt {
+                path: self.path.clone(),
+                index: self.index,
+                offset: self.offset,
+                what,
+            });
         }
         let (index, offset) = (self.index, self.offset);
         self.index += 1;
@@ -149,5 +209,17 @@ impl LogReader {
     /// Where the log was cut short, once reading has reached that point.
     pub fn truncated(&self) -> Option<Truncation> {
         self.truncated
+    }
+}
+
+/// Whether everything left in `input` is zero bytes (or nothing). Reads it through.
+fn rest_is_zero(input: &mut impl Read) -> io::Result<bool> {
+    let mut chunk = [0u8; 1 << 16];
+    loop {
+        match input.read(&mut chunk)? {
+            0 => return Ok(true),
+            n if chunk[..n].iter().any(|&b| b != 0) => return Ok(false),
+            _ => {}
+        }
     }
 }

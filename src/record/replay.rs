@@ -18,6 +18,8 @@ pub struct LogSource {
     reader: LogReader,
     pixels: Vec<u8>,
     frame: Option<(u64, u64, u32, u32, PixelFormat)>,
+    /// Size and format of the first frame with pixels: the pipeline is built for it.
+    geometry: Option<(u32, u32, PixelFormat)>,
     /// Cycles read so far.
     pub cycles: u64,
     /// Cycles whose frame was logged without pixels (decimated), replayed without a frame.
@@ -30,6 +32,7 @@ impl LogSource {
             reader: LogReader::open(path)?,
             pixels: Vec::new(),
             frame: None,
+            geometry: None,
             cycles: 0,
             frames_without_pixels: 0,
         })
@@ -59,7 +62,22 @@ impl ItemSource for LogSource {
             if f.pixels.is_empty() {
                 self.frames_without_pixels += 1;
             } else {
-                // Grows only until the largest frame has been seen (once, for a fixed size).
+                let geometry = (f.width, f.height, f.format);
+                let first = *self.geometry.get_or_insert(geometry);
+                if geometry != first {
+                    return Err(format!(
+                        "cycle {}: a {}x{} {} frame in a log that began with {}x{} {} frames: \
+                         the pipeline replays one frame size",
+                        c.cycle,
+                        f.width,
+                        f.height,
+                        f.format.config_name(),
+                        first.0,
+                        first.1,
+                        first.2.config_name()
+                    ));
+                }
+                // Grows once, to the log's frame size.
                 self.pixels.clear();
                 self.pixels.extend_from_slice(f.pixels);
                 self.frame = Some((f.sequence, f.timestamp_ns, f.width, f.height, f.format));

@@ -115,14 +115,65 @@ fn a_log_cut_short_reads_up_to_its_last_whole_record() {
             })
         );
     }
-    // A flipped bit inside a record body ends the log there too (CRC).
+    // A flipped bit inside the last record ends the log there too (CRC), as does a tail of
+    // zero-filled blocks (what a file system may leave after power loss).
     let mut flipped = full.clone();
-    flipped[header_len + record_len + 20] ^= 0x40;
-    std::fs::write(&path, &flipped).unwrap();
-    let mut r = LogReader::open(&path).unwrap();
-    assert!(r.next_cycle().unwrap().is_some());
-    assert!(r.next_cycle().unwrap().is_none());
-    assert_eq!(r.truncated().unwrap().records, 1);
+    flipped[header_len + 4 * record_len + 20] ^= 0x40;
+    let mut zero_tail = full[..header_len + 2 * record_len].to_vec();
+    zero_tail.extend(std::iter::repeat_n(0u8, 3 * record_len + 100));
+    for (what, bytes, whole) in [("flipped", &flipped, 4), ("zero tail", &zero_tail, 2)] {
+        std::fs::write(&path, bytes).unwrap();
+        let mut r = LogReader::open(&path).unwrap();
+        let mut n = 0;
+        while r.next_cycle().unwrap().is_some() {
+            n += 1;
+        }
+        assert_eq!(
+            (n, r.truncated().unwrap().records),
+            (whole, whole),
+            "{what}"
+        );
+    }
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn damage_in_the_middle_of_a_log_is_an_error_naming_its_byte_offset() {
+    let path = temp_log("corrupt");
+    let px = [1u8; 8];
+    let mut rec = Recorder::create(&path, "", options(64, 1)).unwrap();
+    for i in 1..=5 {
+        rec.record(&cycle(i, &px));
+    }
+    rec.finish().unwrap();
+    let full = std::fs::read(&path).unwrap();
+    let mut body = Vec::new();
+    super::format::encode_cycle(&cycle(1, &px), &mut body);
+    let record_len = 8 + body.len();
+    let header_len = full.len() - 5 * record_len;
+    let second = header_len + record_len;
+    let mut flipped = full.clone();
+    flipped[second + 20] ^= 0x40;
+    let mut huge = full.clone();
+    huge[second..second + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+    for (bytes, what) in [(flipped, "CRC mismatch"), (huge, "length 4294967295")] {
+        std::fs::write(&path, &bytes).unwrap();
+        let mut r = LogReader::open(&path).unwrap();
+        assert!(r.next_cycle().unwrap().is_some());
+        let err = r.next_cycle().unwrap_err();
+        let text = err.to_string();
+        assert!(matches!(err, LogError::Corrupt { index: 1, .. }), "{text}");
+        assert!(
+            text.contains(&format!("at byte {second}")) && text.contains(what),
+            "{text}"
+        );
+    }
+    // A header claiming an absurd configuration text is refused before any allocation.
+    let mut header = full[..16].to_vec();
+    header[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    std::fs::write(&path, &header).unwrap();
+    let err = LogReader::open(&path).err().expect("refused");
+    assert!(err.to_string().contains("4294967295 bytes"), "{err}");
     std::fs::remove_file(&path).unwrap();
 }
 
