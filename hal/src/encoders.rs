@@ -10,6 +10,7 @@
 //! counting the way it was going. A wheel pushed by hand against its last command counts the
 //! wrong way; nothing can tell without a direction signal.
 
+use std::io;
 use std::os::fd::AsRawFd;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI8, AtomicI64, Ordering};
@@ -152,8 +153,13 @@ impl GpioEncoders {
     }
 }
 
+/// Consecutive failed `poll` calls (other than EINTR) before the thread gives up; it waits
+/// 10 ms after each, so a broken descriptor is not spun on.
+const POLL_FAILURES: u32 = 50;
+
 fn count_edges(mut handles: [LineEventHandle; 2], counter: &TickCounter, stop: &AtomicBool) {
     let wheels = [Wheel::Left, Wheel::Right];
+    let mut failures = 0;
     while !stop.load(Ordering::Relaxed) {
         let mut fds = [
             libc::pollfd {
@@ -169,6 +175,19 @@ fn count_edges(mut handles: [LineEventHandle; 2], counter: &TickCounter, stop: &
         ];
         // SAFETY: `fds` is a valid array of two pollfd for the duration of the call.
         let n = unsafe { libc::poll(fds.as_mut_ptr(), 2, 100) };
+        if n < 0 && io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
+            failures += 1;
+            if failures >= POLL_FAILURES {
+                tracing::error!(
+                    error = %io::Error::last_os_error(),
+                    "encoder poll keeps failing; encoder counting stopped"
+                );
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            continue;
+        }
+        failures = 0;
         if n <= 0 {
             continue; // timeout or EINTR: check the stop flag
         }

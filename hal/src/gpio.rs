@@ -50,18 +50,22 @@ pub enum Gpio {
 
 const DEVICE: &str = "GPIO";
 
-fn cdev_error(what: &'static str, e: &gpio_cdev::Error) -> HalError {
-    // gpio-cdev wraps the OS error; recover its errno for the fault kind.
+/// The errno inside a gpio-cdev error, if it wraps one (found without allocating).
+fn cdev_errno(e: &gpio_cdev::Error) -> Option<i32> {
     let source = std::error::Error::source(e);
-    let errno = source
+    source
         .and_then(|s| s.downcast_ref::<io::Error>())
         .and_then(io::Error::raw_os_error)
         .or_else(|| {
             source
                 .and_then(|s| s.downcast_ref::<nix::errno::Errno>())
                 .map(|n| *n as i32)
-        });
-    match errno {
+        })
+}
+
+fn cdev_error(what: &'static str, e: &gpio_cdev::Error) -> HalError {
+    // gpio-cdev wraps the OS error; recover its errno for the fault kind.
+    match cdev_errno(e) {
         Some(n) => HalError::from_io(DEVICE, what, &io::Error::from_raw_os_error(n)),
         None => HalError::new(FaultKind::Io, DEVICE, what),
     }
@@ -156,10 +160,15 @@ pub struct CdevLine {
 }
 
 impl OutputLine for CdevLine {
+    /// One ioctl. A failure keeps its errno and allocates nothing (it may be on the loop's
+    /// thread, through the motor driver).
     fn set_level(&self, high: bool) -> io::Result<()> {
         self.handle
             .set_value(u8::from(high))
-            .map_err(|e| io::Error::other(e.to_string()))
+            .map_err(|e| match cdev_errno(&e) {
+                Some(n) => io::Error::from_raw_os_error(n),
+                None => io::Error::from(io::ErrorKind::Other),
+            })
     }
     fn offset(&self) -> u32 {
         self.offset

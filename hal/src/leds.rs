@@ -8,9 +8,16 @@
 //! physical index in turn so it can be checked on the robot.
 //!
 //! A status change costs 15 block writes (≈ 9 ms at 100 kHz), so [`HutLeds::show`] writes only
-//! when the status differs from what is shown: calling it every cycle is cheap.
+//! when the status differs from what is shown, and the control loop never writes itself: it
+//! publishes its status to a [`LedWorker`] (one atomic store), whose low-priority thread shows a
+//! new status once it has held for a while ([`Hysteresis`]), so a line lost for one frame does
+//! not flash the LEDs.
 
 use std::io;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
 
 use crate::i2c::{I2cBus, channel_register, on_off_bytes};
 use crate::{FaultKind, HalError};
@@ -51,6 +58,128 @@ impl Status {
             Status::Driving => [0, 160, 0],
             Status::Searching => [160, 90, 0],
             Status::Fault => [255, 0, 0],
+        }
+    }
+}
+
+impl Status {
+    fn code(self) -> u8 {
+        self as u8
+    }
+
+    fn from_code(code: u8) -> Status {
+        Status::ALL
+            .into_iter()
+            .find(|s| s.code() == code)
+            .unwrap_or(Status::Off)
+    }
+
+    /// Shown at once, without waiting out the hysteresis: the end of a run.
+    fn is_final(self) -> bool {
+        matches!(self, Status::Off | Status::Fault)
+    }
+}
+
+/// Which status to show, sample by sample: a new one once it has been asked for `hold`
+/// samples in a row ([`Status::Off`] and [`Status::Fault`] at once).
+#[derive(Clone, Copy, Debug)]
+pub struct Hysteresis {
+    hold: u32,
+    shown: Option<Status>,
+    candidate: Status,
+    held: u32,
+}
+
+impl Hysteresis {
+    pub fn new(hold: u32) -> Hysteresis {
+        Hysteresis {
+            hold: hold.max(1),
+            shown: None,
+            candidate: Status::Off,
+            held: 0,
+        }
+    }
+
+    /// The status to show now that `asked` is asked for, if it changes.
+    pub fn sample(&mut self, asked: Status) -> Option<Status> {
+        if self.shown == Some(asked) {
+            self.held = 0;
+            return None;
+        }
+        if asked == self.candidate {
+            self.held += 1;
+        } else {
+            (self.candidate, self.held) = (asked, 1);
+        }
+        if self.held >= self.hold || asked.is_final() {
+            self.shown = Some(asked);
+            self.held = 0;
+            return Some(asked);
+        }
+        None
+    }
+}
+
+/// The LEDs on a helper thread of their own, off the control loop: [`LedWorker::publish`] is one
+/// atomic store; the thread samples it every `poll` and shows it through a [`Hysteresis`] of
+/// `hold` samples. Write errors are ignored there: the LEDs are a courtesy and must never stop
+/// the robot.
+pub struct LedWorker {
+    asked: Arc<AtomicU8>,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl LedWorker {
+    pub fn start<L: StatusLights + Send + 'static>(
+        mut lights: L,
+        poll: Duration,
+        hold: u32,
+    ) -> io::Result<LedWorker> {
+        let asked = Arc::new(AtomicU8::new(Status::Off.code()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (a, st) = (Arc::clone(&asked), Arc::clone(&stop));
+        let handle = std::thread::Builder::new()
+            .name("leds".into())
+            .spawn(move || {
+                crate::sched::start_helper("leds");
+                let mut hysteresis = Hysteresis::new(hold);
+                while !st.load(Ordering::Acquire) {
+                    if let Some(s) = hysteresis.sample(Status::from_code(a.load(Ordering::Relaxed)))
+                    {
+                        let _ = lights.show(s);
+                    }
+                    std::thread::sleep(poll);
+                }
+                let _ = lights.show(Status::from_code(a.load(Ordering::Acquire)));
+            })?;
+        Ok(LedWorker {
+            asked,
+            stop,
+            handle: Some(handle),
+        })
+    }
+
+    /// Ask for `status` (from the loop: no bus traffic, no allocation).
+    pub fn publish(&self, status: Status) {
+        self.asked.store(status.code(), Ordering::Relaxed);
+    }
+
+    /// Show `last` at once, then end the thread.
+    pub fn finish(mut self, last: Status) {
+        self.asked.store(last.code(), Ordering::Release);
+        self.stop.store(true, Ordering::Release);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+impl Drop for LedWorker {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
         }
     }
 }
@@ -176,6 +305,54 @@ mod tests {
         assert!(log.take().is_empty());
         leds.show(Status::Driving).unwrap();
         assert_eq!(log.take().len(), 15);
+    }
+
+    #[test]
+    fn a_new_status_shows_once_it_has_held_and_the_end_of_a_run_at_once() {
+        let mut h = Hysteresis::new(3);
+        let shown: Vec<Option<Status>> = [
+            Status::Driving,
+            Status::Driving,
+            Status::Driving, // held 3 samples: shown
+            Status::Searching,
+            Status::Driving, // a one-frame loss of the line: nothing shown
+            Status::Searching,
+            Status::Searching,
+            Status::Searching, // shown
+            Status::Fault,     // at once
+        ]
+        .into_iter()
+        .map(|s| h.sample(s))
+        .collect();
+        let mut want = vec![None; 9];
+        want[2] = Some(Status::Driving);
+        want[7] = Some(Status::Searching);
+        want[8] = Some(Status::Fault);
+        assert_eq!(shown, want);
+    }
+
+    /// Records what was shown.
+    struct Shown(Arc<std::sync::Mutex<Vec<Status>>>);
+
+    impl StatusLights for Shown {
+        fn show(&mut self, status: Status) -> Result<(), HalError> {
+            self.0.lock().unwrap().push(status);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_worker_shows_a_held_status_and_the_last_one_when_finished() {
+        let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let w = LedWorker::start(Shown(Arc::clone(&seen)), Duration::from_millis(1), 2).unwrap();
+        w.publish(Status::Driving);
+        let t = std::time::Instant::now();
+        while !seen.lock().unwrap().contains(&Status::Driving) {
+            assert!(t.elapsed() < Duration::from_secs(10), "never shown");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        w.finish(Status::Fault);
+        assert_eq!(seen.lock().unwrap().last(), Some(&Status::Fault));
     }
 
     #[test]

@@ -406,9 +406,15 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
 #[test]
 fn frames_from_the_future_stale_or_going_backwards_are_not_used() {
     assert!(frame_time_ok(90, 100, Some(80)));
-    assert!(frame_time_ok(90, 100, Some(90)), "the same time again is not backwards");
+    assert!(
+        frame_time_ok(90, 100, Some(90)),
+        "the same time again is not backwards"
+    );
     assert!(!frame_time_ok(101, 100, None), "from the future");
     assert!(!frame_time_ok(0, MAX_FRAME_AGE_NS + 1, None), "stale");
     assert!(!frame_time_ok(50, 100, Some(60)), "backwards");
-    assert!(frame_time_ok(u64::MAX, u64::MAX, Some(0)), "no overflow at the top");
+    assert!(
+        frame_time_ok(u64::MAX, u64::MAX, Some(0)),
+        "no overflow at the top"
+    );
 }

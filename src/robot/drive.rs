@@ -1,7 +1,8 @@
 //! `ducklane run` on the robot: the devices brought up from the config, the executor with the
-//! vision pipeline and the controller, until SIGINT/SIGTERM, a fault or the watchdog.
+//! vision pipeline and the controller, until a stop signal, a fault or the watchdog.
 
 use std::path::Path;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 
@@ -10,17 +11,19 @@ use crate::config::Config;
 use crate::control::Controller;
 use crate::executor::{CycleRecord, Executor, Observer, RunLimits, StopReason, write_json_report};
 use crate::hal::MonotonicClock;
-use crate::hal::i2c::LinuxI2c;
-use crate::hal::leds::HutLeds;
-use crate::hal::leds::{Status, StatusLights};
+use crate::hal::leds::{LedWorker, Status};
 use crate::record::RecordingObserver;
 use crate::vision::Pipeline;
 
-/// Shows the loop's state on the HUT's LEDs (driving / searching) and records the cycles when
-/// asked. An LED write happens only when the status changes: a few bytes on the bus, no
-/// allocation.
+/// How often the LED thread looks at the status, and for how many looks a new one must hold
+/// before it is shown (0.3 s).
+const LED_POLL: Duration = Duration::from_millis(50);
+const LED_HOLD: u32 = 6;
+
+/// Publishes the loop's state to the LED thread (driving / searching: one atomic store; the
+/// thread writes the bus) and records the cycles when asked.
 struct RobotObserver {
-    leds: HutLeds<LinuxI2c>,
+    leds: LedWorker,
     recorder: Option<RecordingObserver>,
 }
 
@@ -28,13 +31,11 @@ impl Observer for RobotObserver {
     fn on_cycle(&mut self, r: &CycleRecord<'_>) {
         self.recorder.on_cycle(r);
         if let Some(e) = &r.input.estimate {
-            let status = if e.found.any() {
+            self.leds.publish(if e.found.any() {
                 Status::Driving
             } else {
                 Status::Searching
-            };
-            // The LEDs are a courtesy: a failed write must not stop the robot.
-            let _ = self.leds.show(status);
+            });
         }
     }
 }
@@ -51,7 +52,7 @@ pub fn drive(
     }
     let pipeline = Pipeline::new(c).context("vision pipeline for the camera's frames")?;
     let observer = RobotObserver {
-        leds: robot.leds,
+        leds: LedWorker::start(robot.leds, LED_POLL, LED_HOLD).context("the LED thread")?,
         recorder,
     };
     // The encoders count on their own thread for as long as this binding lives.
@@ -67,10 +68,10 @@ pub fn drive(
     .with_observer(observer);
     let _handlers = ex
         .install_process_handlers()
-        .context("installing the SIGINT/SIGTERM handlers")?;
+        .context("installing the stop-signal handlers")?;
     let r = ex.run(RunLimits::forever());
-    let mut observer = ex.into_observer();
-    let _ = observer.leds.show(match r.reason {
+    let observer = ex.into_observer();
+    observer.leds.finish(match r.reason {
         StopReason::Fault { .. } | StopReason::Watchdog => Status::Fault,
         _ => Status::Off,
     });
