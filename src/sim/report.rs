@@ -18,7 +18,8 @@ pub struct RunRecord {
     pub mean_abs_offset_m: f64,
     pub deadline_misses: u64,
     pub frames_dropped: u64,
-    /// "time" (ran the full time), "left_lane" or "off_road".
+    /// "time" (ran the full time), "left_lane", "off_road" or "no_progress" (no new tile for
+    /// 15 s).
     pub ended: &'static str,
 }
 
@@ -58,6 +59,7 @@ pub fn record(r: &RunResult) -> RunRecord {
             None => "time",
             Some(EndReason::LeftLane) => "left_lane",
             Some(EndReason::OffRoad) => "off_road",
+            Some(EndReason::NoProgress) => "no_progress",
         },
     }
 }

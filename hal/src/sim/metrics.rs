@@ -3,9 +3,11 @@
 //! * **In lane**: the robot's centre (axle midpoint) is on a road tile, between the centre of the
 //!   yellow line (offset +0.117 m) and the centre of the white edge (−0.129 m) of the lane it is
 //!   driving along, heading within ±90° of that lane (AIDO's "valid lane pose").
-//! * A run **ends** when the robot has been out of its lane for more than 0.5 s in a row, or at
-//!   once when its centre leaves the road (the gym's invalid pose); the runner also ends it when
-//!   time runs out. Survival time is the time until then.
+//! * A run **ends** when the robot has been out of its lane for more than 0.5 s in a row, at
+//!   once when its centre leaves the road (the gym's invalid pose), or when it has entered no
+//!   new tile for 15 s (the Duckietown lane-following benchmark's rule: a robot that parks is
+//!   not credited with survival); the runner also ends it when time runs out. Survival time is
+//!   the time until then.
 //! * **Tiles**: each entry into the tile that the lane leads to next (driving on). **Distance**:
 //!   progress along the lane centre, ∫ v·cos θ / (1 − κ·d) dt (AIDO's `driven_lanedir`).
 //! * **Mean |offset|**: time average of the lateral offset while on the road.
@@ -18,6 +20,8 @@ use crate::scene::Pose2;
 
 /// How long the robot may be out of its lane before the run ends \[s\].
 pub const OUT_OF_LANE_LIMIT_S: f64 = 0.5;
+/// How long the robot may go without entering a new tile before the run ends \[s\].
+pub const NO_PROGRESS_LIMIT_S: f64 = 15.0;
 
 /// Why a run ended before its time was up.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -26,6 +30,8 @@ pub enum EndReason {
     LeftLane,
     /// The centre left the road tiles.
     OffRoad,
+    /// No new tile entered for 15 s: parked or stuck.
+    NoProgress,
 }
 
 /// The scores of one run so far.
@@ -44,6 +50,8 @@ pub struct RunMetrics {
 pub struct MetricsState {
     m: RunMetrics,
     out_streak_s: f64,
+    /// Time since the last tile was entered (or since the start).
+    since_tile_s: f64,
     on_road_s: f64,
     abs_offset_integral: f64,
     last_piece: Option<usize>,
@@ -91,8 +99,13 @@ impl MetricsState {
                 && graph.next(prev) == lp.piece
             {
                 self.m.tiles += 1;
+                self.since_tile_s = 0.0;
             }
             self.last_tile = Some(tile);
+        }
+        self.since_tile_s += dt_s;
+        if self.since_tile_s > NO_PROGRESS_LIMIT_S + 1e-9 {
+            self.m.ended = Some(EndReason::NoProgress);
         }
         self.last_piece = Some(lp.piece);
         if Self::in_lane(&lp) {
@@ -148,6 +161,21 @@ mod tests {
         assert!(r.mean_abs_offset_m < 1e-6 && r.out_of_lane_s == 0.0);
         // 3 m along a loop of 0.585-m straights and 0.643-m left curves: 4 or 5 tile entries.
         assert!((4..=5).contains(&r.tiles), "{}", r.tiles);
+    }
+
+    #[test]
+    fn a_robot_that_enters_no_new_tile_for_15_s_has_stopped_surviving() {
+        let (m, g) = track();
+        let start = g.piece_entering(1, 1, super::super::map::Dir::E).unwrap();
+        let parked = g.pieces[start].point_at(0.1);
+        let mut st = MetricsState::new();
+        for _ in 0..1500 {
+            st.observe(&m, &g, parked, 0.0, 0.01);
+        }
+        assert_eq!(st.metrics().ended, None, "15 s is still allowed");
+        st.observe(&m, &g, parked, 0.0, 0.01);
+        assert_eq!(st.metrics().ended, Some(EndReason::NoProgress));
+        assert!((st.metrics().survival_s - 15.01).abs() < 1e-6);
     }
 
     #[test]
