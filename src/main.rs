@@ -10,6 +10,11 @@ use ducklane::exit;
 use ducklane::logging::{self, LogFormat};
 use ducklane::robot::cli::{self as robot_cli, HwCommand, RunArgs};
 
+/// A failed allocation stops the wheels before the process aborts (`executor::alloc_guard`).
+#[global_allocator]
+static ALLOCATOR: ducklane::executor::alloc_guard::StopOnAllocFailure =
+    ducklane::executor::alloc_guard::StopOnAllocFailure;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "ducklane",

@@ -54,6 +54,7 @@
 //! Every way out of [`Executor::run`] ends with [`Drive::stop`] (falling back to the emergency
 //! stop if that fails), so the last command the motors received is stop.
 
+pub mod alloc_guard;
 pub mod histogram;
 pub mod monitor;
 pub mod realtime;
@@ -277,10 +278,12 @@ impl RunLimits {
     }
 }
 
-/// The signal handlers and the panic hook of one executor; dropping it removes them.
+/// The signal handlers, the panic hook and the allocation-failure stop of one executor;
+/// dropping it removes them.
 pub struct ProcessGuard {
     _signals: SignalGuard,
     _panic: PanicHookGuard,
+    _alloc: alloc_guard::AllocGuard,
 }
 
 /// The loop. See the module documentation.
@@ -400,8 +403,10 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         Arc::clone(&self.snapshot)
     }
 
-    /// Register SIGINT/SIGTERM on the stop flag and install the panic hook (emergency stop, then
-    /// report, then exit [`exit::PANIC`](crate::exit::PANIC)). Keep the guard alive for the run.
+    /// Register the stop signals (SIGINT, SIGTERM, SIGHUP, SIGQUIT) on the stop flag, install the
+    /// panic hook (emergency stop, then report, then exit [`exit::PANIC`](crate::exit::PANIC)) and
+    /// register the emergency stop for a failed allocation ([`alloc_guard`]). Keep the guard
+    /// alive for the run.
     pub fn install_process_handlers(&self) -> std::io::Result<ProcessGuard> {
         Ok(ProcessGuard {
             _signals: safety::install_signal_handlers(&self.stop)?,
@@ -410,6 +415,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
                 self.snapshot(),
                 Arc::clone(&self.exit),
             ),
+            _alloc: alloc_guard::register(self.emergency_stop()),
         })
     }
 
