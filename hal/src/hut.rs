@@ -41,7 +41,8 @@
 //! stop never interleave: `set` writes while holding the stop's gate, and the stop marks itself
 //! tripped, then takes the gate (waiting at most [`GATE_WAIT`] for a command in flight to end)
 //! and writes last. Should the loop be stuck inside a transaction past that wait, the stop
-//! writes anyway rather than not at all.
+//! writes anyway rather than not at all, and the command, when its transaction returns, sees
+//! the latch and writes the stop again after its own writes.
 
 use std::io;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -324,10 +325,17 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
             let flip = |invert: bool, d: f32| if invert { -d } else { d };
             let (ldir, lpwm) = m.map(flip(self.params.invert_left, duty.left));
             let (rdir, rpwm) = m.map(flip(self.params.invert_right, duty.right));
-            (
+            let written = (
                 self.command_left(ldir, lpwm),
                 self.command_right(rdir, rpwm),
-            )
+            );
+            if estop.tripped() {
+                // The stop tripped while this command was on the bus and, tired of waiting for
+                // the gate, may have written before it: stop again, after it.
+                estop.write_stop();
+                return Err(stopped());
+            }
+            written
         };
         if left.is_ok() && right.is_ok() {
             self.failed_in_a_row = 0;
@@ -449,6 +457,11 @@ impl<B: I2cBus> HutStop<B> {
     pub fn stop_counting_failures(&self) -> u32 {
         self.tripped.store(true, Ordering::SeqCst);
         let _gate = self.gate_within_wait();
+        self.write_stop()
+    }
+
+    /// Write stop on every channel (PWM first); the number of writes that failed.
+    fn write_stop(&self) -> u32 {
         let mut failed = 0;
         let mut bus = self.bus.lock().unwrap_or_else(|p| p.into_inner());
         let (in1, in2) = Direction::Release.pca_levels();
@@ -627,14 +640,19 @@ mod tests {
             let (r, _) = loop_thread.join().unwrap();
             let log = r.log.take();
             assert_eq!(log[log.len() - 6..], stop_traffic()[..], "the stop is last");
-            // Everything before the stop is whole commands.
+            // Everything before the stop is whole commands (and a stop the command wrote itself
+            // on seeing the latch tripped while it was on the bus).
             let command = cycle(
                 PwmMapping::DUCKIETOWN.map(0.6),
                 PwmMapping::DUCKIETOWN.map(-0.6),
             );
             let before = &log[..log.len() - 6];
             assert_eq!(before.len() % 6, 0, "no split command");
-            assert!(before.chunks(6).all(|c| c == command));
+            assert!(
+                before
+                    .chunks(6)
+                    .all(|c| c == command || c == stop_traffic())
+            );
         }
     }
 
@@ -871,6 +889,68 @@ mod tests {
                 gpio(IN2, true),
             ]
         );
+    }
+
+    /// A bus whose `stall_at`-th write (counted from 1) blocks until `release` fires.
+    struct StallingBus {
+        inner: RecordingBus,
+        writes: u32,
+        stall_at: u32,
+        release: Option<std::sync::mpsc::Receiver<()>>,
+    }
+
+    impl I2cBus for StallingBus {
+        fn write_block(&mut self, reg: u8, data: &[u8; 4]) -> io::Result<()> {
+            self.writes += 1;
+            if self.writes == self.stall_at
+                && let Some(r) = self.release.take()
+            {
+                let _ = r.recv();
+            }
+            self.inner.write_block(reg, data)
+        }
+        fn read_byte(&mut self, reg: u8) -> io::Result<u8> {
+            self.inner.read_byte(reg)
+        }
+    }
+
+    #[test]
+    fn a_command_stuck_on_the_bus_past_the_stop_writes_the_stop_again_after_itself() {
+        let log = TxLog::default();
+        let (release, stalled) = std::sync::mpsc::channel();
+        let bus = |stall_at, release| StallingBus {
+            inner: RecordingBus::new(MOTOR_ADDRESS, &log),
+            writes: 0,
+            stall_at,
+            release,
+        };
+        // Start-up's stop is 4 block writes; the first command's 2nd write then stalls.
+        let mut drive = HutDrive::new(
+            bus(6, Some(stalled)),
+            bus(0, None),
+            RightLines {
+                in1: RecordingLine::new(IN1, &log),
+                in2: RecordingLine::new(IN2, &log),
+            },
+            RecordingLine::new(KEEP, &log),
+            params(),
+        )
+        .unwrap();
+        log.take();
+        let estop = drive.emergency_stop();
+        let loop_thread = std::thread::spawn(move || drive.set(WheelDuty::new(0.6, 0.6)));
+        std::thread::sleep(Duration::from_millis(20));
+        let t = Instant::now();
+        estop.stop_now();
+        assert!(
+            t.elapsed() >= GATE_WAIT,
+            "the stop waited for the command first"
+        );
+        release.send(()).unwrap();
+        let err = loop_thread.join().unwrap().unwrap_err();
+        assert_eq!(err.kind, FaultKind::Stopped);
+        let log = log.take();
+        assert_eq!(log[log.len() - 6..], stop_traffic()[..], "the stop is last");
     }
 
     #[test]
