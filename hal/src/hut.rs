@@ -271,11 +271,23 @@ impl<B: I2cBus + 'static> HutDrive<B> {
         self.retrying(|_| line.set_level(high))
     }
 
+    /// An error once the emergency stop has tripped: a command checks it before each of its
+    /// writes, so one stuck in a transaction when the stop comes writes nothing more after it.
+    fn live(&self) -> Result<(), io::Error> {
+        if self.estop.tripped() {
+            Err(io::Error::from(io::ErrorKind::Interrupted))
+        } else {
+            Ok(())
+        }
+    }
+
     fn command_left(&mut self, dir: Direction, pwm: u8) -> Result<(), io::Error> {
         let (in1, in2) = dir.pca_levels();
         let result = self
             .block(LEFT_IN1_CHANNEL, level_bytes(in1))
+            .and_then(|()| self.live())
             .and_then(|()| self.block(LEFT_IN2_CHANNEL, level_bytes(in2)))
+            .and_then(|()| self.live())
             .and_then(|()| self.block(LEFT_PWM_CHANNEL, pwm_bytes(pwm)));
         if result.is_err() {
             let _ = self
@@ -288,8 +300,11 @@ impl<B: I2cBus + 'static> HutDrive<B> {
     fn command_right(&mut self, dir: Direction, pwm: u8) -> Result<(), io::Error> {
         let (in1, in2) = dir.gpio_levels();
         let result = self
-            .line(true, in1)
+            .live()
+            .and_then(|()| self.line(true, in1))
+            .and_then(|()| self.live())
             .and_then(|()| self.line(false, in2))
+            .and_then(|()| self.live())
             .and_then(|()| self.block(RIGHT_PWM_CHANNEL, pwm_bytes(pwm)));
         if result.is_err() {
             let _ = self
@@ -623,36 +638,36 @@ mod tests {
     }
 
     #[test]
-    fn a_stop_from_another_thread_is_the_last_traffic_and_never_splits_a_command() {
+    fn a_stop_from_another_thread_is_the_last_traffic_and_no_command_follows_it() {
         for _ in 0..20 {
             let mut r = rig(params());
             let estop = r.drive.emergency_stop();
             r.log.take();
+            let sent = Arc::new(std::sync::atomic::AtomicU32::new(0));
+            let counted = Arc::clone(&sent);
             let loop_thread = std::thread::spawn(move || {
-                let mut sent = 0u32;
                 while r.drive.set(WheelDuty::new(0.6, -0.6)).is_ok() {
-                    sent += 1;
+                    counted.fetch_add(1, Ordering::SeqCst);
                 }
-                (r, sent)
+                r
             });
-            std::thread::sleep(Duration::from_micros(300));
+            while sent.load(Ordering::SeqCst) < 3 {
+                std::thread::yield_now();
+            }
             estop.stop_now();
-            let (r, _) = loop_thread.join().unwrap();
+            let r = loop_thread.join().unwrap();
             let log = r.log.take();
             assert_eq!(log[log.len() - 6..], stop_traffic()[..], "the stop is last");
-            // Everything before the stop is whole commands (and a stop the command wrote itself
-            // on seeing the latch tripped while it was on the bus).
-            let command = cycle(
-                PwmMapping::DUCKIETOWN.map(0.6),
-                PwmMapping::DUCKIETOWN.map(-0.6),
-            );
-            let before = &log[..log.len() - 6];
-            assert_eq!(before.len() % 6, 0, "no split command");
-            assert!(
-                before
-                    .chunks(6)
-                    .all(|c| c == command || c == stop_traffic())
-            );
+            // From the first stop on, no PWM but 0: a command on the bus when the stop tripped
+            // wrote nothing more after its current transaction.
+            let first_stop = (0..=log.len() - 6)
+                .find(|&i| log[i..i + 6] == stop_traffic()[..])
+                .unwrap();
+            assert!(first_stop >= 6, "the loop was driving first");
+            assert!(log[first_stop..].iter().all(|t| match t {
+                Tx::I2c { reg, data, .. } if [0x26, 0x3A].contains(reg) => *data == pwm_bytes(0),
+                _ => true,
+            }));
         }
     }
 

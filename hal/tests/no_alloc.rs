@@ -178,9 +178,6 @@ fn driver_hot_paths_do_not_allocate() {
         if let Some(slot) = reader.fetch() {
             fetched += u64::from(slot.len() == image.len());
         }
-        if i.is_multiple_of(100) {
-            estop.stop_now();
-        }
         drive.stop().unwrap();
     };
     for i in 0..100 {
@@ -193,6 +190,17 @@ fn driver_hot_paths_do_not_allocate() {
     }
     let after = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(after - before, 0, "allocations in 2000 driver cycles");
+    // The emergency stop latches the drive (later commands are refused), so it comes last.
+    for _ in 0..100 {
+        estop.stop_now();
+        assert!(drive.set(WheelDuty::new(0.5, 0.5)).is_err());
+        drive.stop().unwrap();
+    }
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst) - after,
+        0,
+        "allocations in emergency stops and refused commands"
+    );
     assert!(drain.stats().delivered > 1000);
     assert!(drain.stats().dropped > 0);
     assert!(fetched > 1000, "the triple buffer passed frames: {fetched}");

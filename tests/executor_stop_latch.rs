@@ -1,0 +1,197 @@
+//! The emergency stop is the bus's last word. The real HUT driver (over a recording I2C bus and
+//! GPIO lines) under the executor: the loop stalls in one stage (vision, control, or inside a
+//! bus transaction of the command), the watchdog trips and commands the stop, the stage returns
+//! and the loop carries on; or a thread panics while the loop drives. In every case the last
+//! transactions on the bus are the stop, and no command follows it.
+
+use std::io;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use ducklane::config::Config;
+use ducklane::executor::{ControlInput, Executor, RunLimits};
+use ducklane::hal::hut::{HutDrive, HutParams, MOTOR_ADDRESS, PwmMapping, RightLines, pwm_bytes};
+use ducklane::hal::i2c::{I2cBus, channel_register};
+use ducklane::hal::mock::{OwnedImage, ScriptedCamera};
+use ducklane::hal::recording::{RecordingBus, RecordingLine, Tx, TxLog};
+use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
+use ducklane::lane::LaneEstimate;
+
+/// Where the loop stalls, at its `STALL_CYCLE`-th cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Stage {
+    Vision,
+    Control,
+    /// Inside the command's second block write.
+    Actuation,
+}
+
+const STALL_CYCLE: u32 = 20;
+
+/// A recording bus whose `stall_at`-th write blocks until the shared gate is released.
+struct StallingBus {
+    inner: RecordingBus,
+    writes: u32,
+    stall_at: u32,
+    gate: Arc<Mutex<Option<mpsc::Receiver<()>>>>,
+}
+
+impl I2cBus for StallingBus {
+    fn write_block(&mut self, reg: u8, data: &[u8; 4]) -> io::Result<()> {
+        self.writes += 1;
+        if self.writes == self.stall_at
+            && let Some(r) = self.gate.lock().unwrap().take()
+        {
+            let _ = r.recv();
+        }
+        self.inner.write_block(reg, data)
+    }
+    fn read_byte(&mut self, reg: u8) -> io::Result<u8> {
+        self.inner.read_byte(reg)
+    }
+}
+
+fn stop_traffic() -> Vec<Tx> {
+    let i2c = |ch, data| Tx::I2c {
+        addr: MOTOR_ADDRESS,
+        reg: channel_register(ch),
+        data,
+    };
+    vec![
+        i2c(8, pwm_bytes(0)),
+        i2c(13, pwm_bytes(0)),
+        i2c(10, ducklane::hal::hut::CHANNEL_LOW),
+        i2c(9, ducklane::hal::hut::CHANNEL_HIGH),
+        Tx::Gpio {
+            line: 38,
+            high: true,
+        },
+        Tx::Gpio {
+            line: 200,
+            high: true,
+        },
+    ]
+}
+
+fn stall_in(stage: Stage) {
+    let log = TxLog::default();
+    let (release, gate_rx) = mpsc::channel::<()>();
+    let gate = Arc::new(Mutex::new(Some(gate_rx)));
+    // Start-up's stop is 4 block writes, each command 4 (IN1, IN2, PWM left, PWM right).
+    let stall_at = match stage {
+        Stage::Actuation => 4 + 4 * (STALL_CYCLE - 1) + 2,
+        _ => 0,
+    };
+    let bus = |stall_at| StallingBus {
+        inner: RecordingBus::new(MOTOR_ADDRESS, &log),
+        writes: 0,
+        stall_at,
+        gate: Arc::clone(&gate),
+    };
+    let drive = HutDrive::new(
+        bus(stall_at),
+        bus(0),
+        RightLines {
+            in1: RecordingLine::new(38, &log),
+            in2: RecordingLine::new(200, &log),
+        },
+        RecordingLine::new(149, &log),
+        HutParams {
+            mapping: PwmMapping::DUCKIETOWN,
+            invert_left: false,
+            invert_right: false,
+            retries: 0,
+            fault_cycles: 3,
+        },
+    )
+    .unwrap();
+
+    let mut config = Config::default();
+    config.executor.report_interval_s = 0.0;
+    config.executor.watchdog_periods = 10;
+    let period = config.executor.period_ns();
+    let clock = ManualClock::new(0);
+    let camera = ScriptedCamera::new(
+        vec![OwnedImage::filled(8, 4, PixelFormat::Grey, 9)],
+        clock.clone(),
+    )
+    .periodic(0, period, 1000);
+    let cycles = Arc::new(AtomicU32::new(0));
+    let stalled = Arc::new(Mutex::new(Some(Arc::clone(&gate))));
+    let stall_here = move |here: Stage, n: u32| {
+        if here == stage && n == STALL_CYCLE {
+            let g = stalled.lock().unwrap().take();
+            if let Some(r) = g.and_then(|g| g.lock().unwrap().take()) {
+                let _ = r.recv();
+            }
+        }
+    };
+    let (c1, s1) = (Arc::clone(&cycles), stall_here.clone());
+    let perceive = move |_: &Frame<'_>, _: u64| {
+        s1(Stage::Vision, c1.fetch_add(1, Ordering::SeqCst) + 1);
+        LaneEstimate::default()
+    };
+    let c2 = Arc::clone(&cycles);
+    let decide = move |_: &ControlInput| {
+        stall_here(Stage::Control, c2.load(Ordering::SeqCst));
+        WheelDuty::new(0.5, 0.5)
+    };
+    let (fired_tx, fired_rx) = mpsc::channel();
+    let fired_tx = Mutex::new(fired_tx);
+    let exit = Arc::new(move |code: i32| {
+        let _ = fired_tx.lock().unwrap().send(code);
+    });
+    let mut ex =
+        Executor::new(&config, camera, drive, clock, perceive, decide).with_exit_action(exit);
+    let runner = std::thread::spawn(move || ex.run(RunLimits::cycles(200)));
+    let code = fired_rx
+        .recv_timeout(Duration::from_secs(60))
+        .unwrap_or_else(|_| panic!("{stage:?}: the watchdog never fired"));
+    assert_eq!(code, ducklane::exit::WATCHDOG, "{stage:?}");
+    release.send(()).unwrap();
+    let report = runner.join().unwrap();
+    let txs = log.take();
+    assert!(
+        txs.len() > 4 * STALL_CYCLE as usize,
+        "{stage:?}: the loop drove first"
+    );
+    assert_eq!(
+        txs[txs.len() - 6..],
+        stop_traffic()[..],
+        "{stage:?}: the bus's last transactions are the stop ({:?})",
+        report.reason
+    );
+    // On the robot the exit action ends the process right after the watchdog's stop, so what
+    // counts is that no command reached the bus after that stop (the executor's own final stop
+    // never runs there).
+    let stop = stop_traffic();
+    let watchdog_stop = (6..txs.len() - 5)
+        .find(|&i| txs[i..i + 6] == stop[..])
+        .expect("the watchdog's stop");
+    let pwm_channels = [channel_register(8), channel_register(13)];
+    let late: Vec<&Tx> = txs[watchdog_stop..]
+        .iter()
+        .filter(|t| matches!(t, Tx::I2c { reg, data, .. } if pwm_channels.contains(reg) && *data != pwm_bytes(0)))
+        .collect();
+    assert!(
+        late.is_empty(),
+        "{stage:?}: commands after the stop: {late:?}"
+    );
+}
+
+#[test]
+fn a_stall_in_vision_ends_with_the_stop_on_the_bus() {
+    stall_in(Stage::Vision);
+}
+
+#[test]
+fn a_stall_in_control_ends_with_the_stop_on_the_bus() {
+    stall_in(Stage::Control);
+}
+
+#[test]
+fn a_stall_inside_a_bus_write_ends_with_the_stop_on_the_bus() {
+    stall_in(Stage::Actuation);
+}
