@@ -12,12 +12,14 @@ use std::time::Duration;
 
 use ducklane::config::Config;
 use ducklane::executor::{ControlInput, Executor, RunLimits};
-use ducklane::hal::hut::{HutDrive, HutParams, MOTOR_ADDRESS, PwmMapping, RightLines, pwm_bytes};
-use ducklane::hal::i2c::{I2cBus, channel_register};
+use ducklane::hal::hut::MOTOR_ADDRESS;
+use ducklane::hal::i2c::I2cBus;
 use ducklane::hal::mock::{OwnedImage, ScriptedCamera};
-use ducklane::hal::recording::{RecordingBus, RecordingLine, Tx, TxLog};
+use ducklane::hal::recording::{RecordingBus, TxLog};
 use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::LaneEstimate;
+
+mod common;
 
 /// Where the loop stalls, at its `STALL_CYCLE`-th cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -53,28 +55,6 @@ impl I2cBus for StallingBus {
     }
 }
 
-fn stop_traffic() -> Vec<Tx> {
-    let i2c = |ch, data| Tx::I2c {
-        addr: MOTOR_ADDRESS,
-        reg: channel_register(ch),
-        data,
-    };
-    vec![
-        i2c(8, pwm_bytes(0)),
-        i2c(13, pwm_bytes(0)),
-        i2c(10, ducklane::hal::hut::CHANNEL_LOW),
-        i2c(9, ducklane::hal::hut::CHANNEL_HIGH),
-        Tx::Gpio {
-            line: 38,
-            high: true,
-        },
-        Tx::Gpio {
-            line: 200,
-            high: true,
-        },
-    ]
-}
-
 fn stall_in(stage: Stage) {
     let log = TxLog::default();
     let (release, gate_rx) = mpsc::channel::<()>();
@@ -90,23 +70,7 @@ fn stall_in(stage: Stage) {
         stall_at,
         gate: Arc::clone(&gate),
     };
-    let drive = HutDrive::new(
-        bus(stall_at),
-        bus(0),
-        RightLines {
-            in1: RecordingLine::new(38, &log),
-            in2: RecordingLine::new(200, &log),
-        },
-        RecordingLine::new(149, &log),
-        HutParams {
-            mapping: PwmMapping::DUCKIETOWN,
-            invert_left: false,
-            invert_right: false,
-            retries: 0,
-            fault_cycles: 3,
-        },
-    )
-    .unwrap();
+    let drive = common::hut::drive(bus(stall_at), bus(0), &log);
 
     let mut config = Config::default();
     config.executor.report_interval_s = 0.0;
@@ -151,34 +115,8 @@ fn stall_in(stage: Stage) {
         .unwrap_or_else(|_| panic!("{stage:?}: the watchdog never fired"));
     assert_eq!(code, ducklane::exit::WATCHDOG, "{stage:?}");
     release.send(()).unwrap();
-    let report = runner.join().unwrap();
-    let txs = log.take();
-    assert!(
-        txs.len() > 4 * STALL_CYCLE as usize,
-        "{stage:?}: the loop drove first"
-    );
-    assert_eq!(
-        txs[txs.len() - 6..],
-        stop_traffic()[..],
-        "{stage:?}: the bus's last transactions are the stop ({:?})",
-        report.reason
-    );
-    // On the robot the exit action ends the process right after the watchdog's stop, so what
-    // counts is that no command reached the bus after that stop (the executor's own final stop
-    // never runs there).
-    let stop = stop_traffic();
-    let watchdog_stop = (6..txs.len() - 5)
-        .find(|&i| txs[i..i + 6] == stop[..])
-        .expect("the watchdog's stop");
-    let pwm_channels = [channel_register(8), channel_register(13)];
-    let late: Vec<&Tx> = txs[watchdog_stop..]
-        .iter()
-        .filter(|t| matches!(t, Tx::I2c { reg, data, .. } if pwm_channels.contains(reg) && *data != pwm_bytes(0)))
-        .collect();
-    assert!(
-        late.is_empty(),
-        "{stage:?}: commands after the stop: {late:?}"
-    );
+    runner.join().unwrap();
+    common::hut::assert_the_stop_is_the_last_word(&log.take(), &format!("{stage:?}"));
 }
 
 #[test]

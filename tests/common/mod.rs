@@ -1,5 +1,7 @@
 //! Helpers shared by the integration tests.
 
+pub mod hut;
+
 use std::io::{Read, Write};
 use std::process::{Command, Output, Stdio};
 use std::thread;
