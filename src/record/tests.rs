@@ -80,20 +80,26 @@ fn decimation_keeps_metadata_of_every_frame_and_pixels_of_every_nth() {
     std::fs::remove_file(&path).unwrap();
 }
 
-#[test]
-fn a_log_cut_short_reads_up_to_its_last_whole_record() {
-    let path = temp_log("cut");
+/// Write a log of five one-frame records to `path`: (its bytes, header length, record length).
+fn five_record_log(path: &std::path::Path) -> (Vec<u8>, usize, usize) {
     let px = [1u8; 8];
-    let mut rec = Recorder::create(&path, "", options(64, 1)).unwrap();
+    let mut rec = Recorder::create(path, "", options(64, 1)).unwrap();
     for i in 1..=5 {
         rec.record(&cycle(i, &px));
     }
     rec.finish().unwrap();
-    let full = std::fs::read(&path).unwrap();
+    let full = std::fs::read(path).unwrap();
     let mut body = Vec::new();
     super::format::encode_cycle(&cycle(1, &px), &mut body);
     let record_len = 8 + body.len();
     let header_len = full.len() - 5 * record_len;
+    (full, header_len, record_len)
+}
+
+#[test]
+fn a_log_cut_short_reads_up_to_its_last_whole_record() {
+    let path = temp_log("cut");
+    let (full, header_len, record_len) = five_record_log(&path);
     for cut in [
         full.len() - 1,
         full.len() - record_len + 3,
@@ -140,17 +146,7 @@ fn a_log_cut_short_reads_up_to_its_last_whole_record() {
 #[test]
 fn damage_in_the_middle_of_a_log_is_an_error_naming_its_byte_offset() {
     let path = temp_log("corrupt");
-    let px = [1u8; 8];
-    let mut rec = Recorder::create(&path, "", options(64, 1)).unwrap();
-    for i in 1..=5 {
-        rec.record(&cycle(i, &px));
-    }
-    rec.finish().unwrap();
-    let full = std::fs::read(&path).unwrap();
-    let mut body = Vec::new();
-    super::format::encode_cycle(&cycle(1, &px), &mut body);
-    let record_len = 8 + body.len();
-    let header_len = full.len() - 5 * record_len;
+    let (full, header_len, record_len) = five_record_log(&path);
     let second = header_len + record_len;
     let mut flipped = full.clone();
     flipped[second + 20] ^= 0x40;
