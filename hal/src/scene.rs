@@ -62,7 +62,8 @@ pub struct Shading {
 
 impl Shading {
     /// `palette` modulated by the texels' shade: colour × (1 + `grain` · share · (shade − 128)/127),
-    /// share per paint as [`GRAIN_SHARE`]. `grain` 0 is the flat palette.
+    /// share per paint 1 for floor and mats, 0.25 for tape, 0 for the sky. `grain` 0 is the flat
+    /// palette.
     pub fn new(palette: &Palette, grain: f64) -> Shading {
         let mut rgb = [[0u8; 3]; 6 * 256];
         for (p, colour) in palette.iter().enumerate() {

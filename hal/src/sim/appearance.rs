@@ -73,7 +73,7 @@ impl Appearance {
     /// * texture: mat grain 0.2-0.6;
     /// * light: vignetting 0.1-0.45, a gradient of up to ±35 %, a glare spot 6 times in 10
     ///   (radius 8-25 % of the width, 30-80 % of the way to white, in the lower 45 % of the image);
-    /// * floor: one of [`BRIGHT_FLOORS`] beyond the road.
+    /// * floor: light wood, concrete, white tiles or blue-grey carpet beyond the road.
     ///
     /// Every draw is made whatever `effects` holds, so one seed gives the same value of an effect
     /// whichever others are on.
