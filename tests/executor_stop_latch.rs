@@ -4,7 +4,6 @@
 //! and the loop carries on; or a thread panics while the loop drives. In every case the last
 //! transactions on the bus are the stop, and no command follows it.
 
-use std::io;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -13,9 +12,8 @@ use std::time::Duration;
 use ducklane::config::Config;
 use ducklane::executor::{ControlInput, Executor, RunLimits};
 use ducklane::hal::hut::MOTOR_ADDRESS;
-use ducklane::hal::i2c::I2cBus;
 use ducklane::hal::mock::{OwnedImage, ScriptedCamera};
-use ducklane::hal::recording::{RecordingBus, TxLog};
+use ducklane::hal::recording::{RecordingBus, StallingBus, TxLog};
 use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::LaneEstimate;
 
@@ -32,45 +30,22 @@ enum Stage {
 
 const STALL_CYCLE: u32 = 20;
 
-/// A recording bus whose `stall_at`-th write blocks until the shared gate is released.
-struct StallingBus {
-    inner: RecordingBus,
-    writes: u32,
-    stall_at: u32,
-    gate: Arc<Mutex<Option<mpsc::Receiver<()>>>>,
-}
-
-impl I2cBus for StallingBus {
-    fn write_block(&mut self, reg: u8, data: &[u8; 4]) -> io::Result<()> {
-        self.writes += 1;
-        if self.writes == self.stall_at
-            && let Some(r) = self.gate.lock().unwrap().take()
-        {
-            let _ = r.recv();
-        }
-        self.inner.write_block(reg, data)
-    }
-    fn read_byte(&mut self, reg: u8) -> io::Result<u8> {
-        self.inner.read_byte(reg)
-    }
-}
-
 fn stall_in(stage: Stage) {
     let log = TxLog::default();
-    let (release, gate_rx) = mpsc::channel::<()>();
-    let gate = Arc::new(Mutex::new(Some(gate_rx)));
-    // Start-up's stop is 4 block writes, each command 4 (IN1, IN2, PWM left, PWM right).
-    let stall_at = match stage {
-        Stage::Actuation => 4 + 4 * (STALL_CYCLE - 1) + 2,
-        _ => 0,
+    let (release, stalled) = mpsc::channel::<()>();
+    let bus = || RecordingBus::new(MOTOR_ADDRESS, &log);
+    // The receiver stalls the bus (the command's second block write, after start-up's stop of
+    // 4 and 4 per command) or the stage, once.
+    let (drive, stage_gate) = if stage == Stage::Actuation {
+        let stall_at = 4 + 4 * (STALL_CYCLE - 1) + 2;
+        let stalling = StallingBus::new(bus(), stall_at, stalled);
+        let drive = common::hut::drive(stalling, StallingBus::never(bus()), &log);
+        (drive, None)
+    } else {
+        let drive = common::hut::drive(StallingBus::never(bus()), StallingBus::never(bus()), &log);
+        (drive, Some(stalled))
     };
-    let bus = |stall_at| StallingBus {
-        inner: RecordingBus::new(MOTOR_ADDRESS, &log),
-        writes: 0,
-        stall_at,
-        gate: Arc::clone(&gate),
-    };
-    let drive = common::hut::drive(bus(stall_at), bus(0), &log);
+    let stage_gate = Arc::new(Mutex::new(stage_gate));
 
     let mut config = Config::default();
     config.executor.report_interval_s = 0.0;
@@ -83,13 +58,12 @@ fn stall_in(stage: Stage) {
     )
     .periodic(0, period, 1000);
     let cycles = Arc::new(AtomicU32::new(0));
-    let stalled = Arc::new(Mutex::new(Some(Arc::clone(&gate))));
     let stall_here = move |here: Stage, n: u32| {
-        if here == stage && n == STALL_CYCLE {
-            let g = stalled.lock().unwrap().take();
-            if let Some(r) = g.and_then(|g| g.lock().unwrap().take()) {
-                let _ = r.recv();
-            }
+        if here == stage
+            && n == STALL_CYCLE
+            && let Some(r) = stage_gate.lock().unwrap().take()
+        {
+            let _ = r.recv();
         }
     };
     let (c1, s1) = (Arc::clone(&cycles), stall_here.clone());

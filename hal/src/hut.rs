@@ -505,7 +505,7 @@ impl<B: I2cBus> EmergencyStop for HutStop<B> {
 mod tests {
     use super::*;
     use crate::encoders::Wheel;
-    use crate::recording::{RecordingBus, RecordingLine, Tx, TxLog};
+    use crate::recording::{RecordingBus, RecordingLine, StallingBus, Tx, TxLog};
 
     const IN1: u32 = 38;
     const IN2: u32 = 200;
@@ -906,43 +906,15 @@ mod tests {
         );
     }
 
-    /// A bus whose `stall_at`-th write (counted from 1) blocks until `release` fires.
-    struct StallingBus {
-        inner: RecordingBus,
-        writes: u32,
-        stall_at: u32,
-        release: Option<std::sync::mpsc::Receiver<()>>,
-    }
-
-    impl I2cBus for StallingBus {
-        fn write_block(&mut self, reg: u8, data: &[u8; 4]) -> io::Result<()> {
-            self.writes += 1;
-            if self.writes == self.stall_at
-                && let Some(r) = self.release.take()
-            {
-                let _ = r.recv();
-            }
-            self.inner.write_block(reg, data)
-        }
-        fn read_byte(&mut self, reg: u8) -> io::Result<u8> {
-            self.inner.read_byte(reg)
-        }
-    }
-
     #[test]
     fn a_command_stuck_on_the_bus_past_the_stop_writes_the_stop_again_after_itself() {
         let log = TxLog::default();
         let (release, stalled) = std::sync::mpsc::channel();
-        let bus = |stall_at, release| StallingBus {
-            inner: RecordingBus::new(MOTOR_ADDRESS, &log),
-            writes: 0,
-            stall_at,
-            release,
-        };
+        let bus = || RecordingBus::new(MOTOR_ADDRESS, &log);
         // Start-up's stop is 4 block writes; the first command's 2nd write then stalls.
         let mut drive = HutDrive::new(
-            bus(6, Some(stalled)),
-            bus(0, None),
+            StallingBus::new(bus(), 6, stalled),
+            StallingBus::never(bus()),
             RightLines {
                 in1: RecordingLine::new(IN1, &log),
                 in2: RecordingLine::new(IN2, &log),

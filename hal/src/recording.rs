@@ -97,6 +97,52 @@ impl I2cBus for RecordingBus {
     }
 }
 
+/// A [`RecordingBus`] whose `stall_at`-th write (counted from 1) blocks until `release` fires
+/// or is dropped: a transaction stuck in the driver, for the emergency-stop tests.
+pub struct StallingBus {
+    inner: RecordingBus,
+    writes: u32,
+    stall_at: u32,
+    release: Option<std::sync::mpsc::Receiver<()>>,
+}
+
+impl StallingBus {
+    pub fn new(inner: RecordingBus, stall_at: u32, release: std::sync::mpsc::Receiver<()>) -> Self {
+        StallingBus {
+            inner,
+            writes: 0,
+            stall_at,
+            release: Some(release),
+        }
+    }
+
+    /// One that never stalls (the other handle of a driver under test needs the same type).
+    pub fn never(inner: RecordingBus) -> Self {
+        StallingBus {
+            inner,
+            writes: 0,
+            stall_at: 0,
+            release: None,
+        }
+    }
+}
+
+impl I2cBus for StallingBus {
+    fn write_block(&mut self, reg: u8, data: &[u8; 4]) -> io::Result<()> {
+        self.writes += 1;
+        if self.writes == self.stall_at
+            && let Some(r) = self.release.take()
+        {
+            let _ = r.recv();
+        }
+        self.inner.write_block(reg, data)
+    }
+
+    fn read_byte(&mut self, reg: u8) -> io::Result<u8> {
+        self.inner.read_byte(reg)
+    }
+}
+
 /// A recording GPIO output line.
 #[derive(Debug)]
 pub struct RecordingLine {
