@@ -165,13 +165,10 @@ impl LedWorker {
         self.asked.store(status.code(), Ordering::Relaxed);
     }
 
-    /// Show `last` at once, then end the thread.
-    pub fn finish(mut self, last: Status) {
+    /// Show `last` at once, then end the thread (the thread shows what is asked as it ends, and
+    /// dropping the worker ends it).
+    pub fn finish(self, last: Status) {
         self.asked.store(last.code(), Ordering::Release);
-        self.stop.store(true, Ordering::Release);
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
     }
 }
 
