@@ -140,6 +140,20 @@ const fn level_bytes(high: bool) -> [u8; 4] {
     if high { CHANNEL_HIGH } else { CHANNEL_LOW }
 }
 
+/// A stop's block writes, in order: both PWMs to 0 first (on the left wheel RELEASE has the
+/// BACKWARD levels, which must never meet the old duty), then the left wheel's RELEASE levels.
+/// The right wheel's RELEASE (both GPIO lines high) follows them. Shared by [`Drive::stop`] and
+/// the emergency stop, so the two cannot drift apart.
+const STOP_BLOCKS: [(u8, [u8; 4]); 4] = {
+    let (in1, in2) = Direction::Release.pca_levels();
+    [
+        (LEFT_PWM_CHANNEL, pwm_bytes(0)),
+        (RIGHT_PWM_CHANNEL, pwm_bytes(0)),
+        (LEFT_IN1_CHANNEL, level_bytes(in1)),
+        (LEFT_IN2_CHANNEL, level_bytes(in2)),
+    ]
+};
+
 /// How the driver behaves; filled from `[hardware]` by the application.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HutParams {
@@ -381,16 +395,10 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
     fn stop(&mut self) -> Result<(), HalError> {
         let estop = Arc::clone(&self.estop);
         let _gate = estop.gate();
-        let pwm = [LEFT_PWM_CHANNEL, RIGHT_PWM_CHANNEL].map(|ch| self.block(ch, pwm_bytes(0)));
-        let (in1, in2) = Direction::Release.pca_levels();
+        let blocks = STOP_BLOCKS.map(|(ch, data)| self.block(ch, data));
         let (r1, r2) = Direction::Release.gpio_levels();
-        let levels = [
-            self.block(LEFT_IN1_CHANNEL, level_bytes(in1)),
-            self.block(LEFT_IN2_CHANNEL, level_bytes(in2)),
-            self.line(true, r1),
-            self.line(false, r2),
-        ];
-        if pwm.iter().chain(&levels).all(Result::is_ok) {
+        let lines = [self.line(true, r1), self.line(false, r2)];
+        if blocks.iter().chain(&lines).all(Result::is_ok) {
             Ok(())
         } else {
             Err(self.fault("cannot command the motors to stop"))
@@ -479,14 +487,8 @@ impl<B: I2cBus> HutStop<B> {
     fn write_stop(&self) -> u32 {
         let mut failed = 0;
         let mut bus = self.bus.lock().unwrap_or_else(|p| p.into_inner());
-        let (in1, in2) = Direction::Release.pca_levels();
         let (r1, r2) = Direction::Release.gpio_levels();
-        for (ch, data) in [
-            (LEFT_PWM_CHANNEL, pwm_bytes(0)),
-            (RIGHT_PWM_CHANNEL, pwm_bytes(0)),
-            (LEFT_IN1_CHANNEL, level_bytes(in1)),
-            (LEFT_IN2_CHANNEL, level_bytes(in2)),
-        ] {
+        for (ch, data) in STOP_BLOCKS {
             failed += u32::from(bus.write_block(channel_register(ch), &data).is_err());
         }
         failed += u32::from(self.right.in1.set_level(r1).is_err());
