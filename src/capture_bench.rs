@@ -30,15 +30,13 @@ use std::sync::Arc;
 use anyhow::{Context as _, bail};
 use clap::Args;
 
+use crate::compose::{self, Pace, PerceptionStage, World};
 use crate::config::Config;
 use crate::executor::histogram::{Histogram, Summary};
-use crate::executor::{
-    ControlInput, CycleRecord, Executor, Observer, RunLimits, StopReason, WatchdogMode,
-};
+use crate::executor::{CycleRecord, Observer, RunLimits, StopReason};
 use crate::hal::v4l2::{CaptureMode, V4l2Camera};
-use crate::hal::{Clock, Drive, EmergencyStop, Frame, HalError, MonotonicClock, WheelDuty};
+use crate::hal::{Clock, Drive, EmergencyStop, HalError, MonotonicClock, WheelDuty};
 use crate::hil_feed::write_stamp;
-use crate::lane::LaneEstimate;
 
 /// Arguments of `ducklane hil-capture-bench`.
 #[derive(Args, Debug)]
@@ -219,12 +217,15 @@ fn run_once(
     let mut cfg = config.clone();
     cfg.executor.report_interval_s = 0.0;
     let clock = MonotonicClock;
-    let perceive = |_f: &Frame<'_>, _now: u64| LaneEstimate::default();
-    let decide = |_i: &ControlInput| WheelDuty::STOP;
     let observed = std::mem::take(&mut tally.observed);
-    let mut ex = Executor::new(&cfg, camera, NullDrive, clock, perceive, decide)
-        .with_watchdog(WatchdogMode::Off)
-        .with_observer(observed);
+    let devices = World {
+        camera,
+        drive: NullDrive,
+        clock,
+        pace: Pace::External,
+        stop: None,
+    };
+    let mut ex = compose::assemble(&cfg, devices, PerceptionStage::Blind, observed);
     clock.sleep_until_ns(start(clock.now_ns()));
     let cpu0 = process_cpu_ns();
     let t0 = clock.now_ns();

@@ -8,6 +8,8 @@
 //! The library is what the binary, the integration tests and the tools share:
 //! * [`bridge`]: pipe protocol v1 for external simulators.
 //! * [`capture_bench`]: the two V4L2 capture modes measured side by side (HIL VM).
+//! * [`compose`]: the composition seam, where a config and a world's devices become the loop
+//!   (the perception and control factories).
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
 //!   column, key, value and what is allowed.
 //! * [`control`]: the controller (direction memory, PID, kinematics; `paper` and `fused`).
@@ -30,6 +32,7 @@
 
 pub mod bridge;
 pub mod capture_bench;
+pub mod compose;
 pub mod config;
 pub mod control;
 pub mod executor;

@@ -10,12 +10,11 @@ pub mod protocol;
 
 use std::io::{BufReader, BufWriter};
 
+use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
 use crate::config::Config;
-use crate::control::Controller;
-use crate::executor::{Executor, RunLimits, StopReason, WatchdogMode};
+use crate::executor::{RunLimits, StopReason};
 use crate::exit;
 use crate::lockstep::Lockstep;
-use crate::vision::Pipeline;
 use pipe::{PipeSink, PipeSource};
 
 /// `ducklane run --world pipe`: returns the exit code (0 at EOF, `exit::INPUT` on bad input).
@@ -37,31 +36,31 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> i32 {
             return exit::INPUT;
         }
     };
-    let pipeline = match Pipeline::for_frame(
-        config,
-        first.width as u32,
-        first.height as u32,
-        first.format,
-    ) {
-        Ok(p) => p,
-        Err(e) => {
-            crate::lockstep::CommandSink::abort(&mut sink);
-            eprintln!("ducklane: frames of {}x{}: {e}", first.width, first.height);
-            return exit::INPUT;
-        }
+    let shape = FrameShape {
+        width: first.width as u32,
+        height: first.height as u32,
+        format: first.format,
     };
+    let pipeline =
+        match compose::perception(config, Perception::Vision, PerceptionInput::Frames(shape)) {
+            Ok(p) => p,
+            Err(e) => {
+                crate::lockstep::CommandSink::abort(&mut sink);
+                eprintln!("ducklane: frames of {}x{}: {e}", first.width, first.height);
+                return exit::INPUT;
+            }
+        };
     let world = Lockstep::new(source, sink);
     let (camera, clock, drive) = world.parts(first.payload_len as usize);
     // The external simulator sets the pace; a stalled simulator is not a stalled loop.
-    let mut ex = Executor::new(
-        config,
+    let devices = World {
         camera,
         drive,
         clock,
-        pipeline,
-        Controller::new(config),
-    )
-    .with_watchdog(WatchdogMode::Off);
+        pace: Pace::External,
+        stop: None,
+    };
+    let mut ex = compose::assemble(config, devices, pipeline, ());
     let r = ex.run(RunLimits::forever());
     eprint!("{}", r.to_text());
     if let Some(path) = report

@@ -4,8 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use super::Validator;
 
-/// Which controller drives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+/// Which controller drives (also `ducklane sim --mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum ControlMode {
     /// Faithful to the paper: centre line angle, one integer of direction memory, PID.

@@ -176,12 +176,11 @@ pub struct ReplayReport {
 /// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
 /// `exit::USAGE` for a bad configuration).
 pub fn main(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
+    use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
     use crate::config::Config;
-    use crate::control::Controller;
-    use crate::executor::{Executor, RunLimits, WatchdogMode};
+    use crate::executor::RunLimits;
     use crate::exit;
     use crate::lockstep::Lockstep;
-    use crate::vision::Pipeline;
 
     let source = match LogSource::open(file) {
         Ok(s) => s,
@@ -219,7 +218,13 @@ pub fn main(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
         }
     };
     let (w, h, format) = geometry;
-    let pipeline = match Pipeline::for_frame(&c, w, h, format) {
+    let shape = FrameShape {
+        width: w,
+        height: h,
+        format,
+    };
+    let pipeline = match compose::perception(&c, Perception::Vision, PerceptionInput::Frames(shape))
+    {
         Ok(p) => p,
         Err(e) => {
             eprintln!("ducklane replay: frames of {w}x{h}: {e}");
@@ -228,8 +233,14 @@ pub fn main(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
     };
     let world = Lockstep::new(source, CompareSink::default());
     let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);
-    let mut ex = Executor::new(&c, camera, drive, clock, pipeline, Controller::new(&c))
-        .with_watchdog(WatchdogMode::Off);
+    let devices = World {
+        camera,
+        drive,
+        clock,
+        pace: Pace::External,
+        stop: None,
+    };
+    let mut ex = compose::assemble(&c, devices, pipeline, ());
     let run = ex.run(RunLimits::forever());
     if !matches!(run.reason, crate::executor::StopReason::EndOfStream) {
         eprintln!("ducklane replay: the replay ended early: {}", run.reason);

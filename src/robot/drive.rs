@@ -7,13 +7,12 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 
 use super::bring_up;
+use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
 use crate::config::Config;
-use crate::control::Controller;
-use crate::executor::{CycleRecord, Executor, Observer, RunLimits, StopReason, write_json_report};
+use crate::executor::{CycleRecord, Observer, RunLimits, StopReason, write_json_report};
 use crate::hal::MonotonicClock;
 use crate::hal::leds::{LedWorker, Status};
 use crate::record::RecordingObserver;
-use crate::vision::Pipeline;
 
 /// How often the LED thread looks at the status, and for how many looks a new one must hold
 /// before it is shown (0.3 s).
@@ -50,22 +49,26 @@ pub fn drive(
     for line in &robot.report {
         println!("{line}");
     }
-    let pipeline = Pipeline::new(c).context("vision pipeline for the camera's frames")?;
+    let perceive = compose::perception(
+        c,
+        Perception::Vision,
+        PerceptionInput::Frames(FrameShape::of_camera(c)),
+    )
+    .context("vision pipeline for the camera's frames")?;
     let observer = RobotObserver {
         leds: LedWorker::start(robot.leds, LED_POLL, LED_HOLD).context("the LED thread")?,
         recorder,
     };
     // The encoders count on their own thread for as long as this binding lives.
     let _encoders = robot.encoders;
-    let mut ex = Executor::new(
-        c,
-        robot.camera,
-        robot.drive,
-        MonotonicClock,
-        pipeline,
-        Controller::new(c),
-    )
-    .with_observer(observer);
+    let world = World {
+        camera: robot.camera,
+        drive: robot.drive,
+        clock: MonotonicClock,
+        pace: Pace::Wall,
+        stop: None,
+    };
+    let mut ex = compose::assemble(c, world, perceive, observer);
     let _handlers = ex
         .install_process_handlers()
         .context("installing the stop-signal handlers")?;

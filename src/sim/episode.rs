@@ -6,56 +6,18 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
+use ducklane_hal::Drive;
 use ducklane_hal::scene::Pose2;
 use ducklane_hal::sim::map::TileKind;
 use ducklane_hal::sim::world::{START_NS, randomize_camera};
 use ducklane_hal::sim::{
     Appearance, Effects, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
 };
-use ducklane_hal::{Drive, Frame};
 
-use super::oracle::OraclePerception;
+use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
 use crate::config::Config;
-use crate::control::Controller;
-use crate::executor::{CycleRecord, Executor, Observer, Perceive, RunLimits, WatchdogMode};
-use crate::lane::LaneEstimate;
+use crate::executor::{CycleRecord, Observer, RunLimits};
 use crate::record::RecordingObserver;
-use crate::vision::Pipeline;
-
-/// Where the lane estimate of a simulated run comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Perception {
-    /// The real vision pipeline on rendered frames: what `ducklane sim` scores.
-    Vision,
-    /// Ground truth from the simulator (tests and controller tuning only; frames are blank).
-    Oracle,
-}
-
-/// The perception stage of a simulated run (boxed: both are large and built once per run).
-enum SimPerceive {
-    Vision(Box<Pipeline>),
-    Oracle(Box<OracleStage>),
-}
-
-/// Ground truth of the capture whose (blank) frame the loop got.
-struct OracleStage {
-    world: SimWorld,
-    track: Arc<Track>,
-    oracle: OraclePerception,
-}
-
-impl Perceive for SimPerceive {
-    fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
-        match self {
-            SimPerceive::Vision(p) => p.perceive(frame, now_ns),
-            SimPerceive::Oracle(o) => match o.world.delivered_capture() {
-                Some(c) if c.sequence == frame.sequence => o.oracle.estimate(&o.track, &c, now_ns),
-                // Cannot happen: the frame is the capture just delivered.
-                _ => LaneEstimate::default(),
-            },
-        }
-    }
-}
 
 /// Ends the run when the robot has left its lane, reports progress each simulated second, and
 /// records the cycles when asked.
@@ -253,22 +215,18 @@ pub fn run_episode(
     recorder: Option<RecordingObserver>,
     progress: &mut dyn FnMut(),
 ) -> Result<EpisodeOutcome> {
-    let (camera, perceive) = match perception {
+    let (camera, input) = match perception {
         Perception::Vision => (
             world.camera(),
-            SimPerceive::Vision(Box::new(Pipeline::new(config).context("vision pipeline")?)),
+            PerceptionInput::Frames(FrameShape::of_camera(config)),
         ),
         Perception::Oracle => (
             world.camera_without_rendering(),
-            SimPerceive::Oracle(Box::new(OracleStage {
-                world: world.clone(),
-                track: world.track(),
-                oracle: OraclePerception {
-                    lookahead_m: config.control.lookahead_m,
-                },
-            })),
+            PerceptionInput::Oracle(world),
         ),
+        Perception::Blind => (world.camera_without_rendering(), PerceptionInput::None),
     };
+    let perceive = compose::perception(config, perception, input).context("perception")?;
     let stop = Arc::new(AtomicBool::new(false));
     let observer = EpisodeObserver {
         world: world.clone(),
@@ -278,17 +236,14 @@ pub fn run_episode(
         recorder,
     };
     // Virtual time: the watchdog (a wall-clock guard for the robot) has nothing to watch.
-    let mut ex = Executor::new(
-        config,
+    let devices = World {
         camera,
-        world.drive(),
-        world.clock(),
-        perceive,
-        Controller::new(config),
-    )
-    .with_watchdog(WatchdogMode::Off)
-    .with_stop_flag(stop)
-    .with_observer(observer);
+        drive: world.drive(),
+        clock: world.clock(),
+        pace: Pace::External,
+        stop: Some(stop),
+    };
+    let mut ex = compose::assemble(config, devices, perceive, observer);
     let end_ns = START_NS + (seconds * 1e9).round() as u64;
     let report = ex.run(RunLimits::until_ns(end_ns));
     if let crate::executor::StopReason::Fault { .. } = report.reason {

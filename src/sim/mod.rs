@@ -20,10 +20,10 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::ValueEnum;
 use ducklane_hal::sim::{Effects, Map, Track};
 
-pub use episode::{Perception, RunResult, SeriesSpec, run_episode, run_series};
+pub use crate::compose::Perception;
+pub use episode::{RunResult, SeriesSpec, run_episode, run_series};
 
 use crate::config::{Config, ControlMode};
 use crate::exit;
@@ -59,21 +59,6 @@ pub fn load_map(name: &str) -> Result<Map> {
     )
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ModeArg {
-    Paper,
-    Fused,
-}
-
-/// Where the lane estimate comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum PerceptionArg {
-    /// The vision pipeline on rendered frames (what the scores mean).
-    Vision,
-    /// Ground truth from the simulator (tests and controller tuning only; no frames rendered).
-    Oracle,
-}
-
 /// `ducklane sim` arguments.
 #[derive(clap::Args, Debug)]
 pub struct SimArgs {
@@ -87,9 +72,10 @@ pub struct SimArgs {
     /// Length of each run \[s\]; 0 < s <= 3600.
     #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
-    /// Controller mode [default: `[control] mode`].
+    /// `paper`: the paper's whole algorithm, controller and image pipeline (as
+    /// `config/paper.toml`); `fused`: the fused controller [default: `[control] mode`].
     #[arg(long, value_enum)]
-    pub mode: Option<ModeArg>,
+    pub mode: Option<ControlMode>,
     /// Domain randomisation per run, seeded: alone, every effect; or a comma-separated list of
     /// colour, texture, light, floor, lens, mount, motors, start (`ducklane sim --list-effects`
     /// says what each varies) [default: none, or all with `[sim] randomize = true`].
@@ -118,7 +104,7 @@ pub struct SimArgs {
     pub realtime: bool,
     /// Perception used to drive.
     #[arg(long, value_enum, default_value = "vision")]
-    pub perception: PerceptionArg,
+    pub perception: Perception,
 }
 
 /// Run `ducklane sim`; returns the process exit code: 0 when every run lasted its full time,
@@ -172,8 +158,8 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
         bail!("--delay {d} is out of range; allowed 0..=1 s");
     }
     match args.mode {
-        Some(ModeArg::Paper) => config.use_paper_mode(),
-        Some(ModeArg::Fused) => config.control.mode = ControlMode::Fused,
+        Some(ControlMode::Paper) => config.use_paper_mode(),
+        Some(ControlMode::Fused) => config.control.mode = ControlMode::Fused,
         None => {}
     }
     let map_name = args.map.clone().unwrap_or_else(|| config.sim.map.clone());
@@ -185,10 +171,7 @@ fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
         delay_s: args.delay,
         realtime: args.realtime,
     };
-    let perception = match args.perception {
-        PerceptionArg::Vision => Perception::Vision,
-        PerceptionArg::Oracle => Perception::Oracle,
-    };
+    let perception = args.perception;
     let bar = if std::io::stdout().is_terminal() && args.seconds * args.runs as f64 > 5.0 {
         indicatif::ProgressBar::new((args.seconds * args.runs as f64) as u64)
     } else {

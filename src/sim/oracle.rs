@@ -4,11 +4,45 @@
 //! the physics and the metrics on their own, and it is never what `ducklane sim` should score a
 //! release with: that is the real vision pipeline on rendered frames.
 
+use std::sync::Arc;
+
+use ducklane_hal::Frame;
 use ducklane_hal::scene::Pose2;
 use ducklane_hal::sim::map::wrap_angle;
-use ducklane_hal::sim::{Capture, Track};
+use ducklane_hal::sim::{Capture, SimWorld, Track};
 
+use crate::executor::Perceive;
 use crate::lane::{LaneEstimate, LinesFound};
+
+/// The oracle as the loop's perception stage: the ground truth of the capture whose (blank)
+/// frame the loop got.
+pub struct OracleStage {
+    world: SimWorld,
+    track: Arc<Track>,
+    oracle: OraclePerception,
+}
+
+impl OracleStage {
+    pub fn new(world: &SimWorld, lookahead_m: f64) -> OracleStage {
+        OracleStage {
+            world: world.clone(),
+            track: world.track(),
+            oracle: OraclePerception { lookahead_m },
+        }
+    }
+}
+
+impl Perceive for OracleStage {
+    fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
+        match self.world.delivered_capture() {
+            Some(c) if c.sequence == frame.sequence => {
+                self.oracle.estimate(&self.track, &c, now_ns)
+            }
+            // Cannot happen: the frame is the capture just delivered.
+            _ => LaneEstimate::default(),
+        }
+    }
+}
 
 /// Ground truth → [`LaneEstimate`]. Allocation-free.
 #[derive(Clone, Copy, Debug)]

@@ -1,0 +1,210 @@
+//! The composition seam: the one place where a [`Config`] and a world's devices become the
+//! running loop.
+//!
+//! A world (the robot, the simulator, the pipe bridge, a replayed log, the capture benchmark)
+//! brings a camera, a drive, a clock and how it keeps time ([`World`]). Perception comes from
+//! [`perception`], keyed by [`Perception`]; control from [`control`], keyed by
+//! `[control] mode`. [`assemble`] is the only caller of [`Executor::new`] outside the
+//! executor's own tests, so a new perception mode is one module, one [`Perception`] value and
+//! one arm in [`perception`], and a new robot is one world handing its devices to [`assemble`].
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use crate::config::Config;
+use crate::control::Controller;
+use crate::executor::{Executor, Observer, Perceive, WatchdogMode};
+use crate::hal::{Camera, Clock, Drive, Frame, PixelFormat};
+use crate::lane::LaneEstimate;
+use crate::sim::oracle::OracleStage;
+use crate::vision::{Pipeline, VisionError};
+
+/// Size and pixel format of the frames a world delivers: what the vision pipeline is built for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameShape {
+    pub width: u32,
+    pub height: u32,
+    pub format: PixelFormat,
+}
+
+impl FrameShape {
+    /// The configured camera's frames (`[camera]` size and pixel format).
+    pub fn of_camera(config: &Config) -> FrameShape {
+        let c = &config.camera;
+        FrameShape {
+            width: c.width,
+            height: c.height,
+            format: c.pixel_format,
+        }
+    }
+}
+
+/// Where the lane estimate comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Perception {
+    /// The vision pipeline on the camera's frames (what every score means).
+    Vision,
+    /// Ground truth from the simulator (tests and controller tuning only; no frames rendered).
+    Oracle,
+    /// Nothing is ever found: the capture benchmark measures the camera alone.
+    Blind,
+}
+
+/// The perception stage the loop runs (boxed: both are large and built once per run).
+pub enum PerceptionStage {
+    Vision(Box<Pipeline>),
+    Oracle(Box<OracleStage>),
+    Blind,
+}
+
+impl Perceive for PerceptionStage {
+    fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
+        match self {
+            PerceptionStage::Vision(p) => p.perceive(frame, now_ns),
+            PerceptionStage::Oracle(o) => o.perceive(frame, now_ns),
+            PerceptionStage::Blind => LaneEstimate {
+                frame_seq: frame.sequence,
+                frame_timestamp_ns: frame.timestamp_ns,
+                frame_age_ns: now_ns.saturating_sub(frame.timestamp_ns),
+                ..LaneEstimate::default()
+            },
+        }
+    }
+}
+
+/// What [`perception`] needs besides the config: the frames' shape for vision, the simulated
+/// world for the oracle.
+pub enum PerceptionInput<'a> {
+    Frames(FrameShape),
+    Oracle(&'a crate::hal::sim::SimWorld),
+    None,
+}
+
+/// Why a perception stage could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum PerceptionError {
+    #[error(transparent)]
+    Vision(#[from] VisionError),
+    #[error("perception {wanted:?} cannot be built from {given}")]
+    Mismatch {
+        wanted: Perception,
+        given: &'static str,
+    },
+}
+
+/// The perception factory: the stage of `kind` for the world's input.
+pub fn perception(
+    config: &Config,
+    kind: Perception,
+    input: PerceptionInput<'_>,
+) -> Result<PerceptionStage, PerceptionError> {
+    match (kind, input) {
+        (Perception::Vision, PerceptionInput::Frames(s)) => Ok(PerceptionStage::Vision(Box::new(
+            Pipeline::for_frame(config, s.width, s.height, s.format)?,
+        ))),
+        (Perception::Oracle, PerceptionInput::Oracle(world)) => Ok(PerceptionStage::Oracle(
+            Box::new(OracleStage::new(world, config.control.lookahead_m)),
+        )),
+        (Perception::Blind, _) => Ok(PerceptionStage::Blind),
+        (wanted, given) => Err(PerceptionError::Mismatch {
+            wanted,
+            given: match given {
+                PerceptionInput::Frames(_) => "frames",
+                PerceptionInput::Oracle(_) => "a simulated world",
+                PerceptionInput::None => "nothing",
+            },
+        }),
+    }
+}
+
+/// The control factory: the controller of `[control] mode` (each mode is an arm of
+/// [`Controller`]).
+pub fn control(config: &Config) -> Controller {
+    Controller::new(config)
+}
+
+/// How a world keeps time, which decides whether a wall-clock watchdog guards the loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pace {
+    /// Real time on the wall clock (the robot): the watchdog of `[executor] watchdog_periods`
+    /// watches.
+    Wall,
+    /// Virtual time or a stream's timestamps (the simulator, the pipe bridge, replay): the
+    /// other side sets the pace, so a slow one is not a stalled loop.
+    External,
+}
+
+/// What a world hands the loop.
+pub struct World<C, D, K> {
+    pub camera: C,
+    pub drive: D,
+    pub clock: K,
+    pub pace: Pace,
+    /// A stop flag the world sets to end the run (the simulator, when the robot left its lane).
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// The loop every world runs.
+pub type Loop<C, D, K, O> = Executor<C, D, K, PerceptionStage, Controller, O>;
+
+/// The running loop: the world's devices, the perception stage, the controller of the config,
+/// and the observer (the recorder, the LEDs, the simulator's metrics).
+pub fn assemble<C: Camera, D: Drive, K: Clock, O: Observer>(
+    config: &Config,
+    world: World<C, D, K>,
+    perceive: PerceptionStage,
+    observer: O,
+) -> Loop<C, D, K, O> {
+    let ex = Executor::new(
+        config,
+        world.camera,
+        world.drive,
+        world.clock,
+        perceive,
+        control(config),
+    );
+    let ex = match world.pace {
+        Pace::Wall => ex,
+        Pace::External => ex.with_watchdog(WatchdogMode::Off),
+    };
+    let ex = match world.stop {
+        Some(flag) => ex.with_stop_flag(flag),
+        None => ex,
+    };
+    ex.with_observer(observer)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vision_needs_frames_and_the_oracle_a_world() {
+        let c = Config::default();
+        let shape = FrameShape::of_camera(&c);
+        assert!(matches!(
+            perception(&c, Perception::Vision, PerceptionInput::Frames(shape)),
+            Ok(PerceptionStage::Vision(_))
+        ));
+        let err = perception(&c, Perception::Oracle, PerceptionInput::Frames(shape))
+            .err()
+            .expect("the oracle needs a simulated world");
+        assert_eq!(
+            err.to_string(),
+            "perception Oracle cannot be built from frames"
+        );
+        assert!(matches!(
+            perception(&c, Perception::Blind, PerceptionInput::None),
+            Ok(PerceptionStage::Blind)
+        ));
+    }
+
+    #[test]
+    fn blind_perception_stamps_the_frame_and_finds_nothing() {
+        let px = [0u8; 12];
+        let frame = Frame::new(&px, 2, 2, 6, PixelFormat::Rgb24, 7, 1_000).expect("a 2x2 frame");
+        let e = PerceptionStage::Blind.perceive(&frame, 4_000);
+        assert_eq!((e.frame_seq, e.frame_age_ns), (7, 3_000));
+        assert!(!e.found.any());
+    }
+}
