@@ -9,9 +9,6 @@
 //! 2. on every thread, around a whole `run()` (start, loop, final stop, report) with the watchdog
 //!    and the reporter off, the configuration of a simulation.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use ducklane::config::Config;
@@ -23,52 +20,14 @@ use ducklane::hal::mock::{OwnedImage, RecordingDrive, ScriptedCamera};
 use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::{LaneEstimate, LinesFound};
 
-struct Counting;
+mod common;
 
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static FREES: AtomicU64 = AtomicU64::new(0);
-/// Count on every thread (measurement 2).
-static COUNT_ALL: AtomicBool = AtomicBool::new(false);
-
-thread_local! {
-    /// Count on this thread (measurement 1). Const-initialised, no destructor: reading it never
-    /// allocates.
-    static COUNT_HERE: Cell<bool> = const { Cell::new(false) };
-}
-
-fn counting() -> bool {
-    COUNT_ALL.load(Ordering::Relaxed) || COUNT_HERE.with(|c| c.get())
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if counting() {
-            FREES.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use common::counting_alloc::{
+    CountingAlloc, Counts, count_everywhere, counted_here, set_counting_here,
+};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 const WARMUP: u64 = 200;
 const CYCLES: u64 = 10_000;
@@ -125,10 +84,10 @@ impl Observer for Window {
     fn on_cycle(&mut self, r: &CycleRecord<'_>) {
         self.cycles_seen += 1;
         if r.cycle == WARMUP {
-            COUNT_HERE.with(|c| c.set(true));
+            set_counting_here(true);
         }
         if r.cycle == WARMUP + CYCLES {
-            COUNT_HERE.with(|c| c.set(false));
+            set_counting_here(false);
         }
     }
 }
@@ -191,8 +150,8 @@ fn ten_thousand_cycles_allocate_nothing_after_warm_up() {
         "{c:?}"
     );
     assert_eq!(
-        (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst)),
-        (0, 0),
+        counted_here(),
+        Counts::default(),
         "allocations and frees on the loop thread in {CYCLES} cycles after {WARMUP} of warm-up"
     );
 
@@ -211,13 +170,11 @@ fn ten_thousand_cycles_allocate_nothing_after_warm_up() {
     let warm = ex.run(RunLimits::cycles(WARMUP));
     assert_eq!(warm.reason, StopReason::CycleLimit);
     drop(warm);
-    COUNT_ALL.store(true, Ordering::SeqCst);
-    let report = ex.run(RunLimits::cycles(CYCLES));
-    COUNT_ALL.store(false, Ordering::SeqCst);
+    let (report, counts) = count_everywhere(|| ex.run(RunLimits::cycles(CYCLES)));
     assert_eq!(report.monitor.counters.cycles, WARMUP + CYCLES);
     assert_eq!(
-        (ALLOCS.load(Ordering::SeqCst), FREES.load(Ordering::SeqCst)),
-        (0, 0),
+        counts,
+        Counts::default(),
         "allocations and frees in a whole run() of {CYCLES} cycles"
     );
 }

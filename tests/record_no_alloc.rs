@@ -1,41 +1,12 @@
 //! The recorder's loop side never allocates: after warm-up, recording thousands of cycles with
 //! full frames costs zero heap allocations on the calling thread.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use ducklane::hal::{PixelFormat, WheelDuty};
 use ducklane::record::{CycleLog, LogCounters, LoggedFrame, Recorder, RecorderOptions};
 
-struct CountingAlloc;
+mod common;
 
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts, on the thread that opted in (the writer
-// thread allocates in its own right, e.g. inside the OS write path, and is not the loop).
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.with(|a| a.set(a.get() + 1));
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.with(|a| a.set(a.get() + 1));
-        }
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.with(|a| a.set(a.get() + 1));
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use common::counting_alloc::{CountingAlloc, count_here};
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -73,12 +44,13 @@ fn recording_cycles_allocates_nothing_on_the_loop_thread() {
     for i in 0..100 {
         rec.record(&cycle(i));
     }
-    COUNTING.with(|c| c.set(true));
-    for i in 100..3100 {
-        rec.record(&cycle(i));
-    }
-    COUNTING.with(|c| c.set(false));
-    let allocations = ALLOCS.with(Cell::get);
+    // The writer thread allocates in its own right (e.g. inside the OS write path): not the loop.
+    let ((), counts) = count_here(|| {
+        for i in 100..3100 {
+            rec.record(&cycle(i));
+        }
+    });
+    let allocations = counts.allocs + counts.frees;
     let stats = rec.finish().unwrap();
     std::fs::remove_file(&path).unwrap();
     assert_eq!(

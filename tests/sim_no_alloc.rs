@@ -2,9 +2,6 @@
 //! global allocator watches 300 cycles of physics, capture, rendering + encoding (Bayer RG10,
 //! with randomised appearance: blur, noise, lighting), control and actuation.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use ducklane::config::Config;
 use ducklane::control::Controller;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
@@ -14,25 +11,12 @@ use ducklane_hal::sim::world::START_NS;
 use ducklane_hal::sim::{Capture, SimWorld, Track};
 use ducklane_hal::{Camera, Clock, Drive, Encoders, PixelFormat};
 
-struct Counting;
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+mod common;
 
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use common::counting_alloc::{CountingAlloc, count_everywhere};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[test]
 fn a_cycle_allocates_nothing_after_start() {
@@ -78,12 +62,12 @@ fn a_cycle_allocates_nothing_after_start() {
     for k in 1..=30 {
         cycle(k);
     }
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    for k in 31..=330 {
-        cycle(k);
-    }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
-    assert_eq!(after - before, 0, "allocations in 300 cycles");
+    let ((), counts) = count_everywhere(|| {
+        for k in 31..=330 {
+            cycle(k);
+        }
+    });
+    assert_eq!(counts.allocs, 0, "allocations in 300 cycles");
     assert!(frames > 250, "frames were rendered: {frames}");
     assert_eq!(world.metrics().ended, None);
 }

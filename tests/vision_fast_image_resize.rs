@@ -3,27 +3,15 @@
 //! nearest-neighbour and for convolution filters alike, at the ROI's size. If a future version
 //! stops allocating this test fails, and the decision deserves another look.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use fast_image_resize::images::Image;
 use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
 
-struct Counting;
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+mod common;
 
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+use common::counting_alloc::{CountingAlloc, count_everywhere};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[test]
 fn fast_image_resize_allocates_per_call() {
@@ -39,9 +27,9 @@ fn fast_image_resize_allocates_per_call() {
         let options = ResizeOptions::new().resize_alg(alg);
         let mut resizer = Resizer::new();
         resizer.resize(&src, &mut dst, &options).unwrap();
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
-        resizer.resize(&src, &mut dst, &options).unwrap();
-        counts.push((alg, ALLOCATIONS.load(Ordering::Relaxed) - before));
+        let (r, n) = count_everywhere(|| resizer.resize(&src, &mut dst, &options));
+        r.unwrap();
+        counts.push((alg, n.allocs));
     }
     println!("allocations on the second call: {counts:?}");
     for (alg, n) in counts {

@@ -3,10 +3,6 @@
 //! roads (straight and curved, several poses, so every stage has work), must allocate zero
 //! times. One test in this file, so nothing else runs while it counts.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use ducklane::config::{Config, MaskMode};
 use ducklane::hal::scene::{
     DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len,
@@ -14,33 +10,12 @@ use ducklane::hal::scene::{
 use ducklane::hal::{Frame, PixelFormat};
 use ducklane::vision::Pipeline;
 
-struct Counting;
+mod common;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use common::counting_alloc::{CountingAlloc, count_here};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 fn scenes() -> Vec<Scene> {
     let behind = 2.0 - std::f64::consts::FRAC_PI_2;
@@ -100,11 +75,8 @@ fn the_pipeline_allocates_nothing_per_frame_in_any_format() {
             }
         };
         run(20, &mut pipeline, &mut found);
-        ALLOCATIONS.store(0, Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
-        run(1000, &mut pipeline, &mut found);
-        COUNTING.with(|c| c.set(false));
-        let n = ALLOCATIONS.load(Ordering::Relaxed);
+        let ((), counts) = count_here(|| run(1000, &mut pipeline, &mut found));
+        let n = counts.allocs;
         assert_eq!(
             n, 0,
             "{format} ({:?} masks): {n} allocations in 1000 frames",

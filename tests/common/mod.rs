@@ -1,5 +1,6 @@
 //! Helpers shared by the integration tests.
 
+pub mod counting_alloc;
 pub mod hut;
 
 use std::io::{Read, Write};
