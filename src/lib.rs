@@ -7,7 +7,6 @@
 //!
 //! The library is what the binary, the integration tests and the tools share:
 //! * [`bridge`]: pipe protocol v1 for external simulators.
-//! * [`capture_bench`]: the two V4L2 capture modes measured side by side (HIL VM).
 //! * [`compose`]: the composition seam, where a config and a world's devices become the loop
 //!   (the perception and control factories).
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
@@ -16,7 +15,8 @@
 //! * [`executor`]: the fixed-rate loop Camera → perception → control → Drive, its monitor and
 //!   its safety stops (watchdog, signals, panic hook).
 //! * [`exit`]: the process exit codes, documented in one place.
-//! * [`hil_feed`]: the frame feeder of the hardware-in-the-loop VM (`tools/hil/`).
+//! * [`dev`]: development commands: the stage benchmark, the capture benchmark, the HIL
+//!   frame feeder.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
 //! * [`record`]: the run log: format, background writer, reader.
 //! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
@@ -25,19 +25,17 @@
 //! * [`logging`]: the `tracing` subscriber set-up.
 //! * [`robot`]: the DB21M brought up from the config (camera, motors, GPIO, encoders, LEDs),
 //!   `run --dry-run` and the `hw` checks.
-//! * [`vision`]: lane detection (the paper's image pipeline), zero-allocation, with `inspect` and
-//!   `bench`.
+//! * [`vision`]: lane detection (the paper's image pipeline), zero-allocation, with `inspect`.
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
 pub mod bridge;
-pub mod capture_bench;
 pub mod compose;
 pub mod config;
 pub mod control;
+pub mod dev;
 pub mod executor;
 pub mod exit;
-pub mod hil_feed;
 pub mod lane;
 pub mod lockstep;
 pub mod logging;

@@ -39,10 +39,10 @@ enum Command {
     Config(ConfigCommand),
     /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
     #[command(hide = true)]
-    HilFeed(ducklane::hil_feed::FeedArgs),
+    HilFeed(ducklane::dev::hil_feed::FeedArgs),
     /// Measure the V4L2 capture modes (drain, thread) side by side on a real device.
     #[command(hide = true)]
-    HilCaptureBench(ducklane::capture_bench::CaptureBenchArgs),
+    HilCaptureBench(ducklane::dev::capture_bench::CaptureBenchArgs),
     /// Run the pipeline and controller on a recorded log in its recorded cycle times and report
     /// where the commands differ from the recorded ones.
     Replay {
@@ -141,11 +141,11 @@ fn main() -> ExitCode {
                 exit::USAGE
             }
         },
-        Command::HilFeed(args) => ducklane::hil_feed::run(&args).unwrap_or_else(|e| {
+        Command::HilFeed(args) => ducklane::dev::hil_feed::run(&args).unwrap_or_else(|e| {
             eprintln!("ducklane hil-feed: {e:#}");
             exit::HARDWARE
         }),
-        Command::HilCaptureBench(args) => ducklane::capture_bench::run(&args).map_or_else(
+        Command::HilCaptureBench(args) => ducklane::dev::capture_bench::run(&args).map_or_else(
             |e| {
                 eprintln!("ducklane hil-capture-bench: {e:#}");
                 exit::HARDWARE
@@ -174,8 +174,8 @@ fn main() -> ExitCode {
             config,
             save_frames,
             json,
-        } => report(ducklane::vision::bench::run(
-            &ducklane::vision::bench::BenchOptions {
+        } => report(ducklane::dev::bench::run(
+            &ducklane::dev::bench::BenchOptions {
                 frames_dir: frames,
                 save_frames,
                 config,

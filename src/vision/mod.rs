@@ -16,7 +16,8 @@
 //!
 //! [`pipeline::Pipeline`] owns every buffer, sized once from the config, and runs the stages
 //! per frame. Stages 3-5 run once per marking on that marking's columns only, so restricting the
-//! masks also halves the work. [`inspect`] and [`bench`](mod@bench) are the user tools around it.
+//! masks also halves the work. [`inspect`] shows each stage of one frame; `ducklane bench`
+//! ([`crate::dev::bench`]) times them.
 //!
 //! ## Why not a crate
 //! `imageproc` allocates its outputs every call and differs from OpenCV (L2 Canny with its own
@@ -24,7 +25,6 @@
 //! nearest-neighbour (see [`roi`]). Each kernel here is a few dozen lines over preallocated
 //! slices, checked bit for bit against OpenCV fixtures (`tests/vision_opencv_parity.rs`).
 
-pub mod bench;
 pub mod blur;
 pub mod canny;
 pub mod colour;

@@ -6,7 +6,7 @@
 # of both (time in Camera::latest, frame age at use, drops, CPU, memory) with the ratios. It exits non-zero unless
 # both modes ran to their time limit without a capture error, processed a new frame in at least
 # half the cycles, and used 99 % of its frames at most two periods old and none older than
-# three (src/capture_bench.rs).
+# three (src/dev/capture_bench.rs).
 . /hil/lib.sh
 
 hil_setup 's/^rate_hz = .*/rate_hz = 30.0/'

@@ -30,13 +30,13 @@ use std::sync::Arc;
 use anyhow::{Context as _, bail};
 use clap::Args;
 
+use super::hil_feed::write_stamp;
 use crate::compose::{self, Pace, PerceptionStage, World};
 use crate::config::Config;
 use crate::executor::histogram::{Histogram, Summary};
 use crate::executor::{CycleRecord, Observer, RunLimits, StopReason};
 use crate::hal::v4l2::{CaptureMode, V4l2Camera};
 use crate::hal::{Clock, Drive, EmergencyStop, HalError, MonotonicClock, WheelDuty};
-use crate::hil_feed::write_stamp;
 
 /// Arguments of `ducklane hil-capture-bench`.
 #[derive(Args, Debug)]

@@ -36,11 +36,11 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use super::inspect::read_png_rgb;
-use super::pipeline::{Pipeline, Stage, StageTimer};
 use crate::config::Config;
 use crate::hal::scene::{DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len};
 use crate::hal::{Frame, PixelFormat};
+use crate::vision::inspect::read_png_rgb;
+use crate::vision::{Pipeline, Stage, StageTimer};
 
 /// What `ducklane bench` was asked for.
 #[derive(Clone, Debug)]
@@ -464,8 +464,12 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
                 std::fs::create_dir_all(dir)
                     .with_context(|| format!("cannot create {}", dir.display()))?;
                 for (i, (f, rgb)) in rendered.iter().enumerate() {
-                    super::inspect::Canvas::new(f.width as usize, f.height as usize, rgb.clone())
-                        .save(&dir.join(format!("frame-{i:03}.png")))?;
+                    crate::vision::inspect::Canvas::new(
+                        f.width as usize,
+                        f.height as usize,
+                        rgb.clone(),
+                    )
+                    .save(&dir.join(format!("frame-{i:03}.png")))?;
                 }
             }
             rendered.into_iter().map(|(f, _)| f).collect()
