@@ -18,9 +18,9 @@ fn cpu_s() -> f64 {
 
 use ducklane::config::Config;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
+use ducklane::sim::world::devices::START_NS;
+use ducklane::sim::world::{Effects, SimWorld, Track};
 use ducklane::sim::{Perception, load_map, run_series};
-use ducklane_hal::sim::world::START_NS;
-use ducklane_hal::sim::{Effects, SimWorld, Track};
 use ducklane_hal::{Camera, Clock, PixelFormat};
 
 fn main() {

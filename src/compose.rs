@@ -76,7 +76,7 @@ impl Perceive for PerceptionStage {
 /// world for the oracle.
 pub enum PerceptionInput<'a> {
     Frames(FrameShape),
-    Oracle(&'a crate::hal::sim::SimWorld),
+    Oracle(&'a crate::sim::world::SimWorld),
     None,
 }
 

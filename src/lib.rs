@@ -6,7 +6,6 @@
 //! and improves on it in the `fused` mode (both lane markings, latency compensation).
 //!
 //! The library is what the binary, the integration tests and the tools share:
-//! * [`bridge`]: pipe protocol v1 for external simulators.
 //! * [`compose`]: the composition seam, where a config and a world's devices become the loop
 //!   (the perception and control factories).
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
@@ -18,8 +17,9 @@
 //! * [`dev`]: development commands: the stage benchmark, the capture benchmark, the HIL
 //!   frame feeder.
 //! * [`lane`]: [`lane::LaneEstimate`], what perception hands control, and the sign convention.
-//! * [`record`]: the run log: format, background writer, reader.
-//! * [`lockstep`]: a world driven by a stream (pipe bridge, replay), one item per cycle.
+//! * [`record`]: the run log: format, background writer, reader, export.
+//! * [`lockstep`]: the worlds driven by a stream, one item per cycle: the pipe bridge for
+//!   external simulators (protocol v1) and the replay of a log.
 //! * [`stream`]: reading whole records from streams that may end anywhere.
 //! * [`sim`]: `ducklane sim`, the runs against the built-in simulator and their scores.
 //! * [`logging`]: the `tracing` subscriber set-up.
@@ -29,7 +29,6 @@
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
-pub mod bridge;
 pub mod compose;
 pub mod config;
 pub mod control;

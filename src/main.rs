@@ -126,7 +126,7 @@ fn main() -> ExitCode {
         return ExitCode::from(exit::USAGE as u8);
     }
     let code = match cli.command {
-        Command::Sim(args) => ducklane::sim::main(args),
+        Command::Sim(args) => ducklane::sim::run(args),
         Command::Config(ConfigCommand::Default) => {
             print!("{DEFAULT_TOML}");
             exit::OK
@@ -154,14 +154,14 @@ fn main() -> ExitCode {
         ),
         Command::Run(args) => robot_cli::run(&args),
         Command::Replay { file, config, json } => {
-            ducklane::record::replay::main(&file, config.as_deref(), json.as_deref())
+            ducklane::lockstep::replay::run(&file, config.as_deref(), json.as_deref())
         }
         Command::Export {
             file,
             out,
             size,
             every,
-        } => ducklane::record::export::main(&file, &out, size, every),
+        } => ducklane::record::export::run(&file, &out, size, every),
         Command::Hw(cmd) => robot_cli::hw(&cmd),
         Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
             &frame,

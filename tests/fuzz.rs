@@ -10,11 +10,11 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use ducklane::bridge::protocol::{FrameHeader, FrameReader};
 use ducklane::config::{Config, DEFAULT_TOML};
 use ducklane::hal::PixelFormat;
-use ducklane::hal::sim::{Map, SplitMix64};
+use ducklane::lockstep::pipe::protocol::{FrameHeader, FrameReader};
 use ducklane::record::{LogReader, Recorder, RecorderOptions};
+use ducklane::sim::world::{Map, SplitMix64};
 
 fn budget() -> Duration {
     let s = std::env::var("DUCKLANE_FUZZ_SECONDS")
@@ -197,7 +197,7 @@ fn the_map_parser_never_panics_or_hangs() {
         if let Ok(text) = std::str::from_utf8(input)
             && let Ok(map) = Map::parse(text)
         {
-            let _ = ducklane::hal::sim::LaneGraph::new(&map);
+            let _ = ducklane::sim::world::LaneGraph::new(&map);
         }
     });
 }

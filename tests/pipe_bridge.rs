@@ -1,12 +1,12 @@
 //! The pipe bridge as an external simulator uses it: spawn `ducklane run --world pipe`, write
 //! frames of a rendered road on its stdin, read one command per frame from its stdout.
 
-use ducklane::bridge::protocol::{COMMAND_LEN, FrameHeader, decode_command};
 use ducklane::config::Config;
-use ducklane::hal::scene::{
+use ducklane::hal::{PixelFormat, WheelDuty};
+use ducklane::lockstep::pipe::protocol::{COMMAND_LEN, FrameHeader, decode_command};
+use ducklane::sim::world::scene::{
     DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len,
 };
-use ducklane::hal::{PixelFormat, WheelDuty};
 
 mod common;
 

@@ -8,8 +8,8 @@
 use std::sync::Arc;
 
 use ducklane::config::{Config, ControlMode};
+use ducklane::sim::world::{Effects, Track};
 use ducklane::sim::{BUILTIN_MAPS, Perception, SeriesSpec, load_map, run_series};
-use ducklane_hal::sim::{Effects, Track};
 
 /// The randomisation of the first milestone: colours, camera mounting, motors and start poses,
 /// without the harder world's textures, uneven light, bright floors and lens.
@@ -137,7 +137,7 @@ fn without_latency_compensation_a_long_delay_hurts_more() {
     naive.control.actuation_delay_s = 0.0;
     let a = series("zigzag", &compensated, &s)[0].metrics;
     let b = series("zigzag", &naive, &s)[0].metrics;
-    let score = |m: &ducklane_hal::sim::RunMetrics| m.mean_abs_offset_m + m.out_of_lane_s;
+    let score = |m: &ducklane::sim::world::RunMetrics| m.mean_abs_offset_m + m.out_of_lane_s;
     assert!(score(&a) < score(&b), "compensated {a:?} vs naive {b:?}");
 }
 

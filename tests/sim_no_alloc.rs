@@ -7,8 +7,8 @@ use ducklane::control::Controller;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
 use ducklane::sim::load_map;
 use ducklane::sim::oracle::OraclePerception;
-use ducklane_hal::sim::world::START_NS;
-use ducklane_hal::sim::{Capture, SimWorld, Track};
+use ducklane::sim::world::devices::START_NS;
+use ducklane::sim::world::{Capture, SimWorld, Track};
 use ducklane_hal::{Camera, Clock, Drive, Encoders, PixelFormat};
 
 mod common;
@@ -26,7 +26,7 @@ fn a_cycle_allocates_nothing_after_start() {
     let spec = SeriesSpec {
         runs: 1,
         seconds: 20.0,
-        randomize: ducklane_hal::sim::Effects::ALL,
+        randomize: ducklane::sim::world::Effects::ALL,
         delay_s: None,
         realtime: false,
     };

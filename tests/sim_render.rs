@@ -6,10 +6,10 @@ use std::sync::Arc;
 
 use ducklane::config::Config;
 use ducklane::sim::episode::{SeriesSpec, sim_params, start_poses};
+use ducklane::sim::world::devices::START_NS;
+use ducklane::sim::world::scene::{DEFAULT_PALETTE, Paint};
+use ducklane::sim::world::{SimWorld, Track};
 use ducklane::sim::{BUILTIN_MAPS, load_map};
-use ducklane_hal::scene::{DEFAULT_PALETTE, Paint};
-use ducklane_hal::sim::world::START_NS;
-use ducklane_hal::sim::{SimWorld, Track};
 use ducklane_hal::{Camera, Clock, PixelFormat};
 
 #[test]
@@ -20,7 +20,7 @@ fn yellow_left_white_right_from_every_start_pose_on_every_map() {
     let spec = SeriesSpec {
         runs: 5,
         seconds: 1.0,
-        randomize: ducklane_hal::sim::Effects::NONE,
+        randomize: ducklane::sim::world::Effects::NONE,
         delay_s: None,
         realtime: false,
     };

@@ -1,4 +1,4 @@
-//! Golden tests: frames of known geometry rendered with the shared renderer (`hal::scene`),
+//! Golden tests: frames of known geometry rendered with the shared renderer (`sim::world::scene`),
 //! through the whole pipeline, in every pixel format. The sign convention asserted here is the
 //! one of `src/lane.rs`: offset positive = robot left of the lane centre, heading positive =
 //! robot points left of the lane, curvature positive = lane bends left, paper angle positive =
@@ -9,11 +9,11 @@
 //! magnitude within 50 %.
 
 use ducklane::config::Config;
-use ducklane::hal::scene::{
-    DEFAULT_PALETTE, FloorTexture, Paint, Palette, Pose2, Renderer, Scene, encode, frame_len,
-};
 use ducklane::hal::{Frame, PixelFormat};
 use ducklane::lane::LaneEstimate;
+use ducklane::sim::world::scene::{
+    DEFAULT_PALETTE, FloorTexture, Paint, Palette, Pose2, Renderer, Scene, encode, frame_len,
+};
 use ducklane::vision::Pipeline;
 
 /// The standard straight lane with either marking left out.

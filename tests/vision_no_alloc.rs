@@ -4,10 +4,10 @@
 //! times. One test in this file, so nothing else runs while it counts.
 
 use ducklane::config::{Config, MaskMode};
-use ducklane::hal::scene::{
+use ducklane::hal::{Frame, PixelFormat};
+use ducklane::sim::world::scene::{
     DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len,
 };
-use ducklane::hal::{Frame, PixelFormat};
 use ducklane::vision::Pipeline;
 
 mod common;

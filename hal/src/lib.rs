@@ -30,9 +30,7 @@ pub mod i2c;
 pub mod leds;
 pub mod mock;
 pub mod recording;
-pub mod scene;
 pub mod sched;
-pub mod sim;
 pub mod triple;
 pub mod v4l2;
 

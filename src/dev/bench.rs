@@ -25,7 +25,7 @@
 //! from one frame to the next. The cold runs come after the warm ones (see `measure`).
 //!
 //! Frames: every PNG in `--frames DIR` (sorted by name, as RGB24), or rendered with the shared
-//! renderer (`hal::scene`) at the configured camera: a straight lane and left and right curves,
+//! renderer (`sim::world::scene`) at the configured camera: a straight lane and left and right curves,
 //! at a few poses, encoded in the configured pixel format. `--save-frames DIR` writes the rendered
 //! frames as PNG (what `tools/bench-vs-opencv` feeds to both sides).
 
@@ -37,8 +37,10 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 
 use crate::config::Config;
-use crate::hal::scene::{DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len};
 use crate::hal::{Frame, PixelFormat};
+use crate::sim::world::scene::{
+    DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene, encode, frame_len,
+};
 use crate::vision::inspect::read_png_rgb;
 use crate::vision::{Pipeline, Stage, StageTimer};
 

@@ -1,7 +1,7 @@
 //! `ducklane hil-feed` (hidden): the frame feeder of the hardware-in-the-loop VM (`tools/hil/`).
 //!
 //! It renders one road (straight, left curve or right curve) with the simulator's own renderer
-//! ([`crate::hal::scene`]) through the camera of the configuration it is given, encodes it in the
+//! ([`crate::sim::world::scene`]) through the camera of the configuration it is given, encodes it in the
 //! configured pixel format, and writes it to a V4L2 *output* device (v4l2loopback) at a fixed rate,
 //! so that `ducklane run` captures it through its real V4L2 code on the other side.
 //!
@@ -27,7 +27,7 @@ use clap::{Args, ValueEnum};
 
 use crate::config::Config;
 use crate::hal::PixelFormat;
-use crate::hal::scene::{self, DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
+use crate::sim::world::scene::{self, DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
 
 /// Which road the robot sees: it stands on the centre of its (right-hand) lane, heading along it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -347,7 +347,7 @@ fn set_output_format(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hal::scene::Paint;
+    use crate::sim::world::scene::Paint;
 
     #[test]
     fn v4l2_format_has_the_kernel_layout() {

@@ -315,7 +315,7 @@ pub fn export(
 
 /// `ducklane export FILE --out DIR [--size WxH] [--every N]`: export, print a summary, return
 /// the exit code (0; 3 for a log that cannot be read; 2 for an output that cannot be written).
-pub fn main(file: &Path, out: &Path, size: Option<ExportSize>, every: u32) -> i32 {
+pub fn run(file: &Path, out: &Path, size: Option<ExportSize>, every: u32) -> i32 {
     let bar = if std::io::stdout().is_terminal() {
         let total = std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
         indicatif::ProgressBar::new(total).with_style(

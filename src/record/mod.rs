@@ -1,17 +1,16 @@
-//! Recording runs, replaying them, and exporting them as datasets.
+//! Recording runs, reading them back, and exporting them as datasets (replaying them is a world
+//! of its own: [`crate::lockstep::replay`]).
 //!
 //! * [`format`](mod@format): the versioned binary log format (documented there, byte by byte).
 //! * [`writer`]: the [`Recorder`], fed by the loop through a preallocated ring, written by a
 //!   background thread; when it falls behind, records are dropped from the log and counted.
 //! * [`reader`]: [`LogReader`], which reads a log up to its last whole record.
 //! * [`export`]: a log as a dataset for learning: PNG frames and a CSV of labels.
-//! * [`replay`]: a log as a lockstep world whose commands are compared with the recorded ones.
 
 pub mod export;
 pub mod format;
 pub mod observer;
 pub mod reader;
-pub mod replay;
 pub mod writer;
 
 pub use format::{CycleLog, LogCounters, LoggedFrame};

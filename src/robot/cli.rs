@@ -107,7 +107,7 @@ pub fn run(args: &RunArgs) -> i32 {
                 eprintln!("ducklane run: --record is for the robot and the simulator");
                 return exit::USAGE;
             }
-            crate::bridge::run(&c, args.report.as_deref())
+            crate::lockstep::pipe::run(&c, args.report.as_deref())
         }
         (World::Robot, false) => {
             let recorder = match &args.record {

@@ -1,18 +1,18 @@
 //! One simulated run and the paper's series of runs: building the world from the config, the
-//! start tiles, and the run itself, which is the real [`Executor`] (the loop that drives the
+//! start tiles, and the run itself, which is the real [`Executor`](crate::executor::Executor) (the loop that drives the
 //! robot) against the simulated camera, drive and clock, in virtual time.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result};
-use ducklane_hal::Drive;
-use ducklane_hal::scene::Pose2;
-use ducklane_hal::sim::map::TileKind;
-use ducklane_hal::sim::world::{START_NS, randomize_camera};
-use ducklane_hal::sim::{
+use crate::sim::world::devices::{START_NS, randomize_camera};
+use crate::sim::world::map::TileKind;
+use crate::sim::world::scene::Pose2;
+use crate::sim::world::{
     Appearance, Effects, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
 };
+use anyhow::{Context, Result};
+use ducklane_hal::Drive;
 
 use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
 use crate::config::Config;

@@ -1,5 +1,6 @@
 //! `ducklane sim`: the autopilot against the built-in simulator, scored like the paper and AIDO.
 //!
+//! * [`world`]: the simulated world itself (map, renderer, physics, devices, metrics);
 //! * [`episode`]: the world from the config, the start tiles, one run through the real
 //!   executor, the series of runs;
 //! * [`oracle`]: ground-truth perception, **for tests and tuning only**;
@@ -13,14 +14,15 @@ pub mod episode;
 pub mod oracle;
 pub mod plot;
 pub mod report;
+pub mod world;
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::sim::world::{Effects, Map, Track};
 use anyhow::{Context, Result, bail};
-use ducklane_hal::sim::{Effects, Map, Track};
 
 pub use crate::compose::Perception;
 pub use episode::{RunResult, SeriesSpec, run_episode, run_series};
@@ -110,14 +112,14 @@ pub struct SimArgs {
 /// Run `ducklane sim`; returns the process exit code: 0 when every run lasted its full time,
 /// 1 (`exit::FAILED`) when a run ended early (left its lane or the road), 2 on bad arguments,
 /// configuration or map.
-pub fn main(args: SimArgs) -> i32 {
+pub fn run(args: SimArgs) -> i32 {
     if args.list_effects {
         for (name, _, what) in Effects::NAMES {
             println!("{name:<8} {what}");
         }
         return exit::OK;
     }
-    match run(&args) {
+    match drive_series(&args) {
         Ok(series) => {
             let early = series.runs.iter().filter(|r| r.ended != "time").count();
             if early == 0 {
@@ -138,7 +140,8 @@ pub fn main(args: SimArgs) -> i32 {
     }
 }
 
-fn run(args: &SimArgs) -> Result<report::SeriesRecord> {
+/// The series `args` asks for, driven, reported and written where asked.
+fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
     let mut config = match &args.config {
         Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
         None => Config::default(),

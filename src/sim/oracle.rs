@@ -6,10 +6,10 @@
 
 use std::sync::Arc;
 
+use crate::sim::world::map::wrap_angle;
+use crate::sim::world::scene::Pose2;
+use crate::sim::world::{Capture, SimWorld, Track};
 use ducklane_hal::Frame;
-use ducklane_hal::scene::Pose2;
-use ducklane_hal::sim::map::wrap_angle;
-use ducklane_hal::sim::{Capture, SimWorld, Track};
 
 use crate::executor::Perceive;
 use crate::lane::{LaneEstimate, LinesFound};

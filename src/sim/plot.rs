@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
+use crate::sim::world::Track;
+use crate::sim::world::scene::{DEFAULT_PALETTE, Paint};
 use anyhow::{Context, Result};
-use ducklane_hal::scene::{DEFAULT_PALETTE, Paint};
-use ducklane_hal::sim::Track;
 use plotters::prelude::*;
 
 use super::episode::RunResult;

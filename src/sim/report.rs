@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::episode::RunResult;
-use ducklane_hal::sim::EndReason;
+use crate::sim::world::EndReason;
 
 /// One run, as written to JSON.
 #[derive(Clone, Debug, Serialize, PartialEq)]

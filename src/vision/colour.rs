@@ -417,7 +417,7 @@ impl MaskRow {
 mod tests {
     use super::*;
     use crate::config::Config;
-    use crate::hal::scene::DEFAULT_PALETTE;
+    use crate::sim::world::scene::DEFAULT_PALETTE;
     use crate::vision::LineKind;
 
     impl ColourMasks {

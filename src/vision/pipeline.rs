@@ -358,7 +358,7 @@ impl Pipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hal::scene::{DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
+    use crate::sim::world::scene::{DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
     use crate::vision::blur::Blur5;
     use crate::vision::canny::Canny;
 

@@ -9,7 +9,7 @@
 //! * RGB24: copied; GREY: the luma is replicated into R, G and B (a grey frame has no colour,
 //!   so the HSV yellow band can never match it, which is the honest answer).
 //! * YUYV: BT.601 *limited* range (Y 16..=235), the exact integer inverse of
-//!   `hal::scene::encode`, with the chroma of the pixel's pair.
+//!   `sim::world::scene::encode`, with the chroma of the pixel's pair.
 //! * Bayer RGGB (8 and 10 bit): the 2×2 cell containing the sampled pixel becomes one RGB pixel
 //!   (R, mean of the two G, B), so no demosaicing pass exists. RG10 samples are 16-bit
 //!   little-endian with 10-bit values; `>> 2` brings them to 8 bit.
@@ -253,7 +253,7 @@ fn simd_every_second_rgb(_row: &[u8], _out: &mut [u8]) -> usize {
 }
 
 /// BT.601 limited-range Y'CbCr to RGB, integer (the inverse of
-/// `hal::scene::rgb_to_ycbcr_limited`: 298/256 = 255/219 on luma, 409, 100, 208 and 516 on chroma).
+/// `sim::world::scene::rgb_to_ycbcr_limited`: 298/256 = 255/219 on luma, 409, 100, 208 and 516 on chroma).
 #[inline]
 pub fn ycbcr_limited_to_rgb(y: u8, cb: u8, cr: u8) -> [u8; 3] {
     let c = 298 * (y as i32 - 16);
@@ -269,7 +269,7 @@ pub fn ycbcr_limited_to_rgb(y: u8, cb: u8, cr: u8) -> [u8; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hal::scene::{encode, frame_len, rgb_to_ycbcr_limited};
+    use crate::sim::world::scene::{encode, frame_len, rgb_to_ycbcr_limited};
 
     #[test]
     fn ycbcr_inverts_the_hal_encoder_within_two_levels() {
@@ -325,7 +325,7 @@ mod tests {
                     let got = &out[((y * 4 + x) * 3) as usize..][..3];
                     let tol = match format {
                         PixelFormat::Grey => {
-                            let l = crate::hal::scene::luma(src[0], src[1], src[2]);
+                            let l = crate::sim::world::scene::luma(src[0], src[1], src[2]);
                             assert_eq!(got, [l, l, l], "{format}");
                             continue;
                         }

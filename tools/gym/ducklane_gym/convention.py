@@ -26,7 +26,7 @@ import math
 # white line's centre 0.269 - 0.117 = 0.152 m to the right: the lane between the two line
 # centres is 0.269 m wide, a half-width of 0.134 m = 0.585/4 - 0.012 m, but the gym's lane
 # centre is 1.7 cm left of that span's middle, so the bounds are taken one-sided, like
-# ducklane's own simulator (hal/src/sim/metrics.rs: yellow centre +0.117, white centre -0.129 m
+# ducklane's own simulator (src/sim/world/metrics.rs: yellow centre +0.117, white centre -0.129 m
 # in its 21 cm lanes).
 TILE_SIZE_M = 0.585
 LANE_CENTRE_FROM_TILE_CENTRE_M = 0.20 * TILE_SIZE_M  # 0.117

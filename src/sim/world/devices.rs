@@ -1,16 +1,16 @@
 //! The simulated world behind the hal traits: a [`SimCamera`], a [`SimDrive`] (with its
-//! [`EmergencyStop`](crate::EmergencyStop)), a [`SimClock`] and [`SimEncoders`], handed to the loop separately like the
+//! [`EmergencyStop`](crate::hal::EmergencyStop)), a [`SimClock`] and [`SimEncoders`], handed to the loop separately like the
 //! robot's devices, all sharing one [`State`] behind an `Arc<Mutex<..>>` (uncontended: one
 //! thread drives the loop).
 //!
 //! ## Time
-//! Virtual by default: [`SimClock::sleep_until_ns`](crate::Clock::sleep_until_ns) advances the physics in `dt_s` steps up to
+//! Virtual by default: [`SimClock::sleep_until_ns`](crate::hal::Clock::sleep_until_ns) advances the physics in `dt_s` steps up to
 //! the deadline, so a run is deterministic and as fast as the CPU allows. With `realtime` the
 //! clock also waits for the wall clock to catch up.
 //!
 //! ## Camera
 //! The camera captures every 1/fps: when the physics passes a capture instant, the robot's pose
-//! is recorded (cheap). [`Camera::latest`](crate::Camera::latest) renders only the newest capture, stamped with its
+//! is recorded (cheap). [`Camera::latest`](crate::hal::Camera::latest) renders only the newest capture, stamped with its
 //! capture time; captures that were replaced before the loop asked count as dropped (latest
 //! frame wins). Rendering is the renderer's texel fetch per pixel in the colours of the
 //! [`Appearance`] (a palette per frame with exposure, colour cast, slow lighting drift and the
@@ -28,8 +28,10 @@ use super::metrics::{MetricsState, RunMetrics};
 use super::physics::{Physics, PhysicsParams};
 use super::rng::SplitMix64;
 use super::road;
-use crate::scene::{self, FloorTexture, Pose2, Renderer, Shading};
-use crate::{CameraModel, CaptureStats, EncoderTicks, Frame, HalError, PixelFormat, WheelDuty};
+use crate::hal::{
+    CameraModel, CaptureStats, EncoderTicks, Frame, HalError, PixelFormat, WheelDuty,
+};
+use crate::sim::world::scene::{self, FloorTexture, Pose2, Renderer, Shading};
 
 /// The road, built once per map and shared by every run on it.
 #[derive(Debug)]
@@ -291,7 +293,7 @@ impl SimWorld {
     pub fn body_velocity(&self) -> (f64, f64) {
         self.lock().physics.body_velocity()
     }
-    /// The camera's counters (as [`Camera::stats`](crate::Camera::stats) of its camera reports them).
+    /// The camera's counters (as [`Camera::stats`](crate::hal::Camera::stats) of its camera reports them).
     pub fn camera_stats(&self) -> CaptureStats {
         self.lock().stats
     }
@@ -312,7 +314,7 @@ pub struct SimClock {
     wall: Option<(Instant, u64)>,
 }
 
-impl crate::Clock for SimClock {
+impl crate::hal::Clock for SimClock {
     fn now_ns(&self) -> u64 {
         lock(&self.state).now_ns()
     }
@@ -344,7 +346,7 @@ pub struct SimDrive {
     estop: Arc<SimEmergencyStop>,
 }
 
-impl crate::Drive for SimDrive {
+impl crate::hal::Drive for SimDrive {
     /// Queue the command behind the actuation delay. After an emergency stop the wheels stay
     /// stopped. No allocation.
     fn set(&mut self, duty: WheelDuty) -> Result<(), HalError> {
@@ -357,7 +359,7 @@ impl crate::Drive for SimDrive {
         Ok(())
     }
 
-    fn emergency_stop(&self) -> Arc<dyn crate::EmergencyStop> {
+    fn emergency_stop(&self) -> Arc<dyn crate::hal::EmergencyStop> {
         self.estop.clone()
     }
 }
@@ -368,7 +370,7 @@ pub struct SimEmergencyStop {
     stopped: AtomicBool,
 }
 
-impl crate::EmergencyStop for SimEmergencyStop {
+impl crate::hal::EmergencyStop for SimEmergencyStop {
     fn stop_now(&self) {
         self.stopped.store(true, Ordering::SeqCst);
     }
@@ -380,7 +382,7 @@ pub struct SimEncoders {
     state: Arc<Mutex<State>>,
 }
 
-impl crate::Encoders for SimEncoders {
+impl crate::hal::Encoders for SimEncoders {
     fn ticks(&self) -> EncoderTicks {
         lock(&self.state).physics.ticks()
     }
@@ -447,7 +449,7 @@ impl SimCamera {
     }
 
     /// The newest capture not yet handed out, without rendering it (the accounting of
-    /// [`Camera::latest`](crate::Camera::latest)). For the test-only oracle perception and for tools that need only
+    /// [`Camera::latest`](crate::hal::Camera::latest)). For the test-only oracle perception and for tools that need only
     /// the capture instant.
     pub fn latest_capture(&mut self) -> Option<Capture> {
         let mut s = lock(&self.state);
@@ -528,7 +530,7 @@ fn blur121(rgb: &mut [u8], scratch: &mut [u8], w: usize, h: usize) {
     }
 }
 
-impl crate::Camera for SimCamera {
+impl crate::hal::Camera for SimCamera {
     /// Render the newest capture (if there is one the loop has not seen) and encode it.
     fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
         let Some(c) = self.latest_capture() else {
@@ -548,7 +550,7 @@ impl crate::Camera for SimCamera {
             c.sequence,
             c.timestamp_ns,
         )
-        .map_err(|_| HalError::new(crate::FaultKind::BadData, "sim camera", "frame size"))?;
+        .map_err(|_| HalError::new(crate::hal::FaultKind::BadData, "sim camera", "frame size"))?;
         Ok(Some(frame))
     }
 
@@ -560,7 +562,7 @@ impl crate::Camera for SimCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Camera, Clock, Drive, Encoders};
+    use crate::hal::{Camera, Clock, Drive, Encoders};
 
     fn world(fps: f64) -> SimWorld {
         let map = Map::parse(

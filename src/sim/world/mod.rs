@@ -1,29 +1,33 @@
-//! The built-in simulator: a Duckietown map, its road rendered by the shared [`crate::scene`]
-//! renderer, differential-drive physics, and AIDO-style metrics, behind the same
-//! [`crate::Camera`], [`crate::Drive`], [`crate::Clock`] and [`crate::Encoders`] traits as the
-//! robot. One file per job:
+//! The simulated world: a Duckietown map, its road rendered by [`scene`], differential-drive
+//! physics and AIDO-style metrics, behind the same [`Camera`](crate::hal::Camera),
+//! [`Drive`](crate::hal::Drive), [`Clock`](crate::hal::Clock) and
+//! [`Encoders`](crate::hal::Encoders) traits as the robot. One file per job:
 //! * [`map`]: the map YAML, tile connectivity, the lane graph and lane poses;
-//! * [`road`]: the map as a [`crate::scene::Scene`] (tape geometry of db21m-hardware.md §7);
+//! * [`road`]: the map as a [`scene::Scene`] (tape geometry of db21m-hardware.md §7);
 //! * [`physics`]: motors, delay, body motion, encoders;
 //! * [`appearance`]: how the image looks (palette, grain, uneven light, noise, blur);
 //! * [`effects`]: which of those, and of the robot, a randomisation varies;
-//! * [`world`]: the devices and virtual time;
+//! * [`devices`]: the camera, drive, clock and encoders over the world, in virtual time;
+//! * [`scene`]: the road renderer (also what the vision tests render their frames with);
 //! * [`metrics`]: survival, tiles, distance, time out of lane, offset;
 //! * [`rng`]: the seeded generator behind every random choice.
 
 pub mod appearance;
+pub mod devices;
 pub mod effects;
 pub mod map;
 pub mod metrics;
 pub mod physics;
 pub mod rng;
 pub mod road;
-pub mod world;
+pub mod scene;
 
 pub use appearance::{Appearance, Glare, Light};
+pub use devices::{
+    Capture, SimCamera, SimClock, SimDrive, SimEncoders, SimParams, SimWorld, Track,
+};
 pub use effects::Effects;
 pub use map::{Dir, LaneGraph, LanePose, Map, MapError};
 pub use metrics::{EndReason, RunMetrics};
 pub use physics::{Physics, PhysicsParams};
 pub use rng::SplitMix64;
-pub use world::{Capture, SimCamera, SimClock, SimDrive, SimEncoders, SimParams, SimWorld, Track};

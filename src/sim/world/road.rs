@@ -9,7 +9,7 @@ use std::f64::consts::FRAC_PI_2;
 use super::map::{
     Dir, LANE_CENTRE_OFFSET_M, LANE_WIDTH_M, Map, TileKind, WHITE_WIDTH_M, YELLOW_WIDTH_M,
 };
-use crate::scene::{Marking, Paint, Scene, Shape};
+use crate::sim::world::scene::{Marking, Paint, Scene, Shape};
 
 /// Distance from the road centre to the centre of the white edge tape \[m\].
 pub const WHITE_CENTRE_OFFSET_M: f64 = YELLOW_WIDTH_M / 2.0 + LANE_WIDTH_M + WHITE_WIDTH_M / 2.0;
@@ -161,7 +161,7 @@ pub fn scene(map: &Map) -> Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::map::LaneGraph;
+    use crate::sim::world::map::LaneGraph;
 
     #[test]
     fn the_lane_centre_lies_between_yellow_on_its_left_and_white_on_its_right() {

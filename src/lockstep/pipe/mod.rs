@@ -5,8 +5,8 @@
 //! [`Lockstep`] world whose items are the frames on stdin; time is
 //! the frames' timestamps. Logs go to stderr; stdout carries only commands.
 
-pub mod pipe;
 pub mod protocol;
+pub mod stdio;
 
 use std::io::{BufReader, BufWriter};
 
@@ -15,7 +15,7 @@ use crate::config::Config;
 use crate::executor::{RunLimits, StopReason};
 use crate::exit;
 use crate::lockstep::Lockstep;
-use pipe::{PipeSink, PipeSource};
+use stdio::{PipeSink, PipeSource};
 
 /// `ducklane run --world pipe`: returns the exit code (0 at EOF, `exit::INPUT` on bad input).
 /// The report goes to stderr (and to `report` as JSON when given).

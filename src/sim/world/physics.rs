@@ -13,8 +13,8 @@
 //! Integration is exact for the body motion over a step with constant v and ω (arc, not Euler),
 //! so a straight command drives a straight line and a constant turn a circle, at any step.
 
-use crate::scene::Pose2;
-use crate::{EncoderTicks, WheelDuty};
+use crate::hal::{EncoderTicks, WheelDuty};
+use crate::sim::world::scene::Pose2;
 
 /// True physical constants of the simulated robot.
 #[derive(Clone, Copy, Debug, PartialEq)]

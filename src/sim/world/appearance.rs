@@ -1,5 +1,5 @@
 //! How the simulated camera image looks: everything a domain randomisation varies about the
-//! picture (the geometry of the camera is in [`super::world::randomize_camera`]).
+//! picture (the geometry of the camera is in [`super::devices::randomize_camera`]).
 //!
 //! A frame is rendered in the [`Appearance`]'s palette and mat grain, then lit ([`Light`]: a
 //! per-pixel gain for vignetting and a brightness gradient, plus a glare spot that washes colour
@@ -7,7 +7,7 @@
 
 use super::effects::Effects;
 use super::rng::SplitMix64;
-use crate::scene::{DEFAULT_PALETTE, Paint, Palette};
+use crate::sim::world::scene::{DEFAULT_PALETTE, Paint, Palette};
 
 /// A bright glare spot (a lamp's reflection on the mat), in image fractions.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -27,7 +27,7 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::fmt;
 use std::path::Path;
 
-use crate::scene::Pose2;
+use crate::sim::world::scene::Pose2;
 
 /// duckietown-world's tile size \[m\].
 pub const TILE_SIZE_M: f64 = 0.585;

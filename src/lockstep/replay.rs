@@ -9,9 +9,9 @@
 
 use std::path::Path;
 
-use super::reader::{LogError, LogReader, Truncation};
 use crate::hal::{Frame, PixelFormat, WheelDuty};
 use crate::lockstep::{CommandSink, Item, ItemSource};
+use crate::record::{LogError, LogReader, Truncation};
 
 /// The cycles of a log as lockstep items.
 pub struct LogSource {
@@ -175,7 +175,7 @@ pub struct ReplayReport {
 /// `ducklane replay FILE [--config F] [--json OUT]`: returns the exit code (0 when replayed,
 /// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
 /// `exit::USAGE` for a bad configuration).
-pub fn main(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
+pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
     use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
     use crate::config::Config;
     use crate::executor::RunLimits;

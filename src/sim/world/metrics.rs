@@ -16,7 +16,7 @@
 
 use super::map::{LANE_CENTRE_OFFSET_M, LaneGraph, LanePose, Map};
 use super::road::WHITE_CENTRE_OFFSET_M;
-use crate::scene::Pose2;
+use crate::sim::world::scene::Pose2;
 
 /// How long the robot may be out of its lane before the run ends \[s\].
 pub const OUT_OF_LANE_LIMIT_S: f64 = 0.5;

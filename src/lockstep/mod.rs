@@ -1,9 +1,9 @@
 //! A world driven by a stream of recorded or external cycles, in lockstep: one item of the
 //! stream per control cycle, virtual time taken from the items.
 //!
-//! Two worlds are built on it: the pipe bridge (frames from an external simulator on stdin,
-//! commands to stdout) and replay (cycles from a log, commands compared with the recorded
-//! ones). Both hand the *real* executor a [`Camera`], a [`Clock`] and a [`Drive`] over one shared
+//! Two worlds are built on it: [`pipe`], the pipe bridge (frames from an external simulator on
+//! stdin, commands to stdout; `run --world pipe`), and [`replay`] (cycles from a log, commands
+//! compared with the recorded ones; `ducklane replay`). Both hand the *real* executor a [`Camera`], a [`Clock`] and a [`Drive`] over one shared
 //! [`Lockstep`] state, so the loop that drives the robot is the loop that is replayed.
 //!
 //! Semantics, per item:
@@ -14,6 +14,9 @@
 //!   (the executor's final stop) is answered only if the item has not been answered yet;
 //! * the end of the stream is [`FaultKind::EndOfStream`] (a normal end for the executor); bad
 //!   input is [`FaultKind::BadData`], with the full message kept for the caller to print.
+
+pub mod pipe;
+pub mod replay;
 
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -292,9 +295,9 @@ impl EmergencyStop for NoEmergencyStop {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bridge::pipe::{PipeSink, PipeSource};
-    use crate::bridge::protocol::{COMMAND_LEN, FrameHeader, decode_command};
     use crate::hal::PixelFormat;
+    use crate::lockstep::pipe::stdio::{PipeSink, PipeSource};
+    use crate::lockstep::pipe::protocol::{COMMAND_LEN, FrameHeader, decode_command};
 
     fn stream(times: &[u64]) -> Vec<u8> {
         let mut v = Vec::new();

@@ -15,7 +15,7 @@
 //!
 //! [`encode`] turns the rendered RGB image into any [`PixelFormat`] the camera could deliver.
 
-use crate::{CameraModel, PixelFormat};
+use crate::hal::{CameraModel, PixelFormat};
 
 /// What a texel is painted with. Indices into a [`Palette`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
