@@ -2,7 +2,7 @@
 //! the wheel was last commanded, read lock-free by the loop.
 //!
 //! The DB21M's Hall encoders give 135 rising edges per wheel turn and no direction signal
-//! (db21m-hardware.md §2), so, like Duckietown's driver, each tick takes the sign of the
+//! (`resolution: 135` in Duckietown's wheel-encoder driver config), so, like Duckietown's driver, each tick takes the sign of the
 //! commanded direction. [`WheelDirections`] is the shared state: the motor driver stores the
 //! sign of each wheel's command (after its dead zone, before the wiring inversion, so +1 always
 //! means "this wheel drives the robot forward"), the counting thread reads it per edge. A command

@@ -1,5 +1,6 @@
 //! The DB21M's motor board: the Duckietown HUT v3, an ATtiny861 that emulates a PCA9685 at I2C
-//! address 0x60 (db21m-hardware.md §1).
+//! address 0x60 on `/dev/i2c-1` (Duckietown's wheels driver picks its `HATv3` for
+//! `ROBOT_CONFIGURATION=DB21M`; the firmware answers 0x60, motors, and 0x40, LEDs).
 //!
 //! ## What goes where
 //! | wheel | direction | PWM |

@@ -6,7 +6,8 @@
 //! that tests can record every transaction (see [`crate::recording`]) and assert the exact bytes.
 //! On the robot the bus is [`LinuxI2c`], a thin wrapper of `i2cdev`'s `LinuxI2CDevice`:
 //! `linux-embedded-hal`'s embedded-hal `I2c` implementation collects its operations into a `Vec`
-//! on every call (one heap allocation per transaction, rust-crates.md §3), which the control loop
+//! on every call (`operations.iter_mut().map(..).collect()` in its `src/i2c.rs`, 0.4 and 0.5:
+//! one heap allocation per transaction), which the control loop
 //! must not do. `i2cdev`'s SMBus block write builds its `i2c_smbus_data` on the stack.
 //!
 //! An SMBus I2C block write is, on the wire, START addr+W, register, data…, STOP: exactly the
@@ -91,7 +92,8 @@ mod tests {
 
     #[test]
     fn channel_registers_match_the_pca9685_map() {
-        // db21m-hardware.md §1.5: ch8 = 0x26, ch9 = 0x2A, ch10 = 0x2E, ch13 = 0x3A.
+        // The PCA9685's LEDn_ON_L registers, 6 + 4n, as the Python stack writes them: ch8 = 0x26,
+        // ch9 = 0x2A, ch10 = 0x2E, ch13 = 0x3A.
         assert_eq!(channel_register(0), 0x06);
         assert_eq!(channel_register(8), 0x26);
         assert_eq!(channel_register(9), 0x2A);

@@ -1,4 +1,5 @@
-//! The HUT's RGB LEDs: a second emulated PCA9685 at I2C address 0x40 (db21m-hardware.md §5).
+//! The HUT's RGB LEDs: a second emulated PCA9685 at I2C address 0x40
+//! (the HUT firmware's second I2C slave; the motors are the one at 0x60).
 //!
 //! Duckietown's `rgb_led.py` (daffy, since June 2023) lights logical LED `L` colour `c`
 //! (R 0, G 1, B 2) by `setPWM(3·p + c, b << 4, 4095)` with physical index

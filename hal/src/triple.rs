@@ -28,7 +28,7 @@
 //! Time: `publish` and `fetch` are one atomic swap each (tens of nanoseconds); no allocation,
 //! no system call. Memory: three `T`s, allocated once.
 //!
-//! Why not the `triple_buffer` crate: it is MPL-2.0 (rust-crates.md), and the capture thread
+//! Why not the `triple_buffer` crate: it is MPL-2.0, and the capture thread
 //! needs only these ~60 lines.
 
 use std::cell::UnsafeCell;

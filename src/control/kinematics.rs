@@ -1,5 +1,5 @@
-//! Duckietown's inverse and forward kinematics (dt-car-interface `kinematics_node`,
-//! db21m-hardware.md §3), exactly: (v, ω) → wheel duties and back.
+//! Duckietown's inverse and forward kinematics (dt-car-interface
+//! `packages/dagu_car/src/kinematics_node.py`), exactly: (v, ω) → wheel duties and back.
 //!
 //! Inverse: clamp v to ±v_max and ω to ±ω_max; wheel rates ω_r,l = (v ± ½·ω·b)/r; duties
 //! u_r = ω_r·(gain + trim)/k, u_l = ω_l·(gain − trim)/k, each clamped to ±limit.

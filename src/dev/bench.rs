@@ -14,9 +14,8 @@
 //! frames cycle through a few MB, so that level is the last-level cache). Reading the
 //! pipeline's frame again right after it (the **re-read**, also reported) finds the rows the
 //! pipeline touched still in L1/L2: how much faster that is depends on how many rows the ROI
-//! stage read (every `decimation`-th), which made the old ratio depend on the decimation as
-//! much as on the compute. On the development VM, one run at decimation 2: re-read 10.7 µs,
-//! copy 18.8 µs; the re-read at decimation 4 was 13–14 µs.
+//! stage read (every `decimation`-th), which would make a ratio against it depend on the
+//! decimation as much as on the compute.
 //!
 //! On the robot every frame arrives cold: the camera writes it by DMA, and no CPU cache holds
 //! it. So each frame is also run **cold** (`evict` flushes the frame and the floor's copy out

@@ -1,7 +1,8 @@
 //! `ducklane hil-capture-bench` (hidden): the V4L2 capture modes side by side on a real driver.
 //!
-//! Issue 5 asks to choose between draining the V4L2 queue at each tick and a capture thread
-//! publishing through a triple buffer, and to measure both. This runs the real executor at
+//! Measures the two ways to capture, draining the V4L2 queue at each tick and a capture thread
+//! publishing through a triple buffer, so the default is chosen by measurement. It runs the
+//! real executor at
 //! `executor.rate_hz` on the real [`V4l2Camera`] once per mode, one after the other, for the
 //! same time each, against whatever feeds the device (in the HIL VM: `ducklane hil-feed` into
 //! v4l2loopback, `tools/hil/scenarios/capture-bench.sh`). Perception and control are stand-ins
@@ -20,8 +21,8 @@
 //! error is counted, at least half the cycles process a new frame, and frames are fresh when
 //! used: 99 % of them at most two periods old, none more than three. (A queue read oldest
 //! first would age every frame by its depth, four periods here; one scheduling hiccup of the
-//! emulated VM on a loaded machine ages one frame by a few milliseconds beyond two periods, as
-//! CI saw once at 67.7 ms, and is not a capture fault.) The command exits 1 if any of that
+//! emulated VM on a loaded machine ages one frame by a few milliseconds beyond two periods,
+//! which is not a capture fault.) The command exits 1 if any of that
 //! fails.
 
 use std::path::PathBuf;

@@ -296,8 +296,8 @@ impl EmergencyStop for NoEmergencyStop {
 mod tests {
     use super::*;
     use crate::hal::PixelFormat;
-    use crate::lockstep::pipe::stdio::{PipeSink, PipeSource};
     use crate::lockstep::pipe::protocol::{COMMAND_LEN, FrameHeader, decode_command};
+    use crate::lockstep::pipe::stdio::{PipeSink, PipeSource};
 
     fn stream(times: &[u64]) -> Vec<u8> {
         let mut v = Vec::new();

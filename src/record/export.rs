@@ -20,7 +20,7 @@
 //! `fast_image_resize`'s bilinear convolution through one reused `Resizer`. That crate allocates
 //! on every call even with a reused `Resizer` (measured by the vision engineer with a counting
 //! allocator: 446 allocations per call for Bilinear and Box at 640×240 → 320×120, 1 for
-//! Nearest; rust-crates.md measured 286 at 640×480 → 160×120), which is why it is never used in
+//! Nearest; 286 at 640×480 → 160×120), which is why it is never used in
 //! the control loop (see `src/vision/roi.rs`). Here, off the loop, a few hundred allocations per
 //! frame beside a PNG encode are harmless.
 //!

@@ -1,7 +1,7 @@
 //! Checks run by hand on the robot: `run --dry-run` (opens everything, moves nothing),
 //! `hw wheels` (each wheel forward then backward at low duty, to confirm direction polarity,
-//! an open question of db21m-hardware.md) and `hw leds` (each physical LED in turn, to confirm
-//! their order, and each status colour).
+//! which Duckietown's sources leave open: README, "Check on your robot") and `hw leds` (each
+//! physical LED in turn, to confirm their order, and each status colour).
 //!
 //! Every path that moves a wheel ends in a stop: at the end, on Ctrl-C/SIGTERM (a signal handler
 //! sets a flag that the waits check every 10 ms), on an error, and on a panic (a hook calls the

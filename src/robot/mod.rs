@@ -1,6 +1,6 @@
 //! The robot world: the DB21M's devices brought up from the configuration.
 //!
-//! [`bring_up`] opens everything in the order the hardware needs (db21m-hardware.md §8): the
+//! [`bring_up`] opens everything in the order the hardware needs: the
 //! GPIO chip, the HUT keep-alive line high (the MCU is held in reset otherwise), the right
 //! motor's direction lines at RELEASE, the I2C bus (checking that 0x60 and 0x40 answer), both
 //! motors commanded to stop, the encoders' edge thread, the LEDs, and last the camera, which

@@ -18,7 +18,7 @@
 //! Measured with a counting allocator (`tests/vision_fast_image_resize.rs`, fast_image_resize
 //! 6.1, U8x3 640×240 → 320×120, the second call on a warmed-up `Resizer`): `Nearest` allocates
 //! once per call, `Convolution(Bilinear)` and `Convolution(Box)` 446 times per call (the
-//! coefficient tables are rebuilt every call; rust-crates.md measured 286 at 640×480 → 160×120).
+//! coefficient tables are rebuilt every call; 286 at 640×480 → 160×120).
 //! Either breaks the loop's no-allocation rule, and it would also need the frame converted to
 //! RGB at full resolution first, the very copy this stage exists to avoid. Integer nearest
 //! decimation is a strided read, which is what this stage does.

@@ -10,7 +10,7 @@
 # Prints the guest's console as it runs, saves it to $HIL_CACHE/out/SCENARIO/console.log
 # (HIL_CACHE as for build.sh, default tools/hil/cache)
 # with any files the guest sent, and exits 0 only if the guest reached its end marker with
-# status 0 and the host check passed. qemu runs under TCG (no KVM: hil-vm.md), 2 vCPUs, 512 MB.
+# status 0 and the host check passed. qemu runs under TCG (this machine has no KVM), 2 vCPUs, 512 MB.
 set -euo pipefail
 
 here=$(cd "$(dirname "$0")" && pwd)

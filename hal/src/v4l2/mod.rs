@@ -16,38 +16,14 @@
 //!
 //!   [`V4l2Camera::wait_frame`] waits with a timeout for callers that want to (not the loop).
 //!
-//!   **Drain is the default, by measurement.** `tools/hil/scenarios/capture-bench.sh` runs both
-//!   modes on the real v4l2loopback driver in the HIL VM (qemu TCG, 2 vCPUs: absolute times are
-//!   those of an emulated CPU, ratios are what carry over): feeder and loop at 30 Hz, 640×480
-//!   YUYV, 20 s per mode as 10 alternating 2 s runs at phases k/10 of a period (both are locked
-//!   to CLOCK_MONOTONIC, so one run alone measures one arbitrary phase); frame age is use time
-//!   minus the feeder's write time stamped into the frame.
-//!
-//!   | per mode, 600 cycles           | drain   | thread  | thread/drain |
-//!   |--------------------------------|---------|---------|--------------|
-//!   | `latest()` p50 / p99 / max (µs) | 129 / 639 / 4203 | 20 / 135 / 507 | 0.15 / 0.21 / 0.12 |
-//!   | frame age p50 / p99 / max (ms) | 17.3 / 33.3 / 33.3 | 17.3 / 35.7 / 39.0 | 1.00 / 1.07 / 1.17 |
-//!   | dropped / cycles without a new frame | 9 / 9 | 28 / 18 | 3.1 / 2.0 |
-//!   | CPU of the process (ms per s)  | 16.4    | 67.7    | 4.1          |
-//!   | frame memory beyond the 4 mmap buffers (2400 KiB) | 0 | 1800 KiB | – |
-//!
-//!   Two more runs (one in `tools/hil/ci.sh`) agreed on `latest()` p50 (127–129 / 18–21 µs),
-//!   frame age max (33.2–35.0 / 41.9–43.6 ms, p50 equal) and CPU (15.1–16.0 / 68.4–80.1 ms/s),
-//!   not on the `latest()` maximum (emulator noise: 786 / 3593 µs, 3136 / 880 µs) nor on drops
-//!   and empty cycles (1 / 21 and 1 / 15, then 14 / 16 and 14 / 9).
-//!
-//!   The thread only shortens `latest()` (by ~0.1 ms typically, a few ms at worst under TCG),
-//!   which is small against the 33 ms period and the vision stage. It costs the copy of every
-//!   frame (4–5× the CPU here; on the Nano's A57 a 600 KB copy should take ~0.1–0.2 ms, an
-//!   estimate, not measured), three frame copies of memory, and freshness: a frame that
-//!   completes just before the tick is still being copied, so the loop gets the previous one
-//!   (older by a period) or none, hence the higher worst-case age. The drain takes whatever
-//!   the driver has completed at the tick, with no thread to schedule or synchronise. The thread mode stays
-//!   selectable for drivers whose DQBUF is slow, and for drivers that do not flag monotonic
-//!   timestamps: its dequeue-time fallback is taken as the frame arrives, while the drain's is
-//!   taken at the tick and understates the age by up to a period (the bench's "camera-stamped
-//!   age": p50 0.11 ms for drain against 13.1 ms for thread on v4l2loopback, which does not
-//!   set `V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC`).
+//!   **Drain is the default, by measurement** (README, "Capture: drain or thread";
+//!   `tools/hil/scenarios/capture-bench.sh` measures both on v4l2loopback): the thread only
+//!   shortens `latest()`, small against the period, and costs a copy of every frame, three
+//!   frame copies of memory and freshness (a frame that completes just before the tick is
+//!   still being copied, so the loop gets the previous one or none). It stays selectable for
+//!   drivers whose DQBUF is slow, and for drivers that do not flag monotonic timestamps: its
+//!   dequeue-time fallback is taken as the frame arrives, while the drain's is taken at the
+//!   tick and understates the age by up to a period.
 //! * Timestamps are the driver's when it flags them `TIMESTAMP_MONOTONIC` (the same clock as
 //!   [`crate::MonotonicClock`]), else the dequeue time (at the tick in the drain mode, as the
 //!   frame arrives in the thread mode).

@@ -1,6 +1,7 @@
 //! Our own mmap streaming on `v4l`'s raw ioctl layer. `v4l::io::mmap::Stream` cannot drain to
 //! the newest buffer (its buffers are private, it queues one buffer if started by hand, and it
-//! re-queues a timed-out index, which the driver rejects with EINVAL: rust-crates.md §2), so this
+//! re-queues a timed-out index, which the driver rejects with EINVAL: v4l issues #58 and #89, and irlume PR #788),
+//! so this
 //! does REQBUFS/QUERYBUF/mmap/QBUF/STREAMON itself and implements [`BufferQueue`] for the drain.
 
 use std::io;

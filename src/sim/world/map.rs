@@ -18,7 +18,7 @@
 //! Every road tile carries one [`LanePiece`] per (entry side, exit side) pair: the centre line of
 //! the right-hand lane for that way through the tile, a straight line 0.117 m right of the road
 //! centre or a quarter circle about the tile corner (left turns on the outer radius
-//! 0.2925 + 0.117 m, right turns on the inner 0.2925 − 0.117 m; db21m-hardware.md §7.1). Lane
+//! 0.2925 + 0.117 m, right turns on the inner 0.2925 − 0.117 m). Lane
 //! poses (offset, heading, curvature, distance along), start poses and the simulator's metrics
 //! all come from these pieces. Nothing here runs per pixel; a lane-pose query is a tile lookup
 //! and a few pieces.

@@ -1,4 +1,5 @@
-//! Scoring a run the way the paper and AIDO do (lane-following.md §3.1).
+//! Scoring a run the way the paper and AIDO do (AIDO's metrics are duckietown-world's
+//! `rules/in_drivable_lane.py`: survival time, distance along the lane, time out of lane).
 //!
 //! * **In lane**: the robot's centre (axle midpoint) is on a road tile, between the centre of the
 //!   yellow line (offset +0.117 m) and the centre of the white edge (−0.129 m) of the lane it is

@@ -3,7 +3,7 @@
 //! [`Drive`](crate::hal::Drive), [`Clock`](crate::hal::Clock) and
 //! [`Encoders`](crate::hal::Encoders) traits as the robot. One file per job:
 //! * [`map`]: the map YAML, tile connectivity, the lane graph and lane poses;
-//! * [`road`]: the map as a [`scene::Scene`] (tape geometry of db21m-hardware.md §7);
+//! * [`road`]: the map as a [`scene::Scene`] (Duckietown's tape geometry);
 //! * [`physics`]: motors, delay, body motion, encoders;
 //! * [`appearance`]: how the image looks (palette, grain, uneven light, noise, blur);
 //! * [`effects`]: which of those, and of the robot, a randomisation varies;

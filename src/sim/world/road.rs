@@ -1,6 +1,7 @@
 //! The map's road as a [`Scene`] for the shared renderer: dark tiles, solid white edges (4.8 cm),
 //! a dashed yellow centre (2.4 cm, 5 cm dashes with 2.5 cm gaps), 21 cm lanes, curves as
-//! quarter circles about the tile corner (db21m-hardware.md §7.1). Intersections get white
+//! quarter circles about the tile corner (Duckietown's appearance specification and
+//! tile-map assembly guide). Intersections get white
 //! edges on their closed sides, white corner arcs and red stop lines across each incoming lane.
 //! Built once per map at start-up.
 

@@ -182,7 +182,8 @@ pub struct Marking {
     pub dash_m: Option<(f64, f64)>,
 }
 
-/// Where a right-hand lane's markings run, left of its centre line \[m\] (db21m-hardware.md §7.1):
+/// Where a right-hand lane's markings run, left of its centre line \[m\] (Duckietown's appearance
+/// specification):
 /// the middle of the yellow centre line, and of the white edge line (on the right). 21 cm of lane
 /// lie between their inner edges.
 pub const YELLOW_CENTRE_Y_M: f64 = 0.117;
@@ -233,7 +234,7 @@ pub struct Scene {
 
 impl Scene {
     /// A straight right-hand lane along +x from `x0_m` to `x1_m`, its centre on y = 0 (a robot at
-    /// the origin heading +x drives on it), on a tile-wide road (db21m-hardware.md §7.1).
+    /// the origin heading +x drives on it), on a tile-wide road (0.585 m).
     pub fn straight_lane(x0_m: f64, x1_m: f64) -> Scene {
         let along = |y| Shape::Segment {
             a: (x0_m, y),

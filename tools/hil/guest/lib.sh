@@ -3,7 +3,7 @@
 # Every check prints one "HIL-CHECK ok: ..." or "HIL-CHECK FAIL: ..." line; hil_finish returns
 # non-zero if any failed, and that is the scenario's status the host sees.
 #
-# Register facts (shared/reference/db21m-hardware.md): the HUT emulates a PCA9685 at 0x60; channel
+# Register facts (the HUT v3 firmware, as Duckietown's Python stack drives it): the HUT emulates a PCA9685 at 0x60; channel
 # c has LEDn_ON_L/ON_H/OFF_L/OFF_H at 6+4c..9+4c. Left motor: PWM ch8 (0x26..0x29), IN1 ch10
 # (0x2E..), IN2 ch9 (0x2A..); a direction "HIGH" is written (ON, OFF) = (4096, 0) and "LOW"
 # (0, 4096), as the Duckietown driver does. Right motor: PWM ch13 (0x3A..0x3D), direction on GPIO
