@@ -16,3 +16,50 @@ pub const HARDWARE: i32 = 4;
 pub const WATCHDOG: i32 = 5;
 /// A panic: a bug. The panic hook stopped the motors first.
 pub const PANIC: i32 = 101;
+
+/// Why a subcommand failed: the exit code it maps to and the error, printed once, by `main`,
+/// after the subcommand's name.
+#[derive(Debug)]
+pub struct Failure {
+    pub code: i32,
+    pub error: anyhow::Error,
+}
+
+/// What every subcommand returns: the exit code of a run that went through (`OK`, or `FAILED`,
+/// `HARDWARE`, `WATCHDOG` as the run's own result says), or the [`Failure`] that stopped it.
+pub type Outcome = Result<i32, Failure>;
+
+impl Failure {
+    pub fn new(code: i32, error: impl Into<anyhow::Error>) -> Failure {
+        Failure {
+            code,
+            error: error.into(),
+        }
+    }
+
+    /// Bad usage or configuration ([`USAGE`]).
+    pub fn usage(error: impl Into<anyhow::Error>) -> Failure {
+        Failure::new(USAGE, error)
+    }
+
+    /// Bad input data ([`INPUT`]).
+    pub fn input(error: impl Into<anyhow::Error>) -> Failure {
+        Failure::new(INPUT, error)
+    }
+
+    /// A device that failed ([`HARDWARE`]).
+    pub fn hardware(error: impl Into<anyhow::Error>) -> Failure {
+        Failure::new(HARDWARE, error)
+    }
+}
+
+/// `result.or_exit(code)`: an error becomes the [`Failure`] of that exit code.
+pub trait OrExit<T> {
+    fn or_exit(self, code: i32) -> Result<T, Failure>;
+}
+
+impl<T, E: Into<anyhow::Error>> OrExit<T> for Result<T, E> {
+    fn or_exit(self, code: i32) -> Result<T, Failure> {
+        self.map_err(|e| Failure::new(code, e))
+    }
+}

@@ -6,6 +6,7 @@
 //! and improves on it in the `fused` mode (both lane markings, latency compensation).
 //!
 //! The library is what the binary, the integration tests and the tools share:
+//! * [`cli`]: value checks shared by the subcommands' arguments.
 //! * [`compose`]: the composition seam, where a config and a world's devices become the loop
 //!   (the perception and control factories).
 //! * [`config`]: the one typed configuration, validated with messages that name file, line,
@@ -29,6 +30,7 @@
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
+pub mod cli;
 pub mod compose;
 pub mod config;
 pub mod control;

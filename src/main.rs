@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use ducklane::config::{Config, DEFAULT_TOML};
-use ducklane::exit;
+use ducklane::exit::{self, OrExit};
 use ducklane::logging::{self, LogFormat};
 use ducklane::robot::cli::{self as robot_cli, HwCommand, RunArgs};
 
@@ -125,33 +125,21 @@ fn main() -> ExitCode {
         eprintln!("ducklane: {e:#}");
         return ExitCode::from(exit::USAGE as u8);
     }
-    let code = match cli.command {
+    let name = cli.command.name();
+    let outcome = match cli.command {
         Command::Sim(args) => ducklane::sim::run(args),
         Command::Config(ConfigCommand::Default) => {
             print!("{DEFAULT_TOML}");
-            exit::OK
+            Ok(exit::OK)
         }
-        Command::Config(ConfigCommand::Check { file }) => match Config::load(&file) {
-            Ok(_) => {
+        Command::Config(ConfigCommand::Check { file }) => {
+            Config::load(&file).or_exit(exit::USAGE).map(|_| {
                 println!("{}: ok", file.display());
                 exit::OK
-            }
-            Err(e) => {
-                eprintln!("{e}");
-                exit::USAGE
-            }
-        },
-        Command::HilFeed(args) => ducklane::dev::hil_feed::run(&args).unwrap_or_else(|e| {
-            eprintln!("ducklane hil-feed: {e:#}");
-            exit::HARDWARE
-        }),
-        Command::HilCaptureBench(args) => ducklane::dev::capture_bench::run(&args).map_or_else(
-            |e| {
-                eprintln!("ducklane hil-capture-bench: {e:#}");
-                exit::HARDWARE
-            },
-            |()| exit::OK,
-        ),
+            })
+        }
+        Command::HilFeed(args) => ducklane::dev::hil_feed::run(&args),
+        Command::HilCaptureBench(args) => ducklane::dev::capture_bench::run(&args),
         Command::Run(args) => robot_cli::run(&args),
         Command::Replay { file, config, json } => {
             ducklane::lockstep::replay::run(&file, config.as_deref(), json.as_deref())
@@ -163,37 +151,49 @@ fn main() -> ExitCode {
             every,
         } => ducklane::record::export::run(&file, &out, size, every),
         Command::Hw(cmd) => robot_cli::hw(&cmd),
-        Command::Inspect { frame, config, out } => report(ducklane::vision::inspect::run(
-            &frame,
-            config.as_deref(),
-            &out,
-        )),
+        Command::Inspect { frame, config, out } => {
+            ducklane::vision::inspect::run(&frame, config.as_deref(), &out)
+                .or_exit(exit::USAGE)
+                .map(|()| exit::OK)
+        }
         Command::Bench {
             frames,
             frames_count,
             config,
             save_frames,
             json,
-        } => report(ducklane::dev::bench::run(
-            &ducklane::dev::bench::BenchOptions {
-                frames_dir: frames,
-                save_frames,
-                config,
-                frames_count,
-                json,
-            },
-        )),
+        } => ducklane::dev::bench::run(&ducklane::dev::bench::BenchOptions {
+            frames_dir: frames,
+            save_frames,
+            config,
+            frames_count,
+            json,
+        })
+        .or_exit(exit::USAGE)
+        .map(|()| exit::OK),
     };
+    // Every failure is printed here, once, after the subcommand's name.
+    let code = outcome.unwrap_or_else(|f| {
+        eprintln!("ducklane {name}: {:#}", f.error);
+        f.code
+    });
     ExitCode::from(code as u8)
 }
 
-/// Exit code of a tool command: OK, or the error chain on stderr and a usage failure.
-fn report(result: anyhow::Result<()>) -> i32 {
-    match result {
-        Ok(()) => exit::OK,
-        Err(e) => {
-            eprintln!("ducklane: {e:#}");
-            exit::USAGE
+impl Command {
+    /// The subcommand's name on the command line.
+    fn name(&self) -> &'static str {
+        match self {
+            Command::Config(_) => "config",
+            Command::HilFeed(_) => "hil-feed",
+            Command::HilCaptureBench(_) => "hil-capture-bench",
+            Command::Replay { .. } => "replay",
+            Command::Export { .. } => "export",
+            Command::Sim(_) => "sim",
+            Command::Run(_) => "run",
+            Command::Hw(_) => "hw",
+            Command::Inspect { .. } => "inspect",
+            Command::Bench { .. } => "bench",
         }
     }
 }

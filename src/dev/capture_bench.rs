@@ -28,7 +28,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 use clap::Args;
 
 use super::hil_feed::write_stamp;
@@ -36,6 +36,7 @@ use crate::compose::{self, Pace, PerceptionStage, World};
 use crate::config::Config;
 use crate::executor::histogram::{Histogram, Summary};
 use crate::executor::{CycleRecord, Observer, RunLimits, StopReason};
+use crate::exit::{self, OrExit, Outcome};
 use crate::hal::v4l2::{CaptureMode, V4l2Camera};
 use crate::hal::{Clock, Drive, EmergencyStop, HalError, MonotonicClock, WheelDuty};
 
@@ -395,11 +396,16 @@ pub fn table(d: &ModeResult, t: &ModeResult) -> String {
 }
 
 /// Run both modes, alternating, print the table, fail on a correctness problem.
-pub fn run(args: &CaptureBenchArgs) -> anyhow::Result<()> {
+pub fn run(args: &CaptureBenchArgs) -> Outcome {
     let config = match &args.config {
-        Some(path) => Config::load(path).map_err(|e| anyhow::anyhow!("{e}"))?,
+        Some(path) => Config::load(path).or_exit(exit::USAGE)?,
         None => Config::default(),
     };
+    measure(args, &config).or_exit(exit::HARDWARE)
+}
+
+/// Both modes measured, reported, and judged.
+fn measure(args: &CaptureBenchArgs, config: &Config) -> anyhow::Result<i32> {
     let period_ns = config.executor.period_ns();
     let modes = [CaptureMode::Drain, CaptureMode::Thread];
     let mut tallies: [Tally; 2] = Default::default();
@@ -420,7 +426,7 @@ pub fn run(args: &CaptureBenchArgs) -> anyhow::Result<()> {
                 phase_ns as f64 / 1e6
             );
             let start = |now| aligned_start_ns(base_ns, now, period_ns, phase_ns);
-            run_once(&config, *mode, start, run_ns, tally)?;
+            run_once(config, *mode, start, run_ns, tally)?;
         }
     }
     let results: Vec<ModeResult> = modes
@@ -452,12 +458,12 @@ pub fn run(args: &CaptureBenchArgs) -> anyhow::Result<()> {
         println!("capture bench FAIL: {p}");
     }
     if !problems.is_empty() {
-        bail!("{} problem(s) in the capture benchmark", problems.len());
+        return Ok(exit::FAILED);
     }
     println!(
         "capture bench: both modes delivered fresh frames (p99 <= 2 periods, max <= 3), no errors"
     );
-    Ok(())
+    Ok(exit::OK)
 }
 
 #[cfg(test)]

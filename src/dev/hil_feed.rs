@@ -26,6 +26,7 @@ use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 
 use crate::config::Config;
+use crate::exit::{self, OrExit, Outcome};
 use crate::hal::PixelFormat;
 use crate::sim::world::scene::{self, DEFAULT_PALETTE, FloorTexture, Pose2, Renderer, Scene};
 
@@ -56,7 +57,7 @@ pub struct FeedArgs {
     #[arg(long, value_parser = parse_format)]
     pub format: Option<PixelFormat>,
     /// Frames per second written \[Hz\]; 0.1..=1000.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = crate::cli::in_range(0.1, 1000.0))]
     pub rate_hz: f64,
     /// Stop after this many frames; 0 = until killed.
     #[arg(long, default_value_t = 0)]
@@ -132,30 +133,21 @@ pub fn render_frame(config: &Config, road: Road, format: PixelFormat) -> Vec<u8>
 }
 
 /// `ducklane hil-feed`: render, set the device's output format, then write the frame at the
-/// given rate until `frames` were written (or forever). Returns the process exit code: usage
-/// errors (a bad config or rate) are [`crate::exit::USAGE`]; the `Err` of a device that cannot be
-/// opened, refuses the format or fails a write is reported as a hardware fault by the caller.
-pub fn run(args: &FeedArgs) -> anyhow::Result<i32> {
-    if !(0.1..=1000.0).contains(&args.rate_hz) {
-        eprintln!(
-            "ducklane hil-feed: --rate-hz {} is out of range; allowed 0.1..=1000",
-            args.rate_hz
-        );
-        return Ok(crate::exit::USAGE);
-    }
+/// given rate until `frames` were written (or forever). A bad config is a usage failure; a
+/// device that cannot be opened, refuses the format or fails a write, a hardware one.
+pub fn run(args: &FeedArgs) -> Outcome {
     let config = match &args.config {
-        Some(path) => match Config::load(path) {
-            Ok(c) => c,
-            Err(e) => {
-                eprintln!("{e}");
-                return Ok(crate::exit::USAGE);
-            }
-        },
+        Some(path) => Config::load(path).or_exit(exit::USAGE)?,
         None => Config::default(),
     };
+    open_and_feed(args, &config).or_exit(exit::HARDWARE)
+}
+
+/// The device opened and fed as `args` asks.
+fn open_and_feed(args: &FeedArgs, config: &Config) -> anyhow::Result<i32> {
     let format = args.format.unwrap_or(config.camera.pixel_format);
     let (w, h) = (config.camera.width, config.camera.height);
-    let mut frame = render_frame(&config, args.road, format);
+    let mut frame = render_frame(config, args.road, format);
     if let Some(path) = &args.dump {
         std::fs::write(path, &frame)
             .with_context(|| format!("writing the frame to {}", path.display()))?;

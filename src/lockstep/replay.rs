@@ -9,6 +9,9 @@
 
 use std::path::Path;
 
+use anyhow::{Context, anyhow};
+
+use crate::exit::{self, Failure, OrExit, Outcome};
 use crate::hal::{Frame, PixelFormat, WheelDuty};
 use crate::lockstep::{CommandSink, Item, ItemSource};
 use crate::record::{LogError, LogReader, Truncation};
@@ -175,20 +178,13 @@ pub struct ReplayReport {
 /// `ducklane replay FILE [--config F] [--json OUT]`: returns the exit code (0 when replayed,
 /// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
 /// `exit::USAGE` for a bad configuration).
-pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
+pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
     use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
     use crate::config::Config;
     use crate::executor::RunLimits;
-    use crate::exit;
     use crate::lockstep::Lockstep;
 
-    let source = match LogSource::open(file) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("ducklane replay: {e}");
-            return exit::INPUT;
-        }
-    };
+    let source = LogSource::open(file).or_exit(exit::INPUT)?;
     let (c, config_name) = match config {
         Some(p) => (Config::load(p), p.display().to_string()),
         None => (
@@ -196,41 +192,23 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
             "the log header".into(),
         ),
     };
-    let c = match c {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("{e}");
-            return exit::USAGE;
-        }
-    };
-    let geometry = match first_frame_geometry(file) {
-        Ok(Some(g)) => g,
-        Ok(None) => {
-            eprintln!(
-                "ducklane replay: {}: no frame with pixels in the log",
+    let c = c.or_exit(exit::USAGE)?;
+    let geometry = first_frame_geometry(file)
+        .or_exit(exit::INPUT)?
+        .ok_or_else(|| {
+            Failure::input(anyhow!(
+                "{}: no frame with pixels in the log",
                 file.display()
-            );
-            return exit::INPUT;
-        }
-        Err(e) => {
-            eprintln!("ducklane replay: {e}");
-            return exit::INPUT;
-        }
-    };
+            ))
+        })?;
     let (w, h, format) = geometry;
     let shape = FrameShape {
         width: w,
         height: h,
         format,
     };
-    let pipeline = match compose::perception(&c, Perception::Vision, PerceptionInput::Frames(shape))
-    {
-        Ok(p) => p,
-        Err(e) => {
-            eprintln!("ducklane replay: frames of {w}x{h}: {e}");
-            return exit::USAGE;
-        }
-    };
+    let pipeline = compose::perception(&c, Perception::Vision, PerceptionInput::Frames(shape))
+        .map_err(|e| Failure::usage(anyhow!(e).context(format!("frames of {w}x{h}"))))?;
     let world = Lockstep::new(source, CompareSink::default());
     let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);
     let devices = World {
@@ -243,7 +221,7 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
     let mut ex = compose::assemble(&c, devices, pipeline, ());
     let run = ex.run(RunLimits::forever());
     if !matches!(run.reason, crate::executor::StopReason::EndOfStream) {
-        eprintln!("ducklane replay: the replay ended early: {}", run.reason);
+        tracing::warn!("the replay ended early: {}", run.reason);
     }
     let (cycles_read, frames_without_pixels, truncated) =
         world.with_source(|s| (s.cycles, s.frames_without_pixels, s.truncated()));
@@ -276,15 +254,13 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> i32 {
         println!("  the log was cut short at byte {at}: replayed up to its last whole record");
     }
     if let Some(err) = world.error() {
-        eprintln!("ducklane replay: {err}");
-        return exit::INPUT;
+        return Err(Failure::input(anyhow!(err)));
     }
     if let Some(path) = json {
         let text = serde_json::to_string_pretty(&report).expect("serialisable") + "\n";
-        if let Err(e) = std::fs::write(path, text) {
-            eprintln!("ducklane replay: writing {}: {e}", path.display());
-            return exit::USAGE;
-        }
+        std::fs::write(path, text)
+            .with_context(|| format!("writing {}", path.display()))
+            .or_exit(exit::USAGE)?;
     }
-    exit::OK
+    Ok(exit::OK)
 }

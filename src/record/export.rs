@@ -38,7 +38,7 @@ use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer
 
 use super::format::CycleLog;
 use super::reader::{LogError, LogReader, Truncation};
-use crate::exit;
+use crate::exit::{self, Failure, Outcome};
 use crate::hal::{Frame, FrameError};
 use crate::vision::roi::RoiGeometry;
 
@@ -315,7 +315,7 @@ pub fn export(
 
 /// `ducklane export FILE --out DIR [--size WxH] [--every N]`: export, print a summary, return
 /// the exit code (0; 3 for a log that cannot be read; 2 for an output that cannot be written).
-pub fn run(file: &Path, out: &Path, size: Option<ExportSize>, every: u32) -> i32 {
+pub fn run(file: &Path, out: &Path, size: Option<ExportSize>, every: u32) -> Outcome {
     let bar = if std::io::stdout().is_terminal() {
         let total = std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
         indicatif::ProgressBar::new(total).with_style(
@@ -335,13 +335,7 @@ pub fn run(file: &Path, out: &Path, size: Option<ExportSize>, every: u32) -> i32
     let started = Instant::now();
     let result = export(file, &options, &bar);
     bar.finish_and_clear();
-    let r = match result {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("ducklane export: {e}");
-            return e.exit_code();
-        }
-    };
+    let r = result.map_err(|e| Failure::new(e.exit_code(), e))?;
     let wall_s = started.elapsed().as_secs_f64();
     println!(
         "exported {} frames of {} cycles from {} to {} in {wall_s:.2} s ({:.0} frames/s)",
@@ -369,7 +363,7 @@ pub fn run(file: &Path, out: &Path, size: Option<ExportSize>, every: u32) -> i32
             t.offset, t.records
         );
     }
-    exit::OK
+    Ok(exit::OK)
 }
 
 #[cfg(test)]

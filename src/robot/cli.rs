@@ -2,10 +2,12 @@
 
 use std::path::PathBuf;
 
+use anyhow::anyhow;
 use clap::{Args, Subcommand};
 
+use crate::cli::in_range;
 use crate::config::Config;
-use crate::exit;
+use crate::exit::{self, Failure, OrExit, Outcome};
 
 /// What `ducklane run` drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -34,8 +36,8 @@ pub struct RunArgs {
     /// Record every cycle (frame, estimate, command, counters) to this log file.
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// With --record: keep the pixels of every Nth frame only (metadata of all); 1..=1000.
-    #[arg(long, default_value_t = 1)]
+    /// With --record: keep the pixels of every Nth frame only (metadata of all).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub record_every: u32,
 }
 
@@ -47,10 +49,10 @@ pub enum HwCommand {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Duty of each run, 0.05..=0.6.
-        #[arg(long, default_value_t = 0.3)]
-        duty: f32,
+        #[arg(long, default_value_t = 0.3, value_parser = in_range(0.05, 0.6))]
+        duty: f64,
         /// Length of each run \[s\], 0.1..=5.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = in_range(0.1, 5.0))]
         seconds: f64,
     },
     /// Light each physical LED in turn (to check their order), then each status colour.
@@ -66,99 +68,58 @@ pub enum HwCommand {
     },
 }
 
-fn load(path: &Option<PathBuf>) -> Result<Config, i32> {
+fn load(path: &Option<PathBuf>) -> Result<Config, Failure> {
     match path {
-        Some(p) => Config::load(p).map_err(|e| {
-            eprintln!("{e}");
-            exit::USAGE
-        }),
+        Some(p) => Config::load(p).or_exit(exit::USAGE),
         None => Ok(Config::default()),
     }
 }
 
-fn hardware_result(r: anyhow::Result<()>) -> i32 {
-    match r {
-        Ok(()) => exit::OK,
-        Err(e) => {
-            eprintln!("ducklane: {e:#}");
-            exit::HARDWARE
-        }
-    }
-}
-
 /// `ducklane run`.
-pub fn run(args: &RunArgs) -> i32 {
-    let c = match load(&args.config) {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    if !(1..=1000).contains(&args.record_every) {
-        eprintln!("ducklane run: --record-every must be 1..=1000");
-        return exit::USAGE;
-    }
+pub fn run(args: &RunArgs) -> Outcome {
+    let c = load(&args.config)?;
     match (args.world, args.dry_run) {
-        (World::Robot, true) => hardware_result(super::checks::dry_run(&c)),
-        (World::Pipe, true) => {
-            eprintln!("ducklane run: --dry-run checks the robot's devices; the pipe has none");
-            exit::USAGE
-        }
+        (World::Robot, true) => super::checks::dry_run(&c)
+            .or_exit(exit::HARDWARE)
+            .map(|()| exit::OK),
+        (World::Pipe, true) => Err(Failure::usage(anyhow!(
+            "--dry-run checks the robot's devices; the pipe has none"
+        ))),
         (World::Pipe, false) => {
             if args.record.is_some() {
-                eprintln!("ducklane run: --record is for the robot and the simulator");
-                return exit::USAGE;
+                return Err(Failure::usage(anyhow!(
+                    "--record is for the robot and the simulator"
+                )));
             }
             crate::lockstep::pipe::run(&c, args.report.as_deref())
         }
         (World::Robot, false) => {
             let recorder = match &args.record {
-                Some(path) => match crate::record::open_recorder(path, &c, args.record_every) {
-                    Ok(r) => Some(r),
-                    Err(e) => {
-                        eprintln!("ducklane run: {e:#}");
-                        return exit::USAGE;
-                    }
-                },
+                Some(path) => Some(
+                    crate::record::open_recorder(path, &c, args.record_every)
+                        .or_exit(exit::USAGE)?,
+                ),
                 None => None,
             };
-            match super::drive::drive(&c, args.report.as_deref(), recorder) {
-                Ok(code) => code,
-                Err(e) => {
-                    eprintln!("ducklane: {e:#}");
-                    exit::HARDWARE
-                }
-            }
+            super::drive::drive(&c, args.report.as_deref(), recorder).or_exit(exit::HARDWARE)
         }
     }
 }
 
 /// `ducklane hw ...`.
-pub fn hw(cmd: &HwCommand) -> i32 {
-    match cmd {
+pub fn hw(cmd: &HwCommand) -> Outcome {
+    let done = match cmd {
         HwCommand::Wheels {
             config,
             duty,
             seconds,
-        } => {
-            if !(0.05..=0.6).contains(duty) || !(0.1..=5.0).contains(seconds) {
-                eprintln!("ducklane hw wheels: --duty must be 0.05..=0.6 and --seconds 0.1..=5");
-                return exit::USAGE;
+        } => super::checks::wheels(&load(config)?, *duty as f32, *seconds),
+        HwCommand::Leds { config } => super::checks::leds(&load(config)?),
+        HwCommand::Stop { config } => super::stop_motors(&load(config)?).map(|report| {
+            for line in report {
+                println!("{line}");
             }
-            match load(config) {
-                Ok(c) => hardware_result(super::checks::wheels(&c, *duty, *seconds)),
-                Err(code) => code,
-            }
-        }
-        HwCommand::Leds { config } => match load(config) {
-            Ok(c) => hardware_result(super::checks::leds(&c)),
-            Err(code) => code,
-        },
-        HwCommand::Stop { config } => match load(config) {
-            Ok(c) => hardware_result(super::stop_motors(&c).map(|report| {
-                for line in report {
-                    println!("{line}");
-                }
-            })),
-            Err(code) => code,
-        },
-    }
+        }),
+    };
+    done.or_exit(exit::HARDWARE).map(|()| exit::OK)
 }

@@ -28,7 +28,7 @@ pub use crate::compose::Perception;
 pub use episode::{RunResult, SeriesSpec, run_episode, run_series};
 
 use crate::config::{Config, ControlMode};
-use crate::exit;
+use crate::exit::{self, OrExit, Outcome};
 
 /// The maps shipped in `config/maps/`, compiled in so `--map NAME` works from any directory.
 pub const BUILTIN_MAPS: [(&str, &str); 5] = [
@@ -112,32 +112,24 @@ pub struct SimArgs {
 /// Run `ducklane sim`; returns the process exit code: 0 when every run lasted its full time,
 /// 1 (`exit::FAILED`) when a run ended early (left its lane or the road), 2 on bad arguments,
 /// configuration or map.
-pub fn run(args: SimArgs) -> i32 {
+pub fn run(args: SimArgs) -> Outcome {
     if args.list_effects {
         for (name, _, what) in Effects::NAMES {
             println!("{name:<8} {what}");
         }
-        return exit::OK;
+        return Ok(exit::OK);
     }
-    match drive_series(&args) {
-        Ok(series) => {
-            let early = series.runs.iter().filter(|r| r.ended != "time").count();
-            if early == 0 {
-                exit::OK
-            } else {
-                eprintln!(
-                    "ducklane sim: {early} of {} run(s) ended before {} s",
-                    series.runs.len(),
-                    series.seconds_per_run
-                );
-                exit::FAILED
-            }
-        }
-        Err(e) => {
-            eprintln!("ducklane sim: {e:#}");
-            exit::USAGE
-        }
+    let series = drive_series(&args).or_exit(exit::USAGE)?;
+    let early = series.runs.iter().filter(|r| r.ended != "time").count();
+    if early == 0 {
+        return Ok(exit::OK);
     }
+    eprintln!(
+        "ducklane sim: {early} of {} run(s) ended before {} s",
+        series.runs.len(),
+        series.seconds_per_run
+    );
+    Ok(exit::FAILED)
 }
 
 /// The series `args` asks for, driven, reported and written where asked.

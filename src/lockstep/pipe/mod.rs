@@ -10,16 +10,18 @@ pub mod stdio;
 
 use std::io::{BufReader, BufWriter};
 
+use anyhow::anyhow;
+
 use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
 use crate::config::Config;
 use crate::executor::{RunLimits, StopReason};
-use crate::exit;
+use crate::exit::{self, Failure, Outcome};
 use crate::lockstep::Lockstep;
 use stdio::{PipeSink, PipeSource};
 
-/// `ducklane run --world pipe`: returns the exit code (0 at EOF, `exit::INPUT` on bad input).
-/// The report goes to stderr (and to `report` as JSON when given).
-pub fn run(config: &Config, report: Option<&std::path::Path>) -> i32 {
+/// `ducklane run --world pipe`: 0 at EOF, `exit::INPUT` on bad input. The report goes to
+/// stderr (and to `report` as JSON when given).
+pub fn run(config: &Config, report: Option<&std::path::Path>) -> Outcome {
     let stdin = BufReader::with_capacity(1 << 20, std::io::stdin());
     let stdout = BufWriter::new(std::io::stdout());
     let mut source = PipeSource::new(stdin);
@@ -27,13 +29,12 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> i32 {
     let first = match source.prime() {
         Ok(Some(h)) => h,
         Ok(None) => {
-            eprintln!("ducklane: stdin ended before the first frame");
-            return exit::OK;
+            tracing::warn!("stdin ended before the first frame");
+            return Ok(exit::OK);
         }
         Err(e) => {
             crate::lockstep::CommandSink::abort(&mut sink);
-            eprintln!("ducklane: {e}");
-            return exit::INPUT;
+            return Err(Failure::input(anyhow!(e)));
         }
     };
     let shape = FrameShape {
@@ -46,8 +47,8 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> i32 {
             Ok(p) => p,
             Err(e) => {
                 crate::lockstep::CommandSink::abort(&mut sink);
-                eprintln!("ducklane: frames of {}x{}: {e}", first.width, first.height);
-                return exit::INPUT;
+                let e = anyhow!(e).context(format!("frames of {}x{}", first.width, first.height));
+                return Err(Failure::input(e));
             }
         };
     let world = Lockstep::new(source, sink);
@@ -66,14 +67,11 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> i32 {
     if let Some(path) = report
         && let Err(e) = crate::executor::write_json_report(&r, path)
     {
-        eprintln!("ducklane: {e:#}");
+        tracing::error!("{e:#}");
     }
     match (r.reason, world.error()) {
-        (_, Some(message)) => {
-            eprintln!("ducklane: {message}");
-            exit::INPUT
-        }
-        (StopReason::EndOfStream, None) => exit::OK,
-        (reason, None) => reason.exit_code(),
+        (_, Some(message)) => Err(Failure::input(anyhow!(message))),
+        (StopReason::EndOfStream, None) => Ok(exit::OK),
+        (reason, None) => Ok(reason.exit_code()),
     }
 }
