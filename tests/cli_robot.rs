@@ -12,14 +12,20 @@ fn run_options_that_do_not_fit_the_world_are_refused_with_exit_2() {
     assert!(err.contains("the pipe has none"), "{err}");
     let (code, _, err) = ducklane(&["run", "--record-every", "0"]);
     assert_eq!(code, 2);
-    assert!(err.contains("--record-every must be 1..=1000"), "{err}");
+    assert!(
+        err.contains("--record-every") && err.contains("0 is not in 1..=1000"),
+        "{err}"
+    );
 }
 
 #[test]
 fn wheel_check_refuses_a_high_duty() {
     let (code, _, err) = ducklane(&["hw", "wheels", "--duty", "0.9"]);
     assert_eq!(code, 2);
-    assert!(err.contains("--duty must be 0.05..=0.6"), "{err}");
+    assert!(
+        err.contains("--duty") && err.contains("0.9 is out of range; allowed 0.05..=0.6"),
+        "{err}"
+    );
 }
 
 #[test]
