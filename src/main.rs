@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use ducklane::config::{Config, DEFAULT_TOML};
+use ducklane::config::{Config, ConfigError, DEFAULT_TOML};
 use ducklane::exit::{self, OrExit};
 use ducklane::logging::{self, LogFormat};
 use ducklane::robot::cli::{self as robot_cli, HwCommand, RunArgs};
@@ -172,9 +172,14 @@ fn main() -> ExitCode {
         .or_exit(exit::USAGE)
         .map(|()| exit::OK),
     };
-    // Every failure is printed here, once, after the subcommand's name.
+    // Every failure is printed here, once, after the subcommand's name; a configuration error
+    // begins with its file:line:column, as a compiler's does, so an editor can jump to it.
     let code = outcome.unwrap_or_else(|f| {
-        eprintln!("ducklane {name}: {:#}", f.error);
+        if f.error.downcast_ref::<ConfigError>().is_some() {
+            eprintln!("{:#}", f.error);
+        } else {
+            eprintln!("ducklane {name}: {:#}", f.error);
+        }
         f.code
     });
     ExitCode::from(code as u8)
