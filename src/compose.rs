@@ -145,16 +145,16 @@ pub struct World<C, D, K> {
 }
 
 /// The loop every world runs.
-pub type Loop<C, D, K, O> = Executor<C, D, K, PerceptionStage, Controller, O>;
+pub type Loop<Cam, Drv, Clk, Obs> = Executor<Cam, Drv, Clk, PerceptionStage, Controller, Obs>;
 
 /// The running loop: the world's devices, the perception stage, the controller of the config,
 /// and the observer (the recorder, the LEDs, the simulator's metrics).
-pub fn assemble<C: Camera, D: Drive, K: Clock, O: Observer>(
+pub fn assemble<Cam: Camera, Drv: Drive, Clk: Clock, Obs: Observer>(
     config: &Config,
-    world: World<C, D, K>,
+    world: World<Cam, Drv, Clk>,
     perceive: PerceptionStage,
-    observer: O,
-) -> Loop<C, D, K, O> {
+    observer: Obs,
+) -> Loop<Cam, Drv, Clk, Obs> {
     let ex = Executor::new(
         config,
         world.camera,

@@ -177,7 +177,7 @@ pub struct RightLines {
 
 /// Counters of the motor board's bus traffic.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct DriveStats {
+pub struct BusCounters {
     /// Successful writes (I2C block writes and GPIO sets).
     pub writes: u64,
     /// Failed attempts that were retried.
@@ -195,7 +195,7 @@ pub struct HutDrive<B: I2cBus + 'static> {
     params: HutParams,
     directions: Arc<WheelDirections>,
     estop: Arc<HutStop<B>>,
-    stats: DriveStats,
+    stats: BusCounters,
     failed_in_a_row: u32,
     last_errno: Option<i32>,
     _keepalive: Arc<dyn OutputLine>,
@@ -222,7 +222,7 @@ impl<B: I2cBus + 'static> HutDrive<B> {
             params,
             directions: Arc::new(WheelDirections::default()),
             estop,
-            stats: DriveStats::default(),
+            stats: BusCounters::default(),
             failed_in_a_row: 0,
             last_errno: None,
             _keepalive: keepalive,
@@ -238,7 +238,7 @@ impl<B: I2cBus + 'static> HutDrive<B> {
 
     /// The board's own counters (writes, retries, failures); [`Drive::stats`] sums them up for
     /// the executor's monitor.
-    pub fn bus_stats(&self) -> DriveStats {
+    pub fn bus_stats(&self) -> BusCounters {
         self.stats
     }
 

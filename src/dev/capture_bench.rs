@@ -34,7 +34,7 @@ use clap::Args;
 use super::hil_feed::write_stamp;
 use crate::compose::{self, Pace, PerceptionStage, World};
 use crate::config::Config;
-use crate::executor::histogram::{Histogram, Summary};
+use crate::executor::histogram::{Histogram, Quantiles};
 use crate::executor::{CycleRecord, Observer, RunLimits, StopReason};
 use crate::exit::{self, OrExit, Outcome};
 use crate::hal::v4l2::{CaptureMode, V4l2Camera};
@@ -70,12 +70,12 @@ pub struct ModeResult {
     pub cycles: u64,
     pub deadline_misses: u64,
     /// `Camera::latest` per cycle.
-    pub latest: Summary,
+    pub latest: Quantiles,
     /// Perception start minus the feeder's write time (`--stamped`), for each new frame.
-    pub frame_age: Option<Summary>,
+    pub frame_age: Option<Quantiles>,
     /// Perception start minus the frame's timestamp as the camera gives it (the driver's when
     /// it is flagged monotonic, else the dequeue time), for each new frame.
-    pub frame_age_camera: Summary,
+    pub frame_age_camera: Quantiles,
     pub frames_processed: u64,
     pub frames_dropped: u64,
     pub sequence_gaps: u64,

@@ -115,8 +115,8 @@ impl Histogram {
     }
 
     /// The summary the reports print.
-    pub fn summary(&self) -> Summary {
-        Summary {
+    pub fn summary(&self) -> Quantiles {
+        Quantiles {
             count: self.count,
             min_ns: self.min_ns(),
             p50_ns: self.quantile_ns(0.50),
@@ -130,7 +130,7 @@ impl Histogram {
 
 /// Quantiles of one histogram, in nanoseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
-pub struct Summary {
+pub struct Quantiles {
     pub count: u64,
     pub min_ns: u64,
     pub p50_ns: u64,
@@ -184,7 +184,7 @@ mod tests {
     #[test]
     fn small_values_are_exact_and_empty_is_zero() {
         let mut h = Histogram::default();
-        assert_eq!(h.summary(), Summary::default());
+        assert_eq!(h.summary(), Quantiles::default());
         for v in [3, 3, 3, 7] {
             h.record(v);
         }

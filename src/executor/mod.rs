@@ -192,7 +192,7 @@ pub enum WatchdogMode {
 
 /// Where a fault happened.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-pub enum Stage {
+pub enum FaultStage {
     Capture,
     Actuation,
 }
@@ -211,7 +211,7 @@ pub enum StopReason {
     /// The watchdog fired and stopped the wheels.
     Watchdog,
     /// A device failed; the wheels were stopped.
-    Fault { stage: Stage, error: HalError },
+    Fault { stage: FaultStage, error: HalError },
 }
 
 impl StopReason {
@@ -240,8 +240,8 @@ impl std::fmt::Display for StopReason {
                 f,
                 "hardware fault in {}: {error}",
                 match stage {
-                    Stage::Capture => "capture",
-                    Stage::Actuation => "actuation",
+                    FaultStage::Capture => "capture",
+                    FaultStage::Actuation => "actuation",
                 }
             ),
         }
@@ -286,14 +286,16 @@ pub struct ProcessGuard {
     _alloc: alloc_guard::AllocGuard,
 }
 
-/// The loop. See the module documentation.
-pub struct Executor<C, D, K, P, Q, O = ()> {
-    camera: C,
-    drive: D,
-    clock: K,
-    perceive: P,
-    decide: Q,
-    observer: O,
+/// The loop. See the module documentation. Generic over the world (camera, drive, clock),
+/// the stages (perception, decision) and the observer, so each is called without dynamic
+/// dispatch.
+pub struct Executor<Cam, Drv, Clk, Per, Dec, Obs = ()> {
+    camera: Cam,
+    drive: Drv,
+    clock: Clk,
+    perceive: Per,
+    decide: Dec,
+    observer: Obs,
     cfg: ExecutorConfig,
     period_ns: u64,
     budget_ns: u64,
@@ -309,12 +311,21 @@ pub struct Executor<C, D, K, P, Q, O = ()> {
     exit: ExitAction,
 }
 
-impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide> Executor<C, D, K, P, Q, ()> {
+impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide>
+    Executor<Cam, Drv, Clk, Per, Dec, ()>
+{
     /// An executor over the given world and stages, configured by `config.executor`: the
     /// watchdog on the wall clock with `watchdog_periods` periods, exit through
     /// `std::process::exit`, no observer. Allocates the shared state (snapshot slot, heartbeat,
     /// emergency-stop handle) once, here.
-    pub fn new(config: &Config, camera: C, drive: D, clock: K, perceive: P, decide: Q) -> Self {
+    pub fn new(
+        config: &Config,
+        camera: Cam,
+        drive: Drv,
+        clock: Clk,
+        perceive: Per,
+        decide: Dec,
+    ) -> Self {
         let cfg = config.executor.clone();
         let period_ns = cfg.period_ns();
         let estop = drive.emergency_stop();
@@ -343,11 +354,14 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide> Executor<C, D, K, P,
     }
 }
 
-impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
-    Executor<C, D, K, P, Q, O>
+impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Observer>
+    Executor<Cam, Drv, Clk, Per, Dec, Obs>
 {
     /// The same executor with `observer` called after every cycle.
-    pub fn with_observer<O2: Observer>(self, observer: O2) -> Executor<C, D, K, P, Q, O2> {
+    pub fn with_observer<Obs2: Observer>(
+        self,
+        observer: Obs2,
+    ) -> Executor<Cam, Drv, Clk, Per, Dec, Obs2> {
         Executor {
             camera: self.camera,
             drive: self.drive,
@@ -425,24 +439,24 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
     }
 
     /// The observer, taken out after the run (e.g. the recorder, to finish its log).
-    pub fn into_observer(self) -> O {
+    pub fn into_observer(self) -> Obs {
         self.observer
     }
 
     /// The observer (e.g. to take the recorder's state after a run).
-    pub fn observer(&self) -> &O {
+    pub fn observer(&self) -> &Obs {
         &self.observer
     }
 
-    pub fn camera(&self) -> &C {
+    pub fn camera(&self) -> &Cam {
         &self.camera
     }
 
-    pub fn drive(&self) -> &D {
+    pub fn drive(&self) -> &Drv {
         &self.drive
     }
 
-    pub fn clock(&self) -> &K {
+    pub fn clock(&self) -> &Clk {
         &self.clock
     }
 
@@ -493,7 +507,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
                     Err(final_error) => {
                         // The wheels were stopped above.
                         let reason = StopReason::Fault {
-                            stage: Stage::Capture,
+                            stage: FaultStage::Capture,
                             error,
                         };
                         tracing::error!("{reason}; reopening failed: {final_error}");
@@ -501,7 +515,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
                     }
                 }
             }
-            Err(error) => return Err(self.device_failed(Stage::Capture, error)),
+            Err(error) => return Err(self.device_failed(FaultStage::Capture, error)),
         };
         if self.heartbeat.tripped() {
             return Err(StopReason::Watchdog);
@@ -567,7 +581,7 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
         // The frame's borrow of the camera ends here.
         self.copy_device_counters();
         if let Err(error) = actuated {
-            return Err(self.device_failed(Stage::Actuation, error));
+            return Err(self.device_failed(FaultStage::Actuation, error));
         }
 
         let end_ns = self.clock.now_ns();
@@ -607,8 +621,8 @@ impl<C: Camera, D: Drive, K: Clock, P: Perceive, Q: Decide, O: Observer>
     }
 
     /// A device failed: wheels first, then the explanation.
-    fn device_failed(&mut self, stage: Stage, error: HalError) -> StopReason {
-        if error.kind == FaultKind::EndOfStream && stage == Stage::Capture {
+    fn device_failed(&mut self, stage: FaultStage, error: HalError) -> StopReason {
+        if error.kind == FaultKind::EndOfStream && stage == FaultStage::Capture {
             return StopReason::EndOfStream;
         }
         self.stop_motors();

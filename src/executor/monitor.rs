@@ -1,7 +1,7 @@
 //! What the loop measures about itself: fixed-size histograms per stage and counters, all in
 //! one `Copy` value so it can be published to the reporter thread by plain copy.
 
-use super::histogram::{Histogram, Summary};
+use super::histogram::{Histogram, Quantiles};
 
 /// Time spent in each part of one cycle, and how late it started \[ns\].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -136,18 +136,18 @@ impl Monitor {
 /// Quantiles of every histogram, as written to the JSON report.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct StageSummaries {
-    pub capture: Summary,
-    pub vision: Summary,
-    pub control: Summary,
-    pub actuation: Summary,
-    pub compute: Summary,
-    pub frame_age: Summary,
-    pub jitter: Summary,
+    pub capture: Quantiles,
+    pub vision: Quantiles,
+    pub control: Quantiles,
+    pub actuation: Quantiles,
+    pub compute: Quantiles,
+    pub frame_age: Quantiles,
+    pub jitter: Quantiles,
 }
 
 impl StageSummaries {
     /// (name, summary) in report order.
-    pub fn rows(&self) -> [(&'static str, &Summary); 7] {
+    pub fn rows(&self) -> [(&'static str, &Quantiles); 7] {
         [
             ("capture", &self.capture),
             ("vision", &self.vision),

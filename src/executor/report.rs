@@ -8,7 +8,7 @@ use ducklane_hal::CaptureStats;
 
 use super::monitor::{Counters, Monitor, StageSummaries, ms};
 use super::realtime::RealtimeStatus;
-use super::{Stage, StopReason};
+use super::{FaultStage, StopReason};
 
 /// How a run went.
 #[derive(Clone, Debug)]
@@ -45,7 +45,7 @@ struct JsonReport<'a> {
 
 #[derive(serde::Serialize)]
 struct JsonFault {
-    stage: Stage,
+    stage: FaultStage,
     device: &'static str,
     what: &'static str,
     kind: String,

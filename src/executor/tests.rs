@@ -199,7 +199,7 @@ fn a_camera_fault_stops_the_motors_and_ends_the_run_as_a_hardware_fault() {
     let report = ex.run(RunLimits::forever());
     match report.reason {
         StopReason::Fault { stage, error } => {
-            assert_eq!(stage, Stage::Capture);
+            assert_eq!(stage, FaultStage::Capture);
             assert_eq!(error.kind, FaultKind::Disconnected);
         }
         other => panic!("expected a fault, got {other:?}"),
@@ -287,7 +287,7 @@ fn a_drive_fault_stops_the_motors_counts_the_io_error_and_ends_as_a_hardware_fau
     assert!(matches!(
         report.reason,
         StopReason::Fault {
-            stage: Stage::Actuation,
+            stage: FaultStage::Actuation,
             ..
         }
     ));
