@@ -3,7 +3,8 @@
 //!
 //! ## Why a trait of our own, and why `i2cdev` directly
 //! The motor and LED drivers ([`crate::hut`], [`crate::leds`]) are written against [`I2cBus`] so
-//! that tests can record every transaction (see [`crate::recording`]) and assert the exact bytes.
+//! that tests can record every transaction (the `recording` module, feature `test-support`) and
+//! assert the exact bytes.
 //! On the robot the bus is [`LinuxI2c`], a thin wrapper of `i2cdev`'s `LinuxI2CDevice`:
 //! `linux-embedded-hal`'s embedded-hal `I2c` implementation collects its operations into a `Vec`
 //! on every call (`operations.iter_mut().map(..).collect()` in its `src/i2c.rs`, 0.4 and 0.5:

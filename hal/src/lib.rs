@@ -28,7 +28,10 @@ pub mod gpio;
 pub mod hut;
 pub mod i2c;
 pub mod leds;
+/// Test doubles (feature `test-support`, on for this workspace's tests and benchmarks).
+#[cfg(any(test, feature = "test-support"))]
 pub mod mock;
+#[cfg(any(test, feature = "test-support"))]
 pub mod recording;
 pub mod sched;
 pub mod triple;
