@@ -47,8 +47,8 @@ fn forward(_: &ControlInput) -> WheelDuty {
 }
 
 /// The executor every test here drives: the test config, a scripted camera and recording drive
-/// on a manual clock, and the watchdog off (it runs on the wall clock; `tests/executor_watchdog.rs`
-/// tests it).
+/// on a manual clock, and the watchdog off (it runs on the wall clock;
+/// `tests/executor_stops/watchdog.rs` tests it).
 fn executor<P: Perceive, Q: Decide>(
     camera: ScriptedCamera,
     drive: RecordingDrive,

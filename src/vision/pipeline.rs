@@ -4,7 +4,7 @@
 //! a blurred mask and an edge map (38 KB each, only the marking's columns used), the blur's
 //! 16-bit row buffer, Canny's gradients, padded magnitude and state map, Hough's accumulator,
 //! mask copy and point list, and the segment lists. `process` touches nothing else and never
-//! allocates (`tests/vision_no_alloc.rs`).
+//! allocates (`tests/no_alloc/vision.rs`).
 //!
 //! ## Timing hooks
 //! [`Pipeline::process_timed`] takes a [`StageTimer`] and calls it after each stage; it is

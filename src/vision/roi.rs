@@ -15,7 +15,7 @@
 //!   little-endian with 10-bit values; `>> 2` brings them to 8 bit.
 //!
 //! ## Why not `fast_image_resize`
-//! Measured with a counting allocator (`tests/vision_fast_image_resize.rs`, fast_image_resize
+//! Measured with a counting allocator (`tests/no_alloc/fast_image_resize.rs`, fast_image_resize
 //! 6.1, U8x3 640×240 → 320×120, the second call on a warmed-up `Resizer`): `Nearest` allocates
 //! once per call, `Convolution(Bilinear)` and `Convolution(Box)` 446 times per call (the
 //! coefficient tables are rebuilt every call; 286 at 640×480 → 160×120).

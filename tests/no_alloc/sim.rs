@@ -11,15 +11,11 @@ use ducklane::sim::world::devices::START_NS;
 use ducklane::sim::world::{Capture, SimWorld, Track};
 use ducklane_hal::{Camera, Clock, Drive, Encoders, PixelFormat};
 
-mod common;
-
-use common::counting_alloc::{CountingAlloc, count_everywhere};
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+use crate::common::counting_alloc::count_everywhere;
 
 #[test]
 fn a_cycle_allocates_nothing_after_start() {
+    let _one_at_a_time = crate::one_at_a_time();
     let mut config = Config::default();
     config.camera.pixel_format = PixelFormat::BayerRggb10;
     let track = std::sync::Arc::new(Track::new(load_map("zigzag").unwrap()));

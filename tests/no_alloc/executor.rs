@@ -20,14 +20,7 @@ use ducklane::hal::mock::{OwnedImage, RecordingDrive, ScriptedCamera};
 use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::{LaneEstimate, LinesFound};
 
-mod common;
-
-use common::counting_alloc::{
-    CountingAlloc, Counts, count_everywhere, counted_here, set_counting_here,
-};
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+use crate::common::counting_alloc::{Counts, count_everywhere, counted_here, set_counting_here};
 
 const WARMUP: u64 = 200;
 const CYCLES: u64 = 10_000;
@@ -123,6 +116,7 @@ fn world(cycles: u64) -> (ScriptedCamera, RecordingDrive, ManualClock) {
 
 #[test]
 fn ten_thousand_cycles_allocate_nothing_after_warm_up() {
+    let _one_at_a_time = crate::one_at_a_time();
     let mut config = Config::default();
     config.executor.report_interval_s = 0.001; // the reporter wakes every ms beside the loop
 

@@ -1,7 +1,7 @@
 //! The vision pipeline allocates nothing per frame: a counting global allocator, 20 warm-up
 //! frames, then 1000 frames in every pixel format (and the paper's grey mask mode), on rendered
 //! roads (straight and curved, several poses, so every stage has work), must allocate zero
-//! times. One test in this file, so nothing else runs while it counts.
+//! times.
 
 use ducklane::config::{Config, MaskMode};
 use ducklane::hal::{Frame, PixelFormat};
@@ -10,12 +10,7 @@ use ducklane::sim::world::scene::{
 };
 use ducklane::vision::Pipeline;
 
-mod common;
-
-use common::counting_alloc::{CountingAlloc, count_here};
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+use crate::common::counting_alloc::count_here;
 
 fn scenes() -> Vec<Scene> {
     let behind = 2.0 - std::f64::consts::FRAC_PI_2;
@@ -28,6 +23,7 @@ fn scenes() -> Vec<Scene> {
 
 #[test]
 fn the_pipeline_allocates_nothing_per_frame_in_any_format() {
+    let _one_at_a_time = crate::one_at_a_time();
     let config = Config::default();
     let cam = config.camera.model();
     let (w, h) = (cam.width, cam.height);

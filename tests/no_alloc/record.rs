@@ -4,15 +4,11 @@
 use ducklane::hal::{PixelFormat, WheelDuty};
 use ducklane::record::{CycleLog, LogCounters, LoggedFrame, Recorder, RecorderOptions};
 
-mod common;
-
-use common::counting_alloc::{CountingAlloc, count_here};
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+use crate::common::counting_alloc::count_here;
 
 #[test]
 fn recording_cycles_allocates_nothing_on_the_loop_thread() {
+    let _one_at_a_time = crate::one_at_a_time();
     let (w, h) = (640u32, 480u32);
     let frame = vec![128u8; PixelFormat::Yuyv.min_stride(w) * h as usize];
     let path = std::env::temp_dir().join(format!("ducklane-noalloc-{}.dlog", std::process::id()));

@@ -6,15 +6,11 @@
 use fast_image_resize::images::Image;
 use fast_image_resize::{FilterType, PixelType, ResizeAlg, ResizeOptions, Resizer};
 
-mod common;
-
-use common::counting_alloc::{CountingAlloc, count_everywhere};
-
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+use crate::common::counting_alloc::count_everywhere;
 
 #[test]
 fn fast_image_resize_allocates_per_call() {
+    let _one_at_a_time = crate::one_at_a_time();
     // The default ROI: the bottom half of a 640x480 RGB frame, to 320x120.
     let src = Image::from_vec_u8(640, 240, vec![77u8; 640 * 240 * 3], PixelType::U8x3).unwrap();
     let mut dst = Image::new(320, 120, PixelType::U8x3);

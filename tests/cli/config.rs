@@ -1,8 +1,6 @@
 //! The `ducklane config` commands as a user runs them: exit codes and messages.
 
-mod common;
-
-use common::run as ducklane;
+use crate::common::run as ducklane;
 
 #[test]
 fn check_accepts_the_shipped_configs() {
@@ -40,7 +38,7 @@ fn check_of_a_missing_file_exits_2() {
 fn default_prints_the_commented_defaults_which_check_accepts() {
     let (code, out, _) = ducklane(&["config", "default"]);
     assert_eq!(code, 0);
-    assert_eq!(out, include_str!("../config/default.toml"));
+    assert_eq!(out, include_str!("../../config/default.toml"));
     assert!(out.contains("# Control loop rate [Hz]; 1..=200."));
 }
 

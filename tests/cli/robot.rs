@@ -1,9 +1,7 @@
 //! `ducklane run` and `ducklane hw` as a user runs them, on a machine without the robot's
 //! devices: the exit codes and messages of the refusals and of a missing device.
 
-mod common;
-
-use common::run as ducklane;
+use crate::common::run as ducklane;
 
 #[test]
 fn run_options_that_do_not_fit_the_world_are_refused_with_exit_2() {

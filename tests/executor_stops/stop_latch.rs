@@ -17,8 +17,6 @@ use ducklane::hal::recording::{RecordingBus, StallingBus, TxLog};
 use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::LaneEstimate;
 
-mod common;
-
 /// Where the loop stalls, at its `STALL_CYCLE`-th cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Stage {
@@ -39,10 +37,11 @@ fn stall_in(stage: Stage) {
     let (drive, stage_gate) = if stage == Stage::Actuation {
         let stall_at = 4 + 4 * (STALL_CYCLE - 1) + 2;
         let stalling = StallingBus::new(bus(), stall_at, stalled);
-        let drive = common::hut::drive(stalling, StallingBus::never(bus()), &log);
+        let drive = crate::common::hut::drive(stalling, StallingBus::never(bus()), &log);
         (drive, None)
     } else {
-        let drive = common::hut::drive(StallingBus::never(bus()), StallingBus::never(bus()), &log);
+        let drive =
+            crate::common::hut::drive(StallingBus::never(bus()), StallingBus::never(bus()), &log);
         (drive, Some(stalled))
     };
     let stage_gate = Arc::new(Mutex::new(stage_gate));
@@ -90,7 +89,7 @@ fn stall_in(stage: Stage) {
     assert_eq!(code, ducklane::exit::WATCHDOG, "{stage:?}");
     release.send(()).unwrap();
     runner.join().unwrap();
-    common::hut::assert_the_stop_is_the_last_word(&log.take(), &format!("{stage:?}"));
+    crate::common::hut::assert_the_stop_is_the_last_word(&log.take(), &format!("{stage:?}"));
 }
 
 #[test]

@@ -1,8 +1,6 @@
 //! `ducklane sim` as a user runs it: the table, the JSON, the plot, and errors.
 
-mod common;
-
-use common::run as ducklane;
+use crate::common::run as ducklane;
 
 fn temp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("ducklane-cli-sim-{}-{name}", std::process::id()))
