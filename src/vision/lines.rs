@@ -512,9 +512,127 @@ pub fn paper_angle(segments: &[Segment]) -> Option<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Config;
+    use crate::hal::PixelFormat;
 
     fn seg(x1: i32, y1: i32, x2: i32, y2: i32) -> Segment {
         Segment { x1, y1, x2, y2 }
+    }
+
+    /// The fitter of the default configuration (640×480 camera, its ROI).
+    fn fitter() -> LaneFitter {
+        let c = Config::default();
+        let v = &c.vision;
+        let (w, h) = (c.camera.width, c.camera.height);
+        let roi = RoiGeometry::new(w, h, PixelFormat::Rgb24, v.roi_top_fraction, v.decimation);
+        LaneFitter::new(v, c.camera.model_for_size(w, h), roi)
+    }
+
+    /// A straight lane as seen by a robot `offset_m` left of its lane centre, pointing
+    /// `heading_rad` left of the lane: each tape's two edges as segments (from the nearest to
+    /// the farthest of their floor points that the ROI shows) and each tape's mask (the ROI
+    /// pixels whose floor point lies on the tape), by [`LineKind::index`].
+    fn straight_lane_view(
+        f: &LaneFitter,
+        offset_m: f64,
+        heading_rad: f64,
+    ) -> ([Vec<Segment>; 2], [Vec<u8>; 2]) {
+        let v = Config::default().vision;
+        let half_lane = v.lane_width_m / 2.0;
+        // Tape centre (left of the lane centre) and half width, yellow then white.
+        let tapes = [
+            (half_lane + v.yellow_width_m / 2.0, v.yellow_width_m / 2.0),
+            (-(half_lane + v.white_width_m / 2.0), v.white_width_m / 2.0),
+        ];
+        let (sin, cos) = heading_rad.sin_cos();
+        let to_robot = |s: f64, y: f64| {
+            let dy = y - offset_m;
+            (cos * s + sin * dy, -sin * s + cos * dy)
+        };
+        let to_lane = |x: f64, y: f64| (cos * x - sin * y, sin * x + cos * y + offset_m);
+        let (w, h) = (f.roi.width as usize, f.roi.height as usize);
+        let mut segments = [Vec::new(), Vec::new()];
+        let mut masks = [vec![0u8; w * h], vec![0u8; w * h]];
+        for (k, &(centre, half)) in tapes.iter().enumerate() {
+            for edge in [centre - half, centre + half] {
+                // The edge's pixels in view, nearest to farthest, every centimetre of floor.
+                let in_view: Vec<(i32, i32)> = (10..=60)
+                    .filter_map(|cm| {
+                        let (x, y) = to_robot(cm as f64 / 100.0, edge);
+                        let (u, v) = f.ground_to_roi(x, y)?;
+                        let (u, v) = (u.round() as i32, v.round() as i32);
+                        ((0..w as i32).contains(&u) && (0..h as i32).contains(&v)).then_some((u, v))
+                    })
+                    .collect();
+                let (&(xa, ya), &(xb, yb)) = (in_view.first().unwrap(), in_view.last().unwrap());
+                segments[k].push(seg(xa, ya, xb, yb));
+            }
+            for row in 0..h {
+                for col in 0..w {
+                    if let Some((x, y)) = f.roi_to_ground(col as f64 + 0.5, row as f64 + 0.5) {
+                        let (_, lateral) = to_lane(x, y);
+                        if (lateral - centre).abs() <= half {
+                            masks[k][row * w + col] = 255;
+                        }
+                    }
+                }
+            }
+        }
+        (segments, masks)
+    }
+
+    fn estimate(offset_m: f64, heading_rad: f64) -> LaneEstimate {
+        let mut f = fitter();
+        let (segments, masks) = straight_lane_view(&f, offset_m, heading_rad);
+        let w = f.roi.width as usize;
+        f.run([&segments[0], &segments[1]], [&masks[0], &masks[1]], w)
+            .1
+    }
+
+    #[test]
+    fn ground_and_roi_projections_invert_each_other() {
+        let f = fitter();
+        for (x, y) in [(0.2, 0.0), (0.35, 0.1), (0.5, -0.12)] {
+            let (u, v) = f.ground_to_roi(x, y).unwrap();
+            let (x2, y2) = f.roi_to_ground(u, v).unwrap();
+            assert!((x2 - x).abs() < 1e-6 && (y2 - y).abs() < 1e-6, "{x2}, {y2}");
+        }
+        // Left of the robot is left in the image; further ahead is higher up.
+        let (left, _) = f.ground_to_roi(0.3, 0.05).unwrap();
+        let (right, _) = f.ground_to_roi(0.3, -0.05).unwrap();
+        assert!(left < right);
+        let (_, near) = f.ground_to_roi(0.2, 0.0).unwrap();
+        let (_, far) = f.ground_to_roi(0.5, 0.0).unwrap();
+        assert!(far < near);
+    }
+
+    #[test]
+    fn a_centred_robot_on_a_straight_lane_is_found_centred_and_straight() {
+        let e = estimate(0.0, 0.0);
+        assert!(e.found.yellow && e.found.white, "{e:?}");
+        assert!(e.offset_m.abs() < 0.01, "offset {}", e.offset_m);
+        assert!(e.heading_rad.abs() < 0.02, "heading {}", e.heading_rad);
+        assert!(e.curvature_per_m.is_none_or(|k| k.abs() < 0.5), "{e:?}");
+        assert!(e.confidence > 0.5, "{e:?}");
+    }
+
+    #[test]
+    fn offset_and_heading_have_the_sign_convention_of_lane_rs() {
+        // Left of the lane centre: positive offset; pointing left of the lane: positive heading.
+        for (offset, heading) in [(0.04, 0.0), (-0.04, 0.0), (0.0, 0.15), (0.0, -0.15)] {
+            let e = estimate(offset, heading);
+            assert!(e.found.any(), "{offset}, {heading}: {e:?}");
+            assert!(
+                (e.offset_m as f64 - offset).abs() < 0.015,
+                "offset {offset}: estimated {}",
+                e.offset_m
+            );
+            assert!(
+                (e.heading_rad as f64 - heading).abs() < 0.05,
+                "heading {heading}: estimated {}",
+                e.heading_rad
+            );
+        }
     }
 
     #[test]
