@@ -144,6 +144,20 @@ pub struct World<C, D, K> {
     pub stop: Option<Arc<AtomicBool>>,
 }
 
+impl<Cam, Drv, Clk> World<Cam, Drv, Clk> {
+    /// A world whose other side sets the pace ([`Pace::External`]) and that ends the run only
+    /// through its stream (the pipe bridge, replay).
+    pub fn external(camera: Cam, drive: Drv, clock: Clk) -> Self {
+        World {
+            camera,
+            drive,
+            clock,
+            pace: Pace::External,
+            stop: None,
+        }
+    }
+}
+
 /// The loop every world runs.
 pub type Loop<Cam, Drv, Clk, Obs> = Executor<Cam, Drv, Clk, PerceptionStage, Controller, Obs>;
 

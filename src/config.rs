@@ -85,6 +85,12 @@ impl Config {
         Config::from_layers(Some((path, &text)))
     }
 
+    /// The defaults, with `path` laid over them when one is given (every subcommand's
+    /// `--config`).
+    pub fn load_or_default(path: Option<&Path>) -> Result<Config, ConfigError> {
+        path.map_or_else(|| Ok(Config::default()), Config::load)
+    }
+
     /// Parse overrides given as text (named `name` in messages) on top of the defaults.
     pub fn from_str_named(name: &Path, text: &str) -> Result<Config, ConfigError> {
         Config::from_layers(Some((name, text)))

@@ -453,10 +453,7 @@ fn read_once_ns(bytes: &[u8]) -> u64 {
 
 /// The `bench` command.
 pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
-    let config = match &opts.config {
-        Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Config::default(),
-    };
+    let config = Config::load_or_default(opts.config.as_deref())?;
     let owned: Vec<OwnedFrame> = match &opts.frames_dir {
         Some(dir) => png_frames(dir)?,
         None => {

@@ -32,7 +32,7 @@ use anyhow::Context as _;
 use clap::Args;
 
 use super::hil_feed::write_stamp;
-use crate::compose::{self, Pace, PerceptionStage, World};
+use crate::compose::{self, PerceptionStage, World};
 use crate::config::Config;
 use crate::executor::histogram::{Histogram, Quantiles};
 use crate::executor::{CycleRecord, Observer, RunLimits, StopReason};
@@ -220,13 +220,7 @@ fn run_once(
     cfg.executor.report_interval_s = 0.0;
     let clock = MonotonicClock;
     let observed = std::mem::take(&mut tally.observed);
-    let devices = World {
-        camera,
-        drive: NullDrive,
-        clock,
-        pace: Pace::External,
-        stop: None,
-    };
+    let devices = World::external(camera, NullDrive, clock);
     let mut ex = compose::assemble(&cfg, devices, PerceptionStage::Blind, observed);
     clock.sleep_until_ns(start(clock.now_ns()));
     let cpu0 = process_cpu_ns();
@@ -397,10 +391,7 @@ pub fn table(d: &ModeResult, t: &ModeResult) -> String {
 
 /// Run both modes, alternating, print the table, fail on a correctness problem.
 pub fn run(args: &CaptureBenchArgs) -> Outcome {
-    let config = match &args.config {
-        Some(path) => Config::load(path).or_exit(exit::USAGE)?,
-        None => Config::default(),
-    };
+    let config = Config::load_or_default(args.config.as_deref()).or_exit(exit::USAGE)?;
     measure(args, &config).or_exit(exit::HARDWARE)
 }
 

@@ -136,10 +136,7 @@ pub fn render_frame(config: &Config, road: Road, format: PixelFormat) -> Vec<u8>
 /// given rate until `frames` were written (or forever). A bad config is a usage failure; a
 /// device that cannot be opened, refuses the format or fails a write, a hardware one.
 pub fn run(args: &FeedArgs) -> Outcome {
-    let config = match &args.config {
-        Some(path) => Config::load(path).or_exit(exit::USAGE)?,
-        None => Config::default(),
-    };
+    let config = Config::load_or_default(args.config.as_deref()).or_exit(exit::USAGE)?;
     open_and_feed(args, &config).or_exit(exit::HARDWARE)
 }
 

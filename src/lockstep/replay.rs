@@ -179,7 +179,7 @@ pub struct ReplayReport {
 /// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
 /// `exit::USAGE` for a bad configuration).
 pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
-    use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
+    use crate::compose::{self, FrameShape, Perception, PerceptionInput, World};
     use crate::config::Config;
     use crate::executor::RunLimits;
     use crate::lockstep::Lockstep;
@@ -211,13 +211,7 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
         .map_err(|e| Failure::usage(anyhow!(e).context(format!("frames of {w}x{h}"))))?;
     let world = Lockstep::new(source, CompareSink::default());
     let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);
-    let devices = World {
-        camera,
-        drive,
-        clock,
-        pace: Pace::External,
-        stop: None,
-    };
+    let devices = World::external(camera, drive, clock);
     let mut ex = compose::assemble(&c, devices, pipeline, ());
     let run = ex.run(RunLimits::forever());
     if !matches!(run.reason, crate::executor::StopReason::EndOfStream) {

@@ -69,10 +69,7 @@ pub enum HwCommand {
 }
 
 fn load(path: &Option<PathBuf>) -> Result<Config, Failure> {
-    match path {
-        Some(p) => Config::load(p).or_exit(exit::USAGE),
-        None => Ok(Config::default()),
-    }
+    Config::load_or_default(path.as_deref()).or_exit(exit::USAGE)
 }
 
 /// `ducklane run`.

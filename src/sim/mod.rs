@@ -134,10 +134,7 @@ pub fn run(args: SimArgs) -> Outcome {
 
 /// The series `args` asks for, driven, reported and written where asked.
 fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
-    let mut config = match &args.config {
-        Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Config::default(),
-    };
+    let mut config = Config::load_or_default(args.config.as_deref())?;
     if !(1..=100).contains(&args.runs) {
         bail!("--runs {} is out of range; allowed 1..=100", args.runs);
     }

@@ -295,10 +295,7 @@ pub fn estimate_json(e: &LaneEstimate) -> serde_json::Value {
 
 /// The `inspect` command: process `frame_png` with `config` and write the stage images to `out`.
 pub fn run(frame_png: &Path, config: Option<&Path>, out: &Path) -> anyhow::Result<()> {
-    let config = match config {
-        Some(p) => Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Config::default(),
-    };
+    let config = Config::load_or_default(config)?;
     let (w, h, rgb) = read_png_rgb(frame_png)?;
     let mut pipeline = Pipeline::for_frame(&config, w, h, PixelFormat::Rgb24)
         .with_context(|| format!("cannot process a {w}x{h} frame"))?;

@@ -12,7 +12,7 @@ use std::io::{BufReader, BufWriter};
 
 use anyhow::anyhow;
 
-use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
+use crate::compose::{self, FrameShape, Perception, PerceptionInput, World};
 use crate::config::Config;
 use crate::executor::{RunLimits, StopReason};
 use crate::exit::{self, Failure, Outcome};
@@ -54,13 +54,7 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> Outcome {
     let world = Lockstep::new(source, sink);
     let (camera, clock, drive) = world.parts(first.payload_len as usize);
     // The external simulator sets the pace; a stalled simulator is not a stalled loop.
-    let devices = World {
-        camera,
-        drive,
-        clock,
-        pace: Pace::External,
-        stop: None,
-    };
+    let devices = World::external(camera, drive, clock);
     let mut ex = compose::assemble(config, devices, pipeline, ());
     let r = ex.run(RunLimits::forever());
     eprint!("{}", r.to_text());
