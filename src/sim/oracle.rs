@@ -6,7 +6,7 @@
 
 use std::sync::Arc;
 
-use crate::sim::world::map::wrap_angle;
+use crate::sim::world::lane_graph::wrap_angle;
 use crate::sim::world::scene::Pose2;
 use crate::sim::world::{Capture, SimWorld, Track};
 use ducklane_hal::Frame;

@@ -23,7 +23,8 @@ use std::time::Instant;
 
 use super::appearance::{Appearance, Light};
 use super::effects::Effects;
-use super::map::{LaneGraph, LanePose, Map};
+use super::lane_graph::{LaneGraph, LanePose};
+use super::map::Map;
 use super::metrics::{MetricsState, RunMetrics};
 use super::physics::{Physics, PhysicsParams};
 use super::rng::SplitMix64;

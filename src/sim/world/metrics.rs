@@ -15,7 +15,8 @@
 //!
 //! `observe` runs once per physics step and never allocates.
 
-use super::map::{LANE_CENTRE_OFFSET_M, LaneGraph, LanePose, Map};
+use super::lane_graph::{LaneGraph, LanePose};
+use super::map::{LANE_CENTRE_OFFSET_M, Map};
 use super::road::WHITE_CENTRE_OFFSET_M;
 use crate::sim::world::scene::Pose2;
 

@@ -2,7 +2,8 @@
 //! physics and AIDO-style metrics, behind the same [`Camera`](crate::hal::Camera),
 //! [`Drive`](crate::hal::Drive), [`Clock`](crate::hal::Clock) and
 //! [`Encoders`](crate::hal::Encoders) traits as the robot. One file per job:
-//! * [`map`]: the map YAML, tile connectivity, the lane graph and lane poses;
+//! * [`map`]: the map YAML and its tiles;
+//! * [`lane_graph`]: the right-hand lane through the tiles, and lane poses;
 //! * [`road`]: the map as a [`scene::Scene`] (Duckietown's tape geometry);
 //! * [`physics`]: motors, delay, body motion, encoders;
 //! * [`appearance`]: how the image looks (palette, grain, uneven light, noise, blur);
@@ -15,6 +16,7 @@
 pub mod appearance;
 pub mod devices;
 pub mod effects;
+pub mod lane_graph;
 pub mod map;
 pub mod metrics;
 pub mod physics;
@@ -27,7 +29,8 @@ pub use devices::{
     Capture, SimCamera, SimClock, SimDrive, SimEncoders, SimParams, SimWorld, Track,
 };
 pub use effects::Effects;
-pub use map::{Dir, LaneGraph, LanePose, Map, MapError};
+pub use lane_graph::{LaneGraph, LanePose};
+pub use map::{Dir, Map, MapError};
 pub use metrics::{EndReason, RunMetrics};
 pub use physics::{Physics, PhysicsParams};
 pub use rng::SplitMix64;

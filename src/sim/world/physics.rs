@@ -155,7 +155,7 @@ impl Physics {
         };
         self.pose.x_m += dx;
         self.pose.y_m += dy;
-        self.pose.yaw_rad = super::map::wrap_angle(yaw + dyaw);
+        self.pose.yaw_rad = super::lane_graph::wrap_angle(yaw + dyaw);
         // Encoders: count whole ticks of |rotation|, signed by the commanded direction.
         let per_tick = std::f64::consts::TAU / p.encoder_ticks_per_rev as f64;
         let count = |angle: &mut f64, rate: f64, ticks: &mut i64, duty: f32| {

@@ -162,7 +162,7 @@ pub fn scene(map: &Map) -> Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::world::map::LaneGraph;
+    use crate::sim::world::lane_graph::LaneGraph;
 
     #[test]
     fn the_lane_centre_lies_between_yellow_on_its_left_and_white_on_its_right() {
