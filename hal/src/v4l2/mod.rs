@@ -328,6 +328,134 @@ fn find_control(controls: &[Description], ids: &[(u32, f64)], name: &str) -> Opt
         .map(|i| (i, 1.0))
 }
 
+/// Ask for the configured size and pixel format and check what the driver granted.
+fn set_format(dev: &Device, p: &V4l2Params) -> Result<Geometry, OpenError> {
+    let path = &p.device;
+    let granted = dev
+        .set_format(&Format::new(p.width, p.height, fourcc(p.format)))
+        .map_err(|e| OpenError::io(path, "VIDIOC_S_FMT failed", e))?;
+    negotiate(
+        Requested {
+            width: p.width,
+            height: p.height,
+            format: p.format,
+        },
+        Granted {
+            width: granted.width,
+            height: granted.height,
+            fourcc: granted.fourcc.repr,
+            stride: granted.stride,
+            size: granted.size,
+        },
+    )
+    .map_err(|source| OpenError::Format {
+        path: path.clone(),
+        source,
+    })
+}
+
+/// Ask for the configured frame rate; the granted one, if the driver says.
+fn set_frame_rate(dev: &Device, p: &V4l2Params, notes: &mut Vec<String>) -> Option<f64> {
+    match dev.set_params(&Parameters::with_fps(p.fps)) {
+        Ok(g) if g.interval.numerator > 0 => {
+            Some(f64::from(g.interval.denominator) / f64::from(g.interval.numerator))
+        }
+        Ok(_) => None,
+        Err(e) => {
+            notes.push(format!("VIDIOC_S_PARM failed ({e}): frame rate left as is"));
+            None
+        }
+    }
+}
+
+/// Find the exposure and gain controls, set the configured values, and describe both.
+fn set_exposure_and_gain(
+    dev: &Device,
+    p: &V4l2Params,
+    notes: &mut Vec<String>,
+) -> (Option<ControlInfo>, Option<ControlInfo>) {
+    use v4l::v4l_sys as sys;
+    let fd = dev.handle().fd();
+    let controls = dev.query_controls().unwrap_or_default();
+    let exposure = find_control(
+        &controls,
+        &[
+            (sys::V4L2_CID_EXPOSURE_ABSOLUTE, 100.0),
+            (sys::V4L2_CID_EXPOSURE, 1.0),
+        ],
+        "exposure",
+    );
+    let gain = find_control(
+        &controls,
+        &[
+            (sys::V4L2_CID_ANALOGUE_GAIN, 1.0),
+            (sys::V4L2_CID_GAIN, 1.0),
+        ],
+        "gain",
+    );
+    if p.exposure_us > 0 || p.auto_exposure.is_some() {
+        // UVC cameras ignore a manual exposure unless auto exposure is switched to manual.
+        if controls.iter().any(|c| c.id == sys::V4L2_CID_EXPOSURE_AUTO) {
+            let _ = set_control(fd, sys::V4L2_CID_EXPOSURE_AUTO, 1);
+        }
+    }
+    let exposure = exposure.map(|(i, unit)| (&controls[i], unit));
+    let gain = gain.map(|(i, unit)| (&controls[i], unit));
+    if let Some((d, unit)) = exposure
+        && p.exposure_us > 0
+    {
+        let v = ((f64::from(p.exposure_us) / unit).round() as i64).clamp(d.minimum, d.maximum);
+        if let Err(e) = set_control(fd, d.id, v) {
+            notes.push(format!("cannot set {:?} to {v}: {e}", d.name));
+        }
+    } else if p.exposure_us > 0 {
+        notes.push("no exposure control: hardware.exposure_us ignored".into());
+    }
+    if let Some((d, _)) = gain
+        && p.analogue_gain > 0
+    {
+        let v = i64::from(p.analogue_gain).clamp(d.minimum, d.maximum);
+        if let Err(e) = set_control(fd, d.id, v) {
+            notes.push(format!("cannot set {:?} to {v}: {e}", d.name));
+        }
+    } else if p.analogue_gain > 0 {
+        notes.push("no gain control: hardware.analogue_gain ignored".into());
+    }
+    (
+        exposure.map(|(d, unit)| control_info(dev, d, unit)),
+        gain.map(|(d, unit)| control_info(dev, d, unit)),
+    )
+}
+
+/// The auto-exposure of a raw Bayer camera with an exposure control, within its range.
+fn auto_exposure(
+    p: &V4l2Params,
+    exposure: Option<&ControlInfo>,
+    notes: &mut Vec<String>,
+) -> Option<AutoExposure> {
+    let bayer = matches!(p.format, PixelFormat::BayerRggb8 | PixelFormat::BayerRggb10);
+    match (&p.auto_exposure, exposure) {
+        (Some(ae), Some(c)) if bayer => {
+            let lo = (c.min.max(0) as f64 * c.unit_us).ceil() as u32;
+            let hi = (c.max.max(0) as f64 * c.unit_us).floor() as u32;
+            let params = AeParams {
+                min_us: ae.min_us.max(lo),
+                max_us: ae.max_us.min(hi),
+                ..*ae
+            };
+            Some(AutoExposure::new(
+                params,
+                (c.value.max(0) as f64 * c.unit_us) as u32,
+            ))
+        }
+        (Some(_), None) if bayer => {
+            notes.push("no exposure control: auto-exposure off".into());
+            None
+        }
+        _ => None,
+    }
+}
+
 fn control_info(dev: &Device, d: &Description, unit_us: f64) -> ControlInfo {
     let value = match dev.control(d.id).map(|c| c.value) {
         Ok(Value::Integer(v)) => v,
@@ -382,6 +510,7 @@ impl V4l2Camera {
         Ok(cam)
     }
 
+    /// Open the device, set its format, frame rate and controls, and start streaming.
     fn open_device(p: &V4l2Params) -> Result<(Open, CameraInfo), OpenError> {
         let path = &p.device;
         let dev = Device::with_path(path).map_err(|e| OpenError::io(path, "cannot open", e))?;
@@ -396,110 +525,13 @@ impl V4l2Camera {
                 what: "not a single-planar streaming capture device (multi-planar is not supported)",
             });
         }
-        let granted = dev
-            .set_format(&Format::new(p.width, p.height, fourcc(p.format)))
-            .map_err(|e| OpenError::io(path, "VIDIOC_S_FMT failed", e))?;
-        let geometry = negotiate(
-            Requested {
-                width: p.width,
-                height: p.height,
-                format: p.format,
-            },
-            Granted {
-                width: granted.width,
-                height: granted.height,
-                fourcc: granted.fourcc.repr,
-                stride: granted.stride,
-                size: granted.size,
-            },
-        )
-        .map_err(|source| OpenError::Format {
-            path: path.clone(),
-            source,
-        })?;
+        let geometry = set_format(&dev, p)?;
         let mut notes = Vec::new();
-        let fps = match dev.set_params(&Parameters::with_fps(p.fps)) {
-            Ok(g) if g.interval.numerator > 0 => {
-                Some(f64::from(g.interval.denominator) / f64::from(g.interval.numerator))
-            }
-            Ok(_) => None,
-            Err(e) => {
-                notes.push(format!("VIDIOC_S_PARM failed ({e}): frame rate left as is"));
-                None
-            }
-        };
-        let fd = dev.handle().fd();
-        let controls = dev.query_controls().unwrap_or_default();
-        use v4l::v4l_sys as sys;
-        let exposure = find_control(
-            &controls,
-            &[
-                (sys::V4L2_CID_EXPOSURE_ABSOLUTE, 100.0),
-                (sys::V4L2_CID_EXPOSURE, 1.0),
-            ],
-            "exposure",
-        );
-        let gain = find_control(
-            &controls,
-            &[
-                (sys::V4L2_CID_ANALOGUE_GAIN, 1.0),
-                (sys::V4L2_CID_GAIN, 1.0),
-            ],
-            "gain",
-        );
-        if p.exposure_us > 0 || p.auto_exposure.is_some() {
-            // UVC cameras ignore a manual exposure unless auto exposure is switched to manual.
-            if controls.iter().any(|c| c.id == sys::V4L2_CID_EXPOSURE_AUTO) {
-                let _ = set_control(fd, sys::V4L2_CID_EXPOSURE_AUTO, 1);
-            }
-        }
-        let exposure = exposure.map(|(i, unit)| (&controls[i], unit));
-        let gain = gain.map(|(i, unit)| (&controls[i], unit));
-        if let Some((d, unit)) = exposure
-            && p.exposure_us > 0
-        {
-            let v = ((f64::from(p.exposure_us) / unit).round() as i64).clamp(d.minimum, d.maximum);
-            if let Err(e) = set_control(fd, d.id, v) {
-                notes.push(format!("cannot set {:?} to {v}: {e}", d.name));
-            }
-        } else if p.exposure_us > 0 {
-            notes.push("no exposure control: hardware.exposure_us ignored".into());
-        }
-        if let Some((d, _)) = gain
-            && p.analogue_gain > 0
-        {
-            let v = i64::from(p.analogue_gain).clamp(d.minimum, d.maximum);
-            if let Err(e) = set_control(fd, d.id, v) {
-                notes.push(format!("cannot set {:?} to {v}: {e}", d.name));
-            }
-        } else if p.analogue_gain > 0 {
-            notes.push("no gain control: hardware.analogue_gain ignored".into());
-        }
-        let exposure = exposure.map(|(d, unit)| control_info(&dev, d, unit));
-        let gain = gain.map(|(d, unit)| control_info(&dev, d, unit));
-        let bayer = matches!(p.format, PixelFormat::BayerRggb8 | PixelFormat::BayerRggb10);
-        let ae = match (&p.auto_exposure, &exposure) {
-            (Some(ae), Some(c)) if bayer => {
-                let lo = (c.min.max(0) as f64 * c.unit_us).ceil() as u32;
-                let hi = (c.max.max(0) as f64 * c.unit_us).floor() as u32;
-                let params = AeParams {
-                    min_us: ae.min_us.max(lo),
-                    max_us: ae.max_us.min(hi),
-                    ..*ae
-                };
-                Some(AutoExposure::new(
-                    params,
-                    (c.value.max(0) as f64 * c.unit_us) as u32,
-                ))
-            }
-            (Some(_), None) if bayer => {
-                notes.push("no exposure control: auto-exposure off".into());
-                None
-            }
-            _ => None,
-        };
-        let stream =
-            MmapStream::start(fd, p.buffers).map_err(|(what, e)| OpenError::io(path, what, e))?;
+        let fps = set_frame_rate(&dev, p, &mut notes);
+        let (exposure, gain) = set_exposure_and_gain(&dev, p, &mut notes);
+        let ae = auto_exposure(p, exposure.as_ref(), &mut notes);
+        let stream = MmapStream::start(dev.handle().fd(), p.buffers)
+            .map_err(|(what, e)| OpenError::io(path, what, e))?;
         let info = CameraInfo {
             path: path.clone(),
             driver: caps.driver.clone(),
