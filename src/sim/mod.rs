@@ -69,8 +69,8 @@ pub struct SimArgs {
     #[arg(long)]
     pub map: Option<String>,
     /// Number of runs, each from a start tile about 3 tiles further along; 1..=100.
-    #[arg(long, default_value_t = 5)]
-    pub runs: usize,
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub runs: u32,
     /// Length of each run \[s\]; 0 < s <= 3600.
     #[arg(long, default_value_t = 60.0)]
     pub seconds: f64,
@@ -87,7 +87,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub list_effects: bool,
     /// Actuation delay of the simulated robot \[s\], 0..=1 [default: `[sim] actuation_delay_s`].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::in_range(0.0, 1.0))]
     pub delay: Option<f64>,
     /// Write the results as JSON to this file.
     #[arg(long)]
@@ -135,19 +135,11 @@ pub fn run(args: SimArgs) -> Outcome {
 /// The series `args` asks for, driven, reported and written where asked.
 fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
     let mut config = Config::load_or_default(args.config.as_deref())?;
-    if !(1..=100).contains(&args.runs) {
-        bail!("--runs {} is out of range; allowed 1..=100", args.runs);
-    }
     if !(args.seconds > 0.0 && args.seconds <= 3600.0) {
         bail!(
             "--seconds {} is out of range; allowed 0 < s <= 3600",
             args.seconds
         );
-    }
-    if let Some(d) = args.delay
-        && !(0.0..=1.0).contains(&d)
-    {
-        bail!("--delay {d} is out of range; allowed 0..=1 s");
     }
     match args.mode {
         Some(ControlMode::Paper) => config.use_paper_mode(),
@@ -157,15 +149,15 @@ fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
     let map_name = args.map.clone().unwrap_or_else(|| config.sim.map.clone());
     let track = Arc::new(Track::new(load_map(&map_name)?));
     let spec = SeriesSpec {
-        runs: args.runs,
+        runs: args.runs as usize,
         seconds: args.seconds,
         randomize: args.randomize.unwrap_or(Effects::NONE),
         delay_s: args.delay,
         realtime: args.realtime,
     };
     let perception = args.perception;
-    let bar = if std::io::stdout().is_terminal() && args.seconds * args.runs as f64 > 5.0 {
-        indicatif::ProgressBar::new((args.seconds * args.runs as f64) as u64)
+    let bar = if std::io::stdout().is_terminal() && args.seconds * f64::from(args.runs) > 5.0 {
+        indicatif::ProgressBar::new((args.seconds * f64::from(args.runs)) as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };

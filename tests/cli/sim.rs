@@ -82,5 +82,8 @@ fn a_malformed_map_file_is_a_usage_error_naming_row_and_column() {
     assert!(err.contains("loop, small_loop, zigzag, town"), "{err}");
     let (code, _, err) = ducklane(&["sim", "--delay", "3"]);
     assert_eq!(code, 2);
-    assert!(err.contains("--delay 3 is out of range"), "{err}");
+    assert!(
+        err.contains("--delay") && err.contains("3 is out of range; allowed 0..=1"),
+        "{err}"
+    );
 }

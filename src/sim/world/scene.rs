@@ -667,19 +667,24 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_robot_on_the_lane_centre_sees_yellow_left_and_white_right() {
-        let cam = CameraModel::from_fov(
+    /// A 64x48 camera, 75° of vertical field, 10 cm up, 6.6 cm ahead of the axle, pitched down
+    /// 19°, with radial distortion `k1`.
+    fn small_camera(k1: f64) -> CameraModel {
+        CameraModel::from_fov(
             64,
             48,
             75f64.to_radians(),
-            0.0,
+            k1,
             0.0,
             0.10,
             0.066,
             19f64.to_radians(),
-        );
-        let r = Renderer::new(&cam);
+        )
+    }
+
+    #[test]
+    fn the_robot_on_the_lane_centre_sees_yellow_left_and_white_right() {
+        let r = Renderer::new(&small_camera(0.0));
         let t = FloorTexture::rasterize(&straight_road(), 0.005, 0.1);
         let mut rgb = vec![0; 64 * 48 * 3];
         r.render_rgb(&t, Pose2::default(), &DEFAULT_PALETTE, &mut rgb);
@@ -702,17 +707,7 @@ mod tests {
 
     #[test]
     fn rendered_pixels_show_the_paint_of_their_floor_point_at_any_pose() {
-        let cam = CameraModel::from_fov(
-            64,
-            48,
-            75f64.to_radians(),
-            -0.05,
-            0.0,
-            0.10,
-            0.066,
-            19f64.to_radians(),
-        );
-        let r = Renderer::new(&cam);
+        let r = Renderer::new(&small_camera(-0.05));
         let t = FloorTexture::rasterize(&straight_road(), 0.005, 0.1);
         let mut rgb = vec![0; 64 * 48 * 3];
         let mut palette = DEFAULT_PALETTE;
