@@ -3,10 +3,11 @@
 //!
 //! A world (the robot, the simulator, the pipe bridge, a replayed log, the capture benchmark)
 //! brings a camera, a drive, a clock and how it keeps time ([`World`]). Perception comes from
-//! [`perception`], keyed by [`Perception`]; control from [`control`], keyed by
+//! [`perception`], keyed by [`PerceptionSource`]; control from [`control`], keyed by
 //! `[control] mode`. [`assemble`] is the only caller of [`Executor::new`] outside the
-//! executor's own tests, so a new perception mode is one module, one [`Perception`] value and
-//! one arm in [`perception`], and a new robot is one world handing its devices to [`assemble`].
+//! executor's own tests, so a new perception mode is one module, one [`PerceptionSource`] value
+//! and one arm in [`perception`], and a new robot is one world handing its devices to
+//! [`assemble`].
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -39,7 +40,7 @@ impl FrameShape {
     }
 }
 
-/// Where the lane estimate comes from.
+/// Where the lane estimate comes from (`ducklane sim --perception`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Perception {
     /// The vision pipeline on the camera's frames (what every score means).
@@ -62,59 +63,36 @@ impl Perceive for PerceptionStage {
         match self {
             PerceptionStage::Vision(p) => p.perceive(frame, now_ns),
             PerceptionStage::Oracle(o) => o.perceive(frame, now_ns),
-            PerceptionStage::Blind => LaneEstimate {
-                frame_seq: frame.sequence,
-                frame_timestamp_ns: frame.timestamp_ns,
-                frame_age_ns: now_ns.saturating_sub(frame.timestamp_ns),
-                ..LaneEstimate::default()
-            },
+            PerceptionStage::Blind => {
+                LaneEstimate::nothing_found(frame.sequence, frame.timestamp_ns, now_ns)
+            }
         }
     }
 }
 
-/// What [`perception`] needs besides the config: the frames' shape for vision, the simulated
+/// A [`Perception`] with what building it needs: the frames' shape for vision, the simulated
 /// world for the oracle.
-pub enum PerceptionInput<'a> {
-    Frames(FrameShape),
+pub enum PerceptionSource<'a> {
+    Vision(FrameShape),
     Oracle(&'a crate::sim::world::SimWorld),
-    None,
+    Blind,
 }
 
-/// Why a perception stage could not be built.
-#[derive(Debug, thiserror::Error)]
-pub enum PerceptionError {
-    #[error(transparent)]
-    Vision(#[from] VisionError),
-    #[error("perception {wanted:?} cannot be built from {given}")]
-    Mismatch {
-        wanted: Perception,
-        given: &'static str,
-    },
-}
-
-/// The perception factory: the stage of `kind` for the world's input.
+/// The perception factory: the stage for `source`.
 pub fn perception(
     config: &Config,
-    kind: Perception,
-    input: PerceptionInput<'_>,
-) -> Result<PerceptionStage, PerceptionError> {
-    match (kind, input) {
-        (Perception::Vision, PerceptionInput::Frames(s)) => Ok(PerceptionStage::Vision(Box::new(
-            Pipeline::for_frame(config, s.width, s.height, s.format)?,
+    source: PerceptionSource<'_>,
+) -> Result<PerceptionStage, VisionError> {
+    Ok(match source {
+        PerceptionSource::Vision(s) => PerceptionStage::Vision(Box::new(Pipeline::for_frame(
+            config, s.width, s.height, s.format,
+        )?)),
+        PerceptionSource::Oracle(world) => PerceptionStage::Oracle(Box::new(OracleStage::new(
+            world,
+            config.control.lookahead_m,
         ))),
-        (Perception::Oracle, PerceptionInput::Oracle(world)) => Ok(PerceptionStage::Oracle(
-            Box::new(OracleStage::new(world, config.control.lookahead_m)),
-        )),
-        (Perception::Blind, _) => Ok(PerceptionStage::Blind),
-        (wanted, given) => Err(PerceptionError::Mismatch {
-            wanted,
-            given: match given {
-                PerceptionInput::Frames(_) => "frames",
-                PerceptionInput::Oracle(_) => "a simulated world",
-                PerceptionInput::None => "nothing",
-            },
-        }),
-    }
+        PerceptionSource::Blind => PerceptionStage::Blind,
+    })
 }
 
 /// The control factory: the controller of `[control] mode` (each mode is an arm of
@@ -135,10 +113,10 @@ pub enum Pace {
 }
 
 /// What a world hands the loop.
-pub struct World<C, D, K> {
-    pub camera: C,
-    pub drive: D,
-    pub clock: K,
+pub struct World<Cam, Drv, Clk> {
+    pub camera: Cam,
+    pub drive: Drv,
+    pub clock: Clk,
     pub pace: Pace,
     /// A stop flag the world sets to end the run (the simulator, when the robot left its lane).
     pub stop: Option<Arc<AtomicBool>>,
@@ -193,22 +171,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn vision_needs_frames_and_the_oracle_a_world() {
+    fn each_source_builds_its_stage() {
         let c = Config::default();
         let shape = FrameShape::of_camera(&c);
         assert!(matches!(
-            perception(&c, Perception::Vision, PerceptionInput::Frames(shape)),
+            perception(&c, PerceptionSource::Vision(shape)),
             Ok(PerceptionStage::Vision(_))
         ));
-        let err = perception(&c, Perception::Oracle, PerceptionInput::Frames(shape))
-            .err()
-            .expect("the oracle needs a simulated world");
-        assert_eq!(
-            err.to_string(),
-            "perception Oracle cannot be built from frames"
-        );
         assert!(matches!(
-            perception(&c, Perception::Blind, PerceptionInput::None),
+            perception(&c, PerceptionSource::Blind),
             Ok(PerceptionStage::Blind)
         ));
     }

@@ -65,3 +65,16 @@ pub struct LaneEstimate {
     /// now − capture timestamp when perception finished \[ns\].
     pub frame_age_ns: u64,
 }
+
+impl LaneEstimate {
+    /// The estimate of a frame in which nothing was found: only which frame, and its age at
+    /// `now_ns`.
+    pub fn nothing_found(frame_seq: u64, frame_timestamp_ns: u64, now_ns: u64) -> LaneEstimate {
+        LaneEstimate {
+            frame_seq,
+            frame_timestamp_ns,
+            frame_age_ns: now_ns.saturating_sub(frame_timestamp_ns),
+            ..LaneEstimate::default()
+        }
+    }
+}

@@ -179,7 +179,7 @@ pub struct ReplayReport {
 /// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
 /// `exit::USAGE` for a bad configuration).
 pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
-    use crate::compose::{self, FrameShape, Perception, PerceptionInput, World};
+    use crate::compose::{self, FrameShape, PerceptionSource, World};
     use crate::config::Config;
     use crate::executor::RunLimits;
     use crate::lockstep::Lockstep;
@@ -207,7 +207,7 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
         height: h,
         format,
     };
-    let pipeline = compose::perception(&c, Perception::Vision, PerceptionInput::Frames(shape))
+    let pipeline = compose::perception(&c, PerceptionSource::Vision(shape))
         .map_err(|e| Failure::usage(anyhow!(e).context(format!("frames of {w}x{h}"))))?;
     let world = Lockstep::new(source, CompareSink::default());
     let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);

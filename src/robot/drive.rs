@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 
 use super::bring_up;
-use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
+use crate::compose::{self, FrameShape, Pace, PerceptionSource, World};
 use crate::config::Config;
 use crate::executor::{CycleRecord, Observer, RunLimits, StopReason, write_json_report};
 use crate::hal::MonotonicClock;
@@ -49,12 +49,8 @@ pub fn drive(
     for line in &robot.report {
         println!("{line}");
     }
-    let perceive = compose::perception(
-        c,
-        Perception::Vision,
-        PerceptionInput::Frames(FrameShape::of_camera(c)),
-    )
-    .context("vision pipeline for the camera's frames")?;
+    let perceive = compose::perception(c, PerceptionSource::Vision(FrameShape::of_camera(c)))
+        .context("vision pipeline for the camera's frames")?;
     let observer = RobotObserver {
         leds: LedWorker::start(robot.leds, LED_POLL, LED_HOLD).context("the LED thread")?,
         recorder,

@@ -1,20 +1,21 @@
 //! One simulated run and the paper's series of runs: building the world from the config, the
-//! start tiles, and the run itself, which is the real [`Executor`](crate::executor::Executor) (the loop that drives the
-//! robot) against the simulated camera, drive and clock, in virtual time.
+//! start tiles, and the run itself, which is the real [`Executor`](crate::executor::Executor)
+//! (the loop that drives the robot) against the simulated camera, drive and clock, in virtual
+//! time.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::sim::world::devices::{START_NS, randomize_camera};
-use crate::sim::world::map::TileKind;
-use crate::sim::world::scene::Pose2;
-use crate::sim::world::{
-    Appearance, Effects, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
-};
 use anyhow::{Context, Result};
 use ducklane_hal::Drive;
 
-use crate::compose::{self, FrameShape, Pace, Perception, PerceptionInput, World};
+use super::world::devices::{START_NS, randomize_camera};
+use super::world::map::TileKind;
+use super::world::scene::Pose2;
+use super::world::{
+    Appearance, Effects, PhysicsParams, RunMetrics, SimParams, SimWorld, SplitMix64, Track,
+};
+use crate::compose::{self, FrameShape, Pace, Perception, PerceptionSource, World};
 use crate::config::Config;
 use crate::executor::{CycleRecord, Observer, RunLimits};
 use crate::record::RecordingObserver;
@@ -215,18 +216,18 @@ pub fn run_episode(
     recorder: Option<RecordingObserver>,
     progress: &mut dyn FnMut(),
 ) -> Result<EpisodeOutcome> {
-    let (camera, input) = match perception {
+    let (camera, source) = match perception {
         Perception::Vision => (
             world.camera(),
-            PerceptionInput::Frames(FrameShape::of_camera(config)),
+            PerceptionSource::Vision(FrameShape::of_camera(config)),
         ),
         Perception::Oracle => (
             world.camera_without_rendering(),
-            PerceptionInput::Oracle(world),
+            PerceptionSource::Oracle(world),
         ),
-        Perception::Blind => (world.camera_without_rendering(), PerceptionInput::None),
+        Perception::Blind => (world.camera_without_rendering(), PerceptionSource::Blind),
     };
-    let perceive = compose::perception(config, perception, input).context("perception")?;
+    let perceive = compose::perception(config, source).context("vision pipeline")?;
     let stop = Arc::new(AtomicBool::new(false));
     let observer = EpisodeObserver {
         world: world.clone(),

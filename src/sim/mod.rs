@@ -21,7 +21,6 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::sim::world::{Effects, Map, Track};
 use anyhow::{Context, Result, bail};
 
 pub use crate::compose::Perception;
@@ -29,6 +28,7 @@ pub use episode::{RunResult, SeriesSpec, run_episode, run_series};
 
 use crate::config::{Config, ControlMode};
 use crate::exit::{self, OrExit, Outcome};
+use world::{Effects, Map, Track};
 
 /// The maps shipped in `config/maps/`, compiled in so `--map NAME` works from any directory.
 pub const BUILTIN_MAPS: [(&str, &str); 5] = [

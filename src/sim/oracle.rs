@@ -6,11 +6,11 @@
 
 use std::sync::Arc;
 
-use crate::sim::world::lane_graph::wrap_angle;
-use crate::sim::world::scene::Pose2;
-use crate::sim::world::{Capture, SimWorld, Track};
 use ducklane_hal::Frame;
 
+use super::world::lane_graph::wrap_angle;
+use super::world::scene::Pose2;
+use super::world::{Capture, SimWorld, Track};
 use crate::executor::Perceive;
 use crate::lane::{LaneEstimate, LinesFound};
 
@@ -56,12 +56,7 @@ impl OraclePerception {
     /// curvature over the lookahead, and the paper's angle (the lane's direction at the lookahead
     /// relative to the robot). Off the road nothing is found.
     pub fn estimate(&self, track: &Track, capture: &Capture, now_ns: u64) -> LaneEstimate {
-        let base = LaneEstimate {
-            frame_seq: capture.sequence,
-            frame_timestamp_ns: capture.timestamp_ns,
-            frame_age_ns: now_ns.saturating_sub(capture.timestamp_ns),
-            ..LaneEstimate::default()
-        };
+        let base = LaneEstimate::nothing_found(capture.sequence, capture.timestamp_ns, now_ns);
         let Some(lp) = capture.lane else {
             return base;
         };

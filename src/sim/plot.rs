@@ -5,12 +5,12 @@
 
 use std::path::Path;
 
-use crate::sim::world::Track;
-use crate::sim::world::scene::{DEFAULT_PALETTE, Paint};
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 
 use super::episode::RunResult;
+use super::world::Track;
+use super::world::scene::{DEFAULT_PALETTE, Paint};
 
 const COLOURS: [RGBColor; 8] = [
     RGBColor(230, 25, 75),

@@ -338,12 +338,7 @@ impl Perceive for Pipeline {
     fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
         self.process(frame, now_ns).unwrap_or_else(|_| {
             self.mismatched_frames += 1;
-            LaneEstimate {
-                frame_seq: frame.sequence,
-                frame_timestamp_ns: frame.timestamp_ns,
-                frame_age_ns: now_ns.saturating_sub(frame.timestamp_ns),
-                ..LaneEstimate::default()
-            }
+            LaneEstimate::nothing_found(frame.sequence, frame.timestamp_ns, now_ns)
         })
     }
 }

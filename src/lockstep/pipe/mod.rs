@@ -12,7 +12,7 @@ use std::io::{BufReader, BufWriter};
 
 use anyhow::anyhow;
 
-use crate::compose::{self, FrameShape, Perception, PerceptionInput, World};
+use crate::compose::{self, FrameShape, PerceptionSource, World};
 use crate::config::Config;
 use crate::executor::{RunLimits, StopReason};
 use crate::exit::{self, Failure, Outcome};
@@ -42,15 +42,14 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> Outcome {
         height: first.height as u32,
         format: first.format,
     };
-    let pipeline =
-        match compose::perception(config, Perception::Vision, PerceptionInput::Frames(shape)) {
-            Ok(p) => p,
-            Err(e) => {
-                crate::lockstep::CommandSink::abort(&mut sink);
-                let e = anyhow!(e).context(format!("frames of {}x{}", first.width, first.height));
-                return Err(Failure::input(e));
-            }
-        };
+    let pipeline = match compose::perception(config, PerceptionSource::Vision(shape)) {
+        Ok(p) => p,
+        Err(e) => {
+            crate::lockstep::CommandSink::abort(&mut sink);
+            let e = anyhow!(e).context(format!("frames of {}x{}", first.width, first.height));
+            return Err(Failure::input(e));
+        }
+    };
     let world = Lockstep::new(source, sink);
     let (camera, clock, drive) = world.parts(first.payload_len as usize);
     // The external simulator sets the pace; a stalled simulator is not a stalled loop.
