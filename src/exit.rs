@@ -46,10 +46,22 @@ impl Failure {
     pub fn input(error: impl Into<anyhow::Error>) -> Failure {
         Failure::new(INPUT, error)
     }
+}
 
-    /// A device that failed ([`HARDWARE`]).
-    pub fn hardware(error: impl Into<anyhow::Error>) -> Failure {
-        Failure::new(HARDWARE, error)
+impl Failure {
+    /// The error and its causes, each once: many typed errors already write their source
+    /// into their own message (`"{path}: {source}"`), which `{:#}` would print a second time.
+    pub fn message(&self) -> String {
+        let mut text = String::new();
+        for cause in self.error.chain() {
+            let cause = cause.to_string();
+            if text.is_empty() {
+                text = cause;
+            } else if !text.contains(&cause) {
+                text = format!("{text}: {cause}");
+            }
+        }
+        text
     }
 }
 
@@ -61,5 +73,29 @@ pub trait OrExit<T> {
 impl<T, E: Into<anyhow::Error>> OrExit<T> for Result<T, E> {
     fn or_exit(self, code: i32) -> Result<T, Failure> {
         self.map_err(|e| Failure::new(code, e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("{path}: {source}")]
+    struct Located {
+        path: String,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn a_failure_names_each_cause_once() {
+        let io = || std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let located = Failure::input(Located {
+            path: "run.log".into(),
+            source: io(),
+        });
+        assert_eq!(located.message(), "run.log: no such file");
+        let with_context = Failure::usage(anyhow::Error::new(io()).context("reading run.log"));
+        assert_eq!(with_context.message(), "reading run.log: no such file");
     }
 }

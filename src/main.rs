@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use ducklane::config::{Config, ConfigError, DEFAULT_TOML};
 use ducklane::exit::{self, OrExit};
 use ducklane::logging::{self, LogFormat};
@@ -114,8 +114,11 @@ enum ConfigCommand {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
-        Ok(cli) => cli,
+    let parsed = Cli::command()
+        .try_get_matches()
+        .and_then(|m| Cli::from_arg_matches(&m).map(|cli| (m, cli)));
+    let (matches, cli) = match parsed {
+        Ok(parsed) => parsed,
         Err(e) => {
             let _ = e.print();
             return ExitCode::from(if e.use_stderr() { exit::USAGE as u8 } else { 0 });
@@ -125,7 +128,8 @@ fn main() -> ExitCode {
         eprintln!("ducklane: {e:#}");
         return ExitCode::from(exit::USAGE as u8);
     }
-    let name = cli.command.name();
+    // The subcommand's name as typed (a subcommand is required, so there is one).
+    let name = matches.subcommand_name().unwrap_or_default();
     let outcome = match cli.command {
         Command::Sim(args) => ducklane::sim::run(args),
         Command::Config(ConfigCommand::Default) => {
@@ -176,29 +180,11 @@ fn main() -> ExitCode {
     // begins with its file:line:column, as a compiler's does, so an editor can jump to it.
     let code = outcome.unwrap_or_else(|f| {
         if f.error.downcast_ref::<ConfigError>().is_some() {
-            eprintln!("{:#}", f.error);
+            eprintln!("{}", f.message());
         } else {
-            eprintln!("ducklane {name}: {:#}", f.error);
+            eprintln!("ducklane {name}: {}", f.message());
         }
         f.code
     });
     ExitCode::from(code as u8)
-}
-
-impl Command {
-    /// The subcommand's name on the command line.
-    fn name(&self) -> &'static str {
-        match self {
-            Command::Config(_) => "config",
-            Command::HilFeed(_) => "hil-feed",
-            Command::HilCaptureBench(_) => "hil-capture-bench",
-            Command::Replay { .. } => "replay",
-            Command::Export { .. } => "export",
-            Command::Sim(_) => "sim",
-            Command::Run(_) => "run",
-            Command::Hw(_) => "hw",
-            Command::Inspect { .. } => "inspect",
-            Command::Bench { .. } => "bench",
-        }
-    }
 }
