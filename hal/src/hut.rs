@@ -198,7 +198,6 @@ pub struct HutDrive<B: I2cBus + 'static> {
     stats: BusCounters,
     failed_in_a_row: u32,
     last_errno: Option<i32>,
-    _keepalive: Arc<dyn OutputLine>,
 }
 
 impl<B: I2cBus + 'static> HutDrive<B> {
@@ -215,7 +214,7 @@ impl<B: I2cBus + 'static> HutDrive<B> {
         keepalive.set_level(true).map_err(|e| {
             HalError::from_io(DEVICE, "cannot drive the HUT keep-alive line high", &e)
         })?;
-        let estop = Arc::new(HutStop::new(stop_bus, right.clone()));
+        let estop = Arc::new(HutStop::new(stop_bus, right.clone(), keepalive));
         let mut drive = HutDrive {
             bus,
             right,
@@ -225,7 +224,6 @@ impl<B: I2cBus + 'static> HutDrive<B> {
             stats: BusCounters::default(),
             failed_in_a_row: 0,
             last_errno: None,
-            _keepalive: keepalive,
         };
         drive.stop()?;
         Ok(drive)
@@ -400,10 +398,16 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
         let (r1, r2) = Direction::Release.gpio_levels();
         let lines = [self.line(true, r1), self.line(false, r2)];
         if blocks.iter().chain(&lines).all(Result::is_ok) {
-            Ok(())
-        } else {
-            Err(self.fault("cannot command the motors to stop"))
+            return Ok(());
         }
+        if blocks.iter().any(Result::is_err) {
+            estop.reset_board();
+            return Err(self.fault(
+                "cannot command the motors to stop over I2C; the HUT's microcontroller is held \
+                 in reset through its keep-alive line instead, which stops both motors",
+            ));
+        }
+        Err(self.fault("cannot command the motors to stop"))
     }
 
     fn emergency_stop(&self) -> Arc<dyn EmergencyStop> {
@@ -422,9 +426,18 @@ impl<B: I2cBus + 'static> Drive for HutDrive<B> {
 /// Stops both motors from any thread, through its own bus handle (never the loop's) and the
 /// shared direction lines (`&self` ioctls, no lock). Best effort: every channel is written even if
 /// one fails, PWM first (PWM 0 is what stops a wheel), then the RELEASE levels.
+///
+/// When a motor write fails (the bus or the board's microcontroller is dead), the stop pulls
+/// the keep-alive line low: it is the ATtiny861's RESET, which needs no bus. In reset the AVR's
+/// pins are high-impedance (the TB6612 H-bridge's inputs have pull-downs, so PWM reads low:
+/// brake), and when RESET rises again (this process ends and the line is released; the pin has
+/// its own pull-up) the firmware starts from a zeroed register image, in which every channel's
+/// ON and OFF counts are 0: PWM 0 on both motors. Either way the wheels stop.
 pub struct HutStop<B: I2cBus> {
     bus: Mutex<B>,
     right: RightLines,
+    /// The HUT microcontroller's RESET (high = run).
+    keepalive: Arc<dyn OutputLine>,
     tripped: AtomicBool,
     /// Held by the drive for the length of each command, and by the stop while it writes.
     gate: Mutex<()>,
@@ -443,10 +456,11 @@ fn stopped() -> HalError {
 }
 
 impl<B: I2cBus> HutStop<B> {
-    fn new(bus: B, right: RightLines) -> HutStop<B> {
+    fn new(bus: B, right: RightLines, keepalive: Arc<dyn OutputLine>) -> HutStop<B> {
         HutStop {
             bus: Mutex::new(bus),
             right,
+            keepalive,
             tripped: AtomicBool::new(false),
             gate: Mutex::new(()),
         }
@@ -484,17 +498,29 @@ impl<B: I2cBus> HutStop<B> {
         self.write_stop()
     }
 
-    /// Write stop on every channel (PWM first); the number of writes that failed.
+    /// Write stop on every channel (PWM first), and hold the board in reset if a motor write
+    /// failed; the number of writes that failed.
     fn write_stop(&self) -> u32 {
-        let mut failed = 0;
         let mut bus = self.bus.lock().unwrap_or_else(|p| p.into_inner());
         let (r1, r2) = Direction::Release.gpio_levels();
+        let mut failed_blocks = 0;
         for (ch, data) in STOP_BLOCKS {
-            failed += u32::from(bus.write_block(channel_register(ch), &data).is_err());
+            failed_blocks += u32::from(bus.write_block(channel_register(ch), &data).is_err());
         }
+        let mut failed = failed_blocks;
         failed += u32::from(self.right.in1.set_level(r1).is_err());
         failed += u32::from(self.right.in2.set_level(r2).is_err());
+        if failed_blocks > 0 {
+            self.reset_board();
+        }
         failed
+    }
+
+    /// Hold the HUT's microcontroller in reset (keep-alive low): the stop that needs no bus.
+    /// Nothing drives the motors until the line is released (see the type's doc).
+    pub fn reset_board(&self) {
+        // A failure here has no fallback left; the RELEASE levels are already written.
+        let _ = self.keepalive.set_level(false);
     }
 }
 
@@ -905,8 +931,27 @@ mod tests {
                 i2c(9, H),
                 gpio(IN1, true),
                 gpio(IN2, true),
-            ]
+                gpio(KEEP, false),
+            ],
+            "a failed motor write ends with the board held in reset"
         );
+    }
+
+    #[test]
+    fn with_the_bus_dead_every_stop_holds_the_board_in_reset() {
+        let mut r = rig(params());
+        r.log.take();
+        r.stop_bus.fail_next(u32::MAX);
+        r.drive.emergency_stop().stop_now();
+        let log = r.log.take();
+        assert_eq!(log.last(), Some(&gpio(KEEP, false)), "{log:?}");
+        // The drive's own stop (the end of a run) does the same on its bus.
+        let mut r = rig(params());
+        r.log.take();
+        r.bus.fail_next(u32::MAX);
+        let err = r.drive.stop().unwrap_err();
+        assert!(err.what.contains("held in reset"), "{}", err.what);
+        assert_eq!(r.log.take().last(), Some(&gpio(KEEP, false)));
     }
 
     #[test]

@@ -120,9 +120,16 @@ fn probe(bus: &mut LinuxI2c, what: &str) -> Result<u8> {
         })
 }
 
-/// Open the GPIO lines and the motor board, and command both motors to stop (what
-/// `HutDrive::new` does first). `report` gets one line per device.
-fn bring_up_motors(c: &Config, report: &mut Vec<String>) -> Result<(Gpio, HutDrive<LinuxI2c>)> {
+/// The GPIO lines the motor board needs: its microcontroller's keep-alive (RESET) and the right
+/// motor's direction.
+struct MotorLines {
+    keepalive: Arc<dyn OutputLine>,
+    right: RightLines,
+}
+
+/// Open the GPIO chip and the motor lines: keep-alive high (the MCU runs), the right motor's
+/// direction at RELEASE. `report` gets one line per line.
+fn open_motor_lines(c: &Config, report: &mut Vec<String>) -> Result<(Gpio, MotorLines)> {
     let h = &c.hardware;
     let mut gpio = Gpio::open(&gpio_params(c)).with_context(|| match gpio_params(c) {
         GpioParams::Cdev { chip } => format!("GPIO chip {}", chip.display()),
@@ -146,6 +153,18 @@ fn bring_up_motors(c: &Config, report: &mut Vec<String>) -> Result<(Gpio, HutDri
     ] {
         report.push(format!("gpio {what}: {}", gpio.line_info(offset)));
     }
+    let right = RightLines { in1, in2 };
+    Ok((gpio, MotorLines { keepalive, right }))
+}
+
+/// Open the motor board over I2C and command both motors to stop (what `HutDrive::new` does
+/// first).
+fn open_motor_board(
+    c: &Config,
+    lines: &MotorLines,
+    report: &mut Vec<String>,
+) -> Result<HutDrive<LinuxI2c>> {
+    let h = &c.hardware;
     let (mut motor, motor_stop) = (open_i2c(c, h.motor_address)?, open_i2c(c, h.motor_address)?);
     let mode1 = probe(&mut motor, "the HUT motor board")?;
     report.push(format!(
@@ -156,12 +175,20 @@ fn bring_up_motors(c: &Config, report: &mut Vec<String>) -> Result<(Gpio, HutDri
     let drive = HutDrive::new(
         motor,
         motor_stop,
-        RightLines { in1, in2 },
-        keepalive,
+        lines.right.clone(),
+        Arc::clone(&lines.keepalive),
         hut_params(c),
     )
     .context("commanding the motors to stop at start-up")?;
     report.push("motors: both commanded to RELEASE, PWM 0".into());
+    Ok(drive)
+}
+
+/// Open the GPIO lines and the motor board, and command both motors to stop. `report` gets one
+/// line per device.
+fn bring_up_motors(c: &Config, report: &mut Vec<String>) -> Result<(Gpio, HutDrive<LinuxI2c>)> {
+    let (gpio, lines) = open_motor_lines(c, report)?;
+    let drive = open_motor_board(c, &lines, report)?;
     Ok((gpio, drive))
 }
 
@@ -174,11 +201,36 @@ fn open_i2c(c: &Config, addr: u16) -> Result<LinuxI2c> {
 /// `ducklane hw stop`: open the motor board and command both wheels to stop, from a fresh
 /// process (the systemd unit's `ExecStopPost`, or by hand after a crash). Needs neither the
 /// camera nor the LED controller.
+///
+/// When the board does not answer over I2C, its microcontroller is held in reset through the
+/// keep-alive line for [`RESET_HOLD`] instead (a stop that needs no bus: see `HutStop`), and
+/// the error says so.
 pub fn stop_motors(c: &Config) -> Result<Vec<String>> {
     let mut report = Vec::new();
-    let (_gpio, _drive) = bring_up_motors(c, &mut report)?;
+    let (_gpio, lines) = open_motor_lines(c, &mut report)?;
+    if let Err(e) = open_motor_board(c, &lines, &mut report) {
+        let reset = lines.keepalive.set_level(false);
+        std::thread::sleep(RESET_HOLD);
+        return Err(match reset {
+            Ok(()) => e.context(format!(
+                "the motor board did not take the stop over I2C, so its microcontroller was held \
+                 in reset through the keep-alive line (GPIO {}) for {} ms, which stops both \
+                 motors; it restarts with PWM 0 when this process releases the line",
+                c.hardware.keepalive_line,
+                RESET_HOLD.as_millis()
+            )),
+            Err(r) => e.context(format!(
+                "the motor board did not take the stop over I2C, and the keep-alive line \
+                 (GPIO {}) could not be pulled low either ({r}): the wheels may still be turning",
+                c.hardware.keepalive_line
+            )),
+        });
+    }
     Ok(report)
 }
+
+/// How long `hw stop` holds a board that does not answer in reset before it exits.
+pub const RESET_HOLD: Duration = Duration::from_millis(100);
 
 /// Open the GPIO lines, the motor board (stopped) and the LEDs.
 pub fn bring_up_board(c: &Config) -> Result<Board> {

@@ -56,3 +56,31 @@ fn a_missing_device_is_a_hardware_fault_naming_it() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `hw stop` (the systemd unit's `ExecStopPost`) on a board that does not answer over I2C: the
+/// stop that needs no bus, the HUT's microcontroller held in reset through the keep-alive line.
+#[test]
+fn hw_stop_without_the_bus_holds_the_board_in_reset() {
+    let dir = std::env::temp_dir().join(format!("ducklane-cli-stop-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (config, levels) = (dir.join("hil.toml"), dir.join("levels"));
+    std::fs::write(
+        &config,
+        format!(
+            "[hardware]\ngpio_backend = \"file:{}\"\ni2c_bus = \"/nonexistent/i2c-3\"\n",
+            levels.display()
+        ),
+    )
+    .unwrap();
+    let (code, _, err) = ducklane(&["hw", "stop", "--config", config.to_str().unwrap()]);
+    assert_eq!(code, 4, "{err}");
+    assert!(
+        err.contains("held in reset through the keep-alive line (GPIO 149)")
+            && err.contains("/nonexistent/i2c-3"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&levels).unwrap();
+    let lines = ducklane::hal::gpio::read_level_file(&text).unwrap();
+    assert!(lines.contains(&(149, false)), "keep-alive low: {lines:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
