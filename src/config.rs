@@ -77,6 +77,7 @@ impl Config {
         self.vision.roi_top_fraction = 0.5;
         self.vision.yellow_region = [0.0, 0.5];
         self.vision.white_region = [0.5, 1.0];
+        self.vision.nearest_white_only = false;
     }
 
     /// Load `path` on top of the defaults.

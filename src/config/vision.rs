@@ -38,6 +38,10 @@ pub struct VisionConfig {
     pub yellow_region: [f64; 2],
     /// [left, right] fractions of the ROI width where the white edge line may be.
     pub white_region: [f64; 2],
+    /// Keep, in each row, only the first white run right of the yellow line
+    /// ([`NearestWhite`](crate::vision::nearest_white::NearestWhite)): a light floor beyond the
+    /// road's edge is not the lane's. The paper's mode has no such step.
+    pub nearest_white_only: bool,
     pub max_segments: usize,
     pub lane_width_m: f64,
     pub yellow_width_m: f64,

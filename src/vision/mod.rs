@@ -32,6 +32,7 @@ pub mod hough;
 pub mod inspect;
 pub mod lane_model;
 pub mod lines;
+pub mod nearest_white;
 pub mod pipeline;
 pub mod roi;
 pub mod spans;

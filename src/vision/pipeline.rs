@@ -18,6 +18,7 @@ use super::canny::Canny;
 use super::colour::{ColourMasks, MaskRow};
 use super::hough::{Hough, HoughParams, Segments};
 use super::lines::{LaneFitter, LineFit};
+use super::nearest_white::NearestWhite;
 use super::roi::RoiGeometry;
 use super::spans::Span;
 use super::{GreyView, GreyViewMut, LineKind, VisionError};
@@ -91,6 +92,8 @@ pub struct Pipeline {
     /// ROI columns of each marking, by [`LineKind::index`].
     regions: [Range<usize>; 2],
     colour: ColourMasks,
+    /// Drops the white mask past each row's first run (`vision.nearest_white_only`).
+    nearest_white: Option<NearestWhite>,
     canny_low: i32,
     canny_high: i32,
     rgb: Vec<u8>,
@@ -172,6 +175,9 @@ impl Pipeline {
             roi,
             regions,
             colour: ColourMasks::new(v),
+            nearest_white: v
+                .nearest_white_only
+                .then(|| NearestWhite::new(&camera, &roi, v.white_width_m)),
             canny_low: v.canny_low as i32,
             canny_high: v.canny_high as i32,
             rgb: vec![0; w * h * 3],
@@ -232,6 +238,15 @@ impl Pipeline {
             &mut self.mask_row,
             [yellow_spans, white_spans],
         );
+        if let Some(nearest) = &self.nearest_white {
+            nearest.apply(
+                white,
+                w,
+                &self.regions,
+                white_spans,
+                yellow_spans,
+            );
+        }
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
             let i = kind.index();
