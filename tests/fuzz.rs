@@ -4,6 +4,10 @@
 //! sets, inserts, deletes, splices, interesting integers), for `DUCKLANE_FUZZ_SECONDS` per target
 //! (default 2: CI; run it for 600 to meet the ten minutes). A panic, or one input taking
 //! longer than a second, fails the test and prints the input as hex.
+//!
+//! Each target's corpus also holds the files in `tests/fixtures/fuzz/TARGET/`: hand-made edge
+//! cases and any input that once failed (save it there when a run finds one). Every file is fed
+//! as it is before the mutations start, so they are regression tests on every run.
 
 use std::io::Cursor;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -64,23 +68,49 @@ fn mutate(input: &[u8], corpus: &[Vec<u8>], rng: &mut SplitMix64) -> Vec<u8> {
     v
 }
 
-/// Feed mutations of `corpus` to `target` for the budget; panics name the input.
-fn fuzz(name: &str, corpus: Vec<Vec<u8>>, seed: u64, mut target: impl FnMut(&[u8])) {
+/// The files of `tests/fixtures/fuzz/<name>/`, in name order (the directory must exist).
+fn corpus_files(name: &str) -> Vec<(String, Vec<u8>)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fuzz").join(name);
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|entry| entry.unwrap().path())
+        .collect();
+    paths.sort();
+    paths
+        .into_iter()
+        .map(|p| (p.display().to_string(), std::fs::read(&p).unwrap()))
+        .collect()
+}
+
+/// Run `target` on one input: a panic or a second's work fails, naming `what` and the input.
+fn check(what: &str, input: &[u8], target: &mut impl FnMut(&[u8])) {
+    let t = Instant::now();
+    let result = catch_unwind(AssertUnwindSafe(|| target(input)));
+    let hex = || -> String { input.iter().take(256).map(|b| format!("{b:02x}")).collect() };
+    assert!(result.is_ok(), "{what}: panicked on input {}", hex());
+    assert!(
+        t.elapsed() < Duration::from_secs(1),
+        "{what}: {:?} on input {}",
+        t.elapsed(),
+        hex()
+    );
+}
+
+/// Feed the files of the target's corpus directory as they are, then mutations of them and of
+/// `corpus` for the budget; panics name the input.
+fn fuzz(name: &str, mut corpus: Vec<Vec<u8>>, seed: u64, mut target: impl FnMut(&[u8])) {
+    let files = corpus_files(name);
+    for (path, input) in &files {
+        check(path, input, &mut target);
+    }
+    corpus.extend(files.into_iter().map(|(_, input)| input));
     let mut rng = SplitMix64::new(seed);
     let start = Instant::now();
     let mut runs = 0u64;
     while start.elapsed() < budget() || runs < 100 {
         let base = &corpus[(rng.next_u64() as usize) % corpus.len()];
         let input = mutate(base, &corpus, &mut rng);
-        let t = Instant::now();
-        let result = catch_unwind(AssertUnwindSafe(|| target(&input)));
-        let hex: String = input.iter().take(256).map(|b| format!("{b:02x}")).collect();
-        assert!(result.is_ok(), "{name}: panicked on input {hex}");
-        assert!(
-            t.elapsed() < Duration::from_secs(1),
-            "{name}: {:?} on input {hex}",
-            t.elapsed()
-        );
+        check(name, &input, &mut target);
         runs += 1;
     }
     println!(
