@@ -55,16 +55,19 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> Outcome {
     // The external simulator sets the pace; a stalled simulator is not a stalled loop.
     let devices = World::external(camera, drive, clock);
     let mut ex = compose::assemble(config, devices, pipeline, ());
-    let r = ex.run(RunLimits::forever());
+    let mut r = ex.run(RunLimits::forever());
+    let outcome = match (r.reason, world.error()) {
+        (_, Some(message)) => Err(Failure::input(anyhow!(message))),
+        (StopReason::EndOfStream, None) => Ok(exit::OK),
+        (reason, None) => Ok(reason.exit_code()),
+    };
+    // Bad input ends the loop as a camera fault; the report names the exit the process takes.
+    r.exit_code = outcome.as_ref().map_or_else(|f| f.code, |&code| code);
     eprint!("{}", r.to_text());
     if let Some(path) = report
         && let Err(e) = crate::executor::write_json_report(&r, path)
     {
         tracing::error!("{e:#}");
     }
-    match (r.reason, world.error()) {
-        (_, Some(message)) => Err(Failure::input(anyhow!(message))),
-        (StopReason::EndOfStream, None) => Ok(exit::OK),
-        (reason, None) => Ok(reason.exit_code()),
-    }
+    outcome
 }
