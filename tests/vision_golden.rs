@@ -12,9 +12,10 @@ use ducklane::config::Config;
 use ducklane::hal::{Frame, PixelFormat};
 use ducklane::lane::LaneEstimate;
 use ducklane::sim::world::scene::{
-    DEFAULT_PALETTE, FloorTexture, Paint, Palette, Pose2, Renderer, Scene, encode, frame_len,
+    DEFAULT_PALETTE, FloorTexture, Paint, Palette, Pose2, Renderer, Scene, WHITE_EDGE_Y_M, encode,
+    frame_len,
 };
-use ducklane::vision::Pipeline;
+use ducklane::vision::{LineKind, Pipeline};
 
 /// The standard straight lane with either marking left out.
 fn straight(yellow: bool, white: bool) -> Scene {
@@ -64,6 +65,17 @@ impl Rig {
         palette: &Palette,
         format: PixelFormat,
     ) -> LaneEstimate {
+        self.process(scene, pose, palette, format).1
+    }
+
+    /// The pipeline after one frame, and its estimate.
+    fn process(
+        &mut self,
+        scene: &Scene,
+        pose: Pose2,
+        palette: &Palette,
+        format: PixelFormat,
+    ) -> (Pipeline, LaneEstimate) {
         let texture = FloorTexture::rasterize(scene, 0.005, 0.2);
         let (w, h) = (self.renderer.width(), self.renderer.height());
         self.renderer
@@ -86,7 +98,7 @@ impl Rig {
             )
             .unwrap();
         }
-        e
+        (p, e)
     }
 }
 
@@ -320,6 +332,51 @@ fn glare_overexposed_frames() {
             || (deg(e.heading_rad).abs() < 3.5 && e.offset_m.abs() < 0.02),
         "washed out: a confident wrong answer {e:?}"
     );
+}
+
+/// A light floor (white tiles) right beyond the tile's dark margin, 1.5 cm past the white
+/// edge's outer side as on Duckietown's tiles: its grain passes the white band as tape does.
+/// Each row keeps only its first white run (`nearest_white_only`): the white mask holds (next
+/// to) nothing of the floor, where without that step it holds from a hundred pixels up, and the
+/// estimate from the white edge alone holds.
+#[test]
+fn a_light_floor_beyond_the_white_edge_is_not_taken_for_it() {
+    let mut scene = straight(false, true);
+    let outer_edge_m = WHITE_EDGE_Y_M - 0.024;
+    let floor_from_m = outer_edge_m - 0.015;
+    scene.road = vec![(-1.0, floor_from_m, 3.0, 0.2925)];
+    let mut tiles = DEFAULT_PALETTE;
+    tiles[Paint::Outside as usize] = [215, 212, 205];
+    // White mask pixels that see the floor (a centimetre clear of its edge), robot frame.
+    let on_floor = |p: &Pipeline, pose: Pose2| {
+        let w = p.roi().width as usize;
+        let (sin, cos) = pose.yaw_rad.sin_cos();
+        p.mask(LineKind::White)
+            .iter()
+            .enumerate()
+            .filter(|&(i, &m)| {
+                m != 0
+                    && p.fitter()
+                        .roi_to_ground((i % w) as f64 + 0.5, (i / w) as f64 + 0.5)
+                        .is_some_and(|(x, y)| pose.y_m + sin * x + cos * y < floor_from_m - 0.01)
+            })
+            .count()
+    };
+    let mut rig = Rig::new();
+    for (y, yaw) in [(0.0, 0.0), (0.03, 10.0), (-0.02, -12.0), (-0.03, -18.0)] {
+        let at = pose(y, yaw);
+        let (p, e) = rig.process(&scene, at, &tiles, PixelFormat::Rgb24);
+        assert!(e.found.white, "{e:?}");
+        assert_pose(&e, yaw, y, 3.0, 0.02, "light floor");
+        rig.config.vision.nearest_white_only = false;
+        let (without, _) = rig.process(&scene, at, &tiles, PixelFormat::Rgb24);
+        rig.config.vision.nearest_white_only = true;
+        let (kept, before) = (on_floor(&p, at), on_floor(&without, at));
+        assert!(
+            before >= 50 && kept * 20 < before,
+            "pose {at:?}: {kept} floor pixels in the white mask, {before} without the step"
+        );
+    }
 }
 
 #[test]

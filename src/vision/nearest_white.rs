@@ -119,7 +119,9 @@ mod tests {
     use super::*;
 
     fn row(s: &str) -> Vec<u8> {
-        s.bytes().map(|c| if c == '#' as u8 { 255 } else { 0 }).collect()
+        s.bytes()
+            .map(|c| if c == '#' as u8 { 255 } else { 0 })
+            .collect()
     }
 
     #[test]
@@ -139,12 +141,18 @@ mod tests {
 
     #[test]
     fn a_row_keeps_its_tape_and_loses_the_floor_beyond() {
-        let camera = crate::config::Config::default().camera.model_for_size(640, 480);
+        let camera = crate::config::Config::default()
+            .camera
+            .model_for_size(640, 480);
         let roi = RoiGeometry::new(640, 480, crate::hal::PixelFormat::Rgb24, 0.5, 2);
         let nearest = NearestWhite::new(&camera, &roi, 0.048);
         let (w, h) = (roi.width as usize, roi.height as usize);
         // Near rows see the tape wider than far rows.
-        assert!(nearest.rows[h - 1].0 > nearest.rows[0].0, "{:?}", nearest.rows);
+        assert!(
+            nearest.rows[h - 1].0 > nearest.rows[0].0,
+            "{:?}",
+            nearest.rows
+        );
         let (run, gap) = nearest.rows[h - 1];
         let (run, gap) = (run as usize, gap as usize);
         let mut mask = vec![0u8; w * h];
@@ -157,7 +165,10 @@ mod tests {
         // region's columns. The scan starts after the yellow.
         let regions = [0..192, 128..w];
         let mut yellow = vec![Span::EMPTY; h];
-        yellow[h - 1] = Span { start: 100, end: 110 };
+        yellow[h - 1] = Span {
+            start: 100,
+            end: 110,
+        };
         let mut spans = vec![Span::EMPTY; h];
         spans[h - 1] = Span {
             start: (tape.start - 128) as u16,

@@ -239,13 +239,7 @@ impl Pipeline {
             [yellow_spans, white_spans],
         );
         if let Some(nearest) = &self.nearest_white {
-            nearest.apply(
-                white,
-                w,
-                &self.regions,
-                white_spans,
-                yellow_spans,
-            );
+            nearest.apply(white, w, &self.regions, white_spans, yellow_spans);
         }
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
