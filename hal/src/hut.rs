@@ -939,7 +939,7 @@ mod tests {
 
     #[test]
     fn with_the_bus_dead_every_stop_holds_the_board_in_reset() {
-        let mut r = rig(params());
+        let r = rig(params());
         r.log.take();
         r.stop_bus.fail_next(u32::MAX);
         r.drive.emergency_stop().stop_now();

@@ -119,9 +119,7 @@ mod tests {
     use super::*;
 
     fn row(s: &str) -> Vec<u8> {
-        s.bytes()
-            .map(|c| if c == '#' as u8 { 255 } else { 0 })
-            .collect()
+        s.bytes().map(|c| if c == b'#' { 255 } else { 0 }).collect()
     }
 
     #[test]
