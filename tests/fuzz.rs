@@ -70,7 +70,9 @@ fn mutate(input: &[u8], corpus: &[Vec<u8>], rng: &mut SplitMix64) -> Vec<u8> {
 
 /// The files of `tests/fixtures/fuzz/<name>/`, in name order (the directory must exist).
 fn corpus_files(name: &str) -> Vec<(String, Vec<u8>)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fuzz").join(name);
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/fuzz")
+        .join(name);
     let mut paths: Vec<_> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|entry| entry.unwrap().path())

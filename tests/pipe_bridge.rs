@@ -160,7 +160,10 @@ fn bad_input_sends_a_stop_command_and_exits_with_the_input_code() {
     assert_eq!(code, 3, "{err}");
     assert!(err.contains("frame 1 at byte"), "{err}");
     assert!(err.contains("bad magic \"NOPE\""), "{err}");
-    assert!(err.contains("(exit 3)"), "the report names the exit taken: {err}");
+    assert!(
+        err.contains("(exit 3)"),
+        "the report names the exit taken: {err}"
+    );
     assert_eq!(
         cmds.len(),
         2,
