@@ -291,18 +291,23 @@ impl ColourMasks {
 
 /// The `adaptive` mode's colour balance, estimated from each frame before its masks: per
 /// channel, a gain that makes the road's median colour grey (a coloured light tints the road as
-/// much as the tape; the road is most of the region of interest), then one contrast stretch of
-/// all channels that puts the road at [`Balance::ROAD_LEVEL`] and the frame's brightest
-/// percentile at [`Balance::BRIGHT_LEVEL`] (a dark room's white tape becomes as bright as a lit
-/// one's). The bands then hold in any light. Three 256-byte tables applied per pixel; estimated
-/// from a 1-in-16 sample of the pixels (~2400 at the default config, a few µs). As dt-core's
-/// anti-instagram, but per frame and without its k-means.
+/// much as the tape; the road is most of the region of interest), unless those gains would take
+/// the frame's brightest pale samples (white tape, glare; yellow tape is bright but saturated
+/// under any light), neutral as they are, out of white: then the light casts nothing and the
+/// road is coloured paint (a dark blue, green or purple mat), so the gains keep those brights
+/// white instead. Then one contrast stretch of all channels that puts the road at
+/// [`Balance::ROAD_LEVEL`] and the frame's brightest percentile at [`Balance::BRIGHT_LEVEL`]
+/// (a dark room's white tape becomes as bright as a lit one's). The bands then hold in any
+/// light. Three 256-byte tables applied per pixel; estimated from a 1-in-16 sample of the pixels
+/// (~2400 at the default config, a few µs; the neutral test reads that sample once more). As
+/// dt-core's anti-instagram, but per frame and without its k-means.
 #[derive(Clone, Debug)]
 pub struct Balance {
     /// Per channel, raw byte → balanced byte.
     tables: [[u8; 256]; 3],
-    /// Sample histograms per channel, and of the brightest channel.
-    histograms: [[u32; 256]; 4],
+    /// Sample histograms per channel, of the brightest channel, and of the brightest channel
+    /// of the pale samples.
+    histograms: [[u32; 256]; 5],
 }
 
 impl Balance {
@@ -316,6 +321,15 @@ impl Balance {
     pub const MAX_STRETCH: f32 = 4.0;
     /// Channel gains are kept within [1/MAX_GAIN, MAX_GAIN].
     pub const MAX_GAIN: f32 = 2.5;
+    /// The brightest samples are neutral (white tape under a white light, or clipped) below
+    /// this HSV saturation of their mean colour.
+    pub const NEUTRAL_SATURATION: f32 = 0.2;
+    /// Road gains that would raise neutral brights to this saturation are taken for coloured
+    /// paint, not light: the white band ends at 100 of 255 (0.39).
+    pub const WHITE_SATURATION: f32 = 0.35;
+    /// The fewest pale bright samples that tell the light's colour (of ~2400 at the default
+    /// config; the brightest percentile is ~24).
+    pub const MIN_PALE_BRIGHTS: u32 = 8;
 
     pub fn identity() -> Balance {
         let mut id = [0u8; 256];
@@ -324,7 +338,7 @@ impl Balance {
         }
         Balance {
             tables: [id; 3],
-            histograms: [[0; 256]; 4],
+            histograms: [[0; 256]; 5],
         }
     }
 
@@ -358,30 +372,41 @@ impl Balance {
                 for (h, &v) in self.histograms.iter_mut().zip(p) {
                     h[v as usize] += 1;
                 }
-                self.histograms[3][p[0].max(p[1]).max(p[2]) as usize] += 1;
+                let max = p[0].max(p[1]).max(p[2]) as usize;
+                self.histograms[3][max] += 1;
+                if is_pale(p) {
+                    self.histograms[4][max] += 1;
+                }
                 n += 1;
             }
         }
         if n == 0 {
             return;
         }
-        let percentile = |h: &[u32; 256], q: f32| {
-            let target = (q * n as f32).ceil().max(1.0) as u32;
-            let mut sum = 0;
-            for (v, &count) in h.iter().enumerate() {
-                sum += count;
-                if sum >= target {
-                    return v as u8;
-                }
-            }
-            255
-        };
+        let percentile = |h: &[u32; 256], q: f32| percentile_of(h, n, q);
         let road = [0, 1, 2].map(|c| percentile(&self.histograms[c], 0.5));
         let bright = percentile(&self.histograms[3], 1.0 - Self::BRIGHT_FRACTION);
         let grey = road.iter().map(|&v| v as f32).sum::<f32>() / 3.0;
-        let gains = road.map(|v| {
-            (grey.max(1.0) / (v as f32).max(1.0)).clamp(1.0 / Self::MAX_GAIN, Self::MAX_GAIN)
-        });
+        let gains_to_grey = |colour: [f32; 3]| {
+            let mean = colour.iter().sum::<f32>() / 3.0;
+            colour.map(|v| (mean.max(1.0) / v.max(1.0)).clamp(1.0 / Self::MAX_GAIN, Self::MAX_GAIN))
+        };
+        let road_gains = gains_to_grey(road.map(|v| v as f32));
+        // The light's colour shows in the brightest of the samples that are not strongly
+        // coloured: yellow tape is bright and saturated under any light.
+        let pale = self.histograms[4].iter().sum::<u32>();
+        let pale_bright = percentile_of(&self.histograms[4], pale, 1.0 - Self::BRIGHT_FRACTION);
+        let brights = Self::pale_mean_at_least(rgb, width, pale_bright);
+        let gains = match brights {
+            Some(brights)
+                if saturation(brights) < Self::NEUTRAL_SATURATION
+                    && saturation([0, 1, 2].map(|c| brights[c] * road_gains[c]))
+                        >= Self::WHITE_SATURATION =>
+            {
+                gains_to_grey(brights)
+            }
+            _ => road_gains,
+        };
         let span = (bright as f32 - grey).max(1.0);
         let stretch = ((Self::BRIGHT_LEVEL - Self::ROAD_LEVEL) / span).min(Self::MAX_STRETCH);
         for (table, gain) in self.tables.iter_mut().zip(gains) {
@@ -391,6 +416,50 @@ impl Balance {
             }
         }
     }
+
+    /// Mean colour of the pale samples of [`Balance::estimate`] whose brightest channel
+    /// reaches `level`, or `None` if there are fewer than [`Balance::MIN_PALE_BRIGHTS`].
+    fn pale_mean_at_least(rgb: &[u8], width: usize, level: u8) -> Option<[f32; 3]> {
+        let (mut sum, mut count) = ([0u32; 3], 0u32);
+        for row in rgb.chunks_exact(width * 3).step_by(4) {
+            for p in row.chunks_exact(3).step_by(4) {
+                if is_pale(p) && p[0].max(p[1]).max(p[2]) >= level {
+                    for (s, &v) in sum.iter_mut().zip(p) {
+                        *s += v as u32;
+                    }
+                    count += 1;
+                }
+            }
+        }
+        (count >= Self::MIN_PALE_BRIGHTS).then(|| sum.map(|s| s as f32 / count as f32))
+    }
+}
+
+/// Whether an RGB sample is pale: HSV saturation below 0.5.
+fn is_pale(p: &[u8]) -> bool {
+    let max = p[0].max(p[1]).max(p[2]) as u32;
+    let min = p[0].min(p[1]).min(p[2]) as u32;
+    2 * (max - min) < max
+}
+
+/// The smallest value at or below which a share `q` of the `n` samples of `h` lie.
+fn percentile_of(h: &[u32; 256], n: u32, q: f32) -> u8 {
+    let target = (q * n as f32).ceil().max(1.0) as u32;
+    let mut sum = 0;
+    for (v, &count) in h.iter().enumerate() {
+        sum += count;
+        if sum >= target {
+            return v as u8;
+        }
+    }
+    255
+}
+
+/// HSV saturation of a colour, 0..=1: (max − min) / max.
+fn saturation(c: [f32; 3]) -> f32 {
+    let max = c.iter().cloned().fold(0.0, f32::max);
+    let min = c.iter().cloned().fold(f32::MAX, f32::min);
+    if max > 0.0 { (max - min) / max } else { 0.0 }
 }
 
 /// One ROI row's working buffers for [`ColourMasks::apply`], sized at start-up.
@@ -474,6 +543,56 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A 64x32 road of `road` colour with white tape in columns 0..8 and yellow in 8..16, as
+    /// balanced by the adaptive mode: the (white, yellow) verdicts of the masks on the tape.
+    fn balanced_tape(road: [u8; 3], white: [u8; 3], yellow: [u8; 3]) -> (u8, u8) {
+        let mut rgb = Vec::new();
+        for _ in 0..32 {
+            for x in 0..64 {
+                rgb.extend_from_slice(match x {
+                    0..8 => &white,
+                    8..16 => &yellow,
+                    _ => &road,
+                });
+            }
+        }
+        let mut m = ColourMasks::new(&Config::default().vision);
+        m.balance.estimate(&rgb, 64);
+        let is = |c: [u8; 3]| m.classify(c[0], c[1], c[2]);
+        (is(white), is(yellow))
+    }
+
+    #[test]
+    fn a_light_cast_on_road_and_tape_is_taken_out() {
+        // A blue light: the road and the white tape alike are bluish.
+        let tint = |c: [f32; 3]| [c[0] * 0.8, c[1] * 0.9, (c[2] * 1.3).min(255.0)].map(|v| v as u8);
+        let (white, yellow) = balanced_tape(
+            tint([30.0; 3]),
+            tint([200.0; 3]),
+            tint([220.0, 200.0, 40.0]),
+        );
+        assert_eq!((white, yellow), (0b10, 0b01));
+    }
+
+    #[test]
+    fn a_coloured_road_under_white_light_keeps_white_tape_white() {
+        // Green paint under a white light: neutral tape. Balancing the road to grey would turn
+        // the white magenta and the yellow orange (seen in the randomised simulator).
+        let (white, yellow) = balanced_tape([22, 50, 22], [250, 250, 250], [228, 223, 29]);
+        assert_eq!((white, yellow), (0b10, 0b01));
+    }
+
+    #[test]
+    fn yellow_tape_brighter_than_the_white_does_not_hide_a_white_light() {
+        // A purple mat; the yellow tape is the brightest thing in view. The light is told by the
+        // brightest pale samples (the white tape), not by the yellow: balancing to the road
+        // would turn the yellow green.
+        let (white, yellow) = balanced_tape([56, 30, 46], [210, 210, 208], [253, 241, 6]);
+        assert_eq!((white, yellow), (0b10, 0b01));
+        assert!(is_pale(&[210, 210, 208]) && is_pale(&[56, 30, 46]));
+        assert!(!is_pale(&[253, 241, 6]), "no overflow in 2 · (max − min)");
     }
 
     #[test]
