@@ -321,8 +321,8 @@ impl Balance {
     pub const MAX_STRETCH: f32 = 4.0;
     /// Channel gains are kept within [1/MAX_GAIN, MAX_GAIN].
     pub const MAX_GAIN: f32 = 2.5;
-    /// The brightest samples are neutral (white tape under a white light, or clipped) below
-    /// this HSV saturation of their mean colour.
+    /// The brightest pale samples are neutral (white tape under a white light, or clipped)
+    /// below this HSV saturation of their mean colour.
     pub const NEUTRAL_SATURATION: f32 = 0.2;
     /// Road gains that would raise neutral brights to this saturation are taken for coloured
     /// paint, not light: the white band ends at 100 of 255 (0.39).

@@ -56,9 +56,9 @@ impl NearestWhite {
 
     /// Clear, in each row of `white` (`width` px per row), every pixel past the first run right
     /// of the row's yellow, and shrink the row's span to match. Each marking's spans are in its
-    /// region's columns (`regions` by [`LineKind::index`](super::LineKind::index)), as the mask stage records them.
-    /// Budget: one pass over each row's span (~5 µs per frame at the default config). No
-    /// allocation.
+    /// region's columns (`regions` by [`LineKind::index`](super::LineKind::index)), as the mask
+    /// stage records them. Budget: one pass over each row's span, ≤ 10 µs per frame at the
+    /// default config. No allocation.
     pub fn apply(
         &self,
         white: &mut [u8],
