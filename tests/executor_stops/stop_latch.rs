@@ -1,6 +1,6 @@
 //! The emergency stop is the bus's last word. The real HUT driver (over a recording I2C bus and
-//! GPIO lines) under the executor: the loop stalls in one stage (vision, control, or inside a
-//! bus transaction of the command), the watchdog trips and commands the stop, the stage returns
+//! GPIO lines) under the executor: the loop stalls in one stage (the camera read, vision,
+//! control, or inside a bus transaction of the command), the watchdog trips and commands the stop, the stage returns
 //! and the loop carries on; or a thread panics while the loop drives. In every case the last
 //! transactions on the bus are the stop, and no command follows it.
 
@@ -14,12 +14,14 @@ use ducklane::executor::{ControlInput, Executor, RunLimits};
 use ducklane::hal::hut::MOTOR_ADDRESS;
 use ducklane::hal::mock::{OwnedImage, ScriptedCamera};
 use ducklane::hal::recording::{RecordingBus, StallingBus, TxLog};
-use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
+use ducklane::hal::{Camera, CaptureStats, Frame, HalError, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::LaneEstimate;
 
 /// Where the loop stalls, at its `STALL_CYCLE`-th cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Stage {
+    /// Inside `Camera::latest` (a driver call that does not return).
+    Capture,
     Vision,
     Control,
     /// Inside the command's second block write.
@@ -27,6 +29,24 @@ enum Stage {
 }
 
 const STALL_CYCLE: u32 = 20;
+
+/// A camera that calls `before_read` with the read's number (from 1) before each read.
+struct GatedCamera<F: FnMut(u32)> {
+    inner: ScriptedCamera,
+    reads: u32,
+    before_read: F,
+}
+
+impl<F: FnMut(u32)> Camera for GatedCamera<F> {
+    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
+        self.reads += 1;
+        (self.before_read)(self.reads);
+        self.inner.latest()
+    }
+    fn stats(&self) -> CaptureStats {
+        self.inner.stats()
+    }
+}
 
 fn stall_in(stage: Stage) {
     let log = TxLog::default();
@@ -51,11 +71,6 @@ fn stall_in(stage: Stage) {
     config.executor.watchdog_periods = 10;
     let period = config.executor.period_ns();
     let clock = ManualClock::new(0);
-    let camera = ScriptedCamera::new(
-        vec![OwnedImage::filled(8, 4, PixelFormat::Grey, 9)],
-        clock.clone(),
-    )
-    .periodic(0, period, 1000);
     let cycles = Arc::new(AtomicU32::new(0));
     let stall_here = move |here: Stage, n: u32| {
         if here == stage
@@ -64,6 +79,16 @@ fn stall_in(stage: Stage) {
         {
             let _ = r.recv();
         }
+    };
+    let s0 = stall_here.clone();
+    let camera = GatedCamera {
+        inner: ScriptedCamera::new(
+            vec![OwnedImage::filled(8, 4, PixelFormat::Grey, 9)],
+            clock.clone(),
+        )
+        .periodic(0, period, 1000),
+        reads: 0,
+        before_read: move |n| s0(Stage::Capture, n),
     };
     let (c1, s1) = (Arc::clone(&cycles), stall_here.clone());
     let perceive = move |_: &Frame<'_>, _: u64| {
@@ -90,6 +115,11 @@ fn stall_in(stage: Stage) {
     release.send(()).unwrap();
     runner.join().unwrap();
     crate::common::hut::assert_the_stop_is_the_last_word(&log.take(), &format!("{stage:?}"));
+}
+
+#[test]
+fn a_stall_in_the_camera_read_ends_with_the_stop_on_the_bus() {
+    stall_in(Stage::Capture);
 }
 
 #[test]
