@@ -16,7 +16,7 @@ pub mod writer;
 pub use format::{CycleLog, LogCounters, LoggedFrame};
 pub use observer::RecordingObserver;
 pub use reader::{LogError, LogReader, Truncation};
-pub use writer::{Recorder, RecorderOptions, RecorderStats};
+pub use writer::{LogSink, Recorder, RecorderOptions, RecorderStats};
 
 /// A recorder for a run with `config` (written whole into the log's header, command-line
 /// overrides included, so a replay runs with exactly these settings), sized for the camera's

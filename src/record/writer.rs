@@ -34,6 +34,19 @@ pub struct RecorderStats {
     pub bytes_written: u64,
 }
 
+/// Where the writer thread puts the log: a file, or any byte sink that can make what it was
+/// given durable.
+pub trait LogSink: Write + Send + 'static {
+    /// Make everything written so far durable (a file: `fsync` of its data).
+    fn sync(&mut self) -> io::Result<()>;
+}
+
+impl LogSink for File {
+    fn sync(&mut self) -> io::Result<()> {
+        self.sync_data()
+    }
+}
+
 /// Records cycles to a log file from a background thread.
 pub struct Recorder {
     free: Receiver<Vec<u8>>,
@@ -48,8 +61,18 @@ pub struct Recorder {
 impl Recorder {
     /// Create `path` (truncating it), write the header naming `config_text`, start the writer.
     pub fn create(path: &Path, config_text: &str, options: RecorderOptions) -> io::Result<Self> {
-        let file = File::create(path)?;
-        let mut out = BufWriter::with_capacity(1 << 20, file);
+        Self::start(File::create(path)?, path, config_text, options)
+    }
+
+    /// Write the header naming `config_text` to `sink` (called `name` in messages) and start
+    /// the writer thread on it.
+    pub fn start<S: LogSink>(
+        sink: S,
+        name: &Path,
+        config_text: &str,
+        options: RecorderOptions,
+    ) -> io::Result<Self> {
+        let mut out = BufWriter::with_capacity(1 << 20, sink);
         let mut header = Vec::new();
         encode_file_header(config_text, &mut header);
         out.write_all(&header)?;
@@ -78,7 +101,7 @@ impl Recorder {
             options,
             frames_seen: 0,
             dropped: 0,
-            path: path.to_path_buf(),
+            path: name.to_path_buf(),
         })
     }
 
@@ -146,8 +169,8 @@ impl Drop for Recorder {
     }
 }
 
-fn write_loop(
-    mut out: BufWriter<File>,
+fn write_loop<S: LogSink>(
+    mut out: BufWriter<S>,
     filled: Receiver<Vec<u8>>,
     free: SyncSender<Vec<u8>>,
     mut bytes: u64,
@@ -175,6 +198,6 @@ fn write_loop(
         let _ = free.try_send(body);
     }
     out.flush()?;
-    out.get_ref().sync_data()?;
+    out.get_mut().sync()?;
     Ok((records, bytes))
 }
