@@ -22,7 +22,9 @@ cache=${HIL_CACHE:-$here/cache}
 #   capture-bench 5: drain and thread capture side by side at 30 Hz (~50 s): frames, no errors,
 #                    none older than 2 periods; prints the comparison table
 #   camera-recover 6: feeder pauses in each capture mode -> stop, reopen, drive again, exit 0
-enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame capture-bench camera-recover)
+#   stops         7: SIGHUP, SIGQUIT -> PWM 0, exit 0; `hw stop` stops wheels left turning, and
+#                    with the HUT not answering holds it in reset (keep-alive low), exit 4
+enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame capture-bench camera-recover stops)
 # shellcheck disable=SC2206 # a space-separated list on purpose
 [ -n "${HIL_SCENARIOS:-}" ] && enabled=(${HIL_SCENARIOS})
 
