@@ -299,7 +299,7 @@ impl ColourMasks {
 /// [`Balance::ROAD_LEVEL`] and the frame's brightest percentile at [`Balance::BRIGHT_LEVEL`]
 /// (a dark room's white tape becomes as bright as a lit one's). The bands then hold in any
 /// light. Three 256-byte tables applied per pixel; estimated from a 1-in-16 sample of the pixels
-/// (~2400 at the default config, a few µs; the neutral test reads that sample once more). As
+/// (~2400 at the default config, a few µs, one pass). As
 /// dt-core's anti-instagram, but per frame and without its k-means.
 #[derive(Clone, Debug)]
 pub struct Balance {
@@ -308,6 +308,8 @@ pub struct Balance {
     /// Sample histograms per channel, of the brightest channel, and of the brightest channel
     /// of the pale samples.
     histograms: [[u32; 256]; 5],
+    /// Per brightest-channel value, the channel sums of the pale samples with that value.
+    pale_sums: [[u32; 3]; 256],
 }
 
 impl Balance {
@@ -339,6 +341,7 @@ impl Balance {
         Balance {
             tables: [id; 3],
             histograms: [[0; 256]; 5],
+            pale_sums: [[0; 3]; 256],
         }
     }
 
@@ -366,6 +369,7 @@ impl Balance {
         for h in self.histograms.iter_mut() {
             h.fill(0);
         }
+        self.pale_sums.fill([0; 3]);
         let mut n = 0u32;
         for row in rgb.chunks_exact(width * 3).step_by(4) {
             for p in row.chunks_exact(3).step_by(4) {
@@ -376,6 +380,9 @@ impl Balance {
                 self.histograms[3][max] += 1;
                 if is_pale(p) {
                     self.histograms[4][max] += 1;
+                    for (s, &v) in self.pale_sums[max].iter_mut().zip(p) {
+                        *s += v as u32;
+                    }
                 }
                 n += 1;
             }
@@ -396,7 +403,7 @@ impl Balance {
         // coloured: yellow tape is bright and saturated under any light.
         let pale = self.histograms[4].iter().sum::<u32>();
         let pale_bright = percentile_of(&self.histograms[4], pale, 1.0 - Self::BRIGHT_FRACTION);
-        let brights = Self::pale_mean_at_least(rgb, width, pale_bright);
+        let brights = self.pale_mean_at_least(pale_bright);
         let gains = match brights {
             Some(brights)
                 if saturation(brights) < Self::NEUTRAL_SATURATION
@@ -419,16 +426,12 @@ impl Balance {
 
     /// Mean colour of the pale samples of [`Balance::estimate`] whose brightest channel
     /// reaches `level`, or `None` if there are fewer than [`Balance::MIN_PALE_BRIGHTS`].
-    fn pale_mean_at_least(rgb: &[u8], width: usize, level: u8) -> Option<[f32; 3]> {
+    fn pale_mean_at_least(&self, level: u8) -> Option<[f32; 3]> {
         let (mut sum, mut count) = ([0u32; 3], 0u32);
-        for row in rgb.chunks_exact(width * 3).step_by(4) {
-            for p in row.chunks_exact(3).step_by(4) {
-                if is_pale(p) && p[0].max(p[1]).max(p[2]) >= level {
-                    for (s, &v) in sum.iter_mut().zip(p) {
-                        *s += v as u32;
-                    }
-                    count += 1;
-                }
+        for v in level as usize..256 {
+            count += self.histograms[4][v];
+            for (s, &add) in sum.iter_mut().zip(&self.pale_sums[v]) {
+                *s += add;
             }
         }
         (count >= Self::MIN_PALE_BRIGHTS).then(|| sum.map(|s| s as f32 / count as f32))
