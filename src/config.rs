@@ -78,6 +78,7 @@ impl Config {
         self.vision.yellow_region = [0.0, 0.5];
         self.vision.white_region = [0.5, 1.0];
         self.vision.nearest_white_only = false;
+        self.vision.white_contrast = false;
     }
 
     /// Load `path` on top of the defaults.

@@ -15,6 +15,7 @@ use ducklane::sim::world::scene::{
     DEFAULT_PALETTE, FloorTexture, Paint, Palette, Pose2, Renderer, Scene, WHITE_EDGE_Y_M, encode,
     frame_len,
 };
+use ducklane::sim::world::{Appearance, Glare, Light};
 use ducklane::vision::{LineKind, Pipeline};
 
 /// The standard straight lane with either marking left out.
@@ -42,6 +43,8 @@ fn curve(radius_m: f64, left: bool) -> Scene {
 struct Rig {
     config: Config,
     renderer: Renderer,
+    /// Uneven light laid over each rendered frame (a glare spot), if any.
+    light: Option<Light>,
     rgb: Vec<u8>,
     raw: Vec<u8>,
 }
@@ -52,6 +55,7 @@ impl Rig {
         let cam = config.camera.model();
         Rig {
             renderer: Renderer::new(&cam),
+            light: None,
             rgb: vec![0; (cam.width * cam.height * 3) as usize],
             raw: Vec::new(),
             config,
@@ -80,6 +84,9 @@ impl Rig {
         let (w, h) = (self.renderer.width(), self.renderer.height());
         self.renderer
             .render_rgb(&texture, pose, palette, &mut self.rgb);
+        if let Some(light) = &self.light {
+            light.apply(&mut self.rgb);
+        }
         self.raw.resize(frame_len(format, w, h), 0);
         encode(&self.rgb, w, h, format, &mut self.raw);
         let frame = Frame::new(&self.raw, w, h, format.min_stride(w), format, 42, 1_000).unwrap();
@@ -375,6 +382,63 @@ fn a_light_floor_beyond_the_white_edge_is_not_taken_for_it() {
         assert!(
             before >= 50 && kept * 20 < before,
             "pose {at:?}: {kept} floor pixels in the white mask, {before} without the step"
+        );
+    }
+}
+
+/// A glare spot (a lamp's reflection) on the road between the robot and the white edge: bright
+/// and colourless, it passes the white band, and as the first white run of its rows it would
+/// also hide the tape behind it from the nearest-white step. Its brightness fades out smoothly,
+/// so `white_contrast` drops its runs: the white mask holds none of its core, where without
+/// that step it holds a few hundred pixels, and the estimate holds.
+#[test]
+fn a_glare_spot_on_the_road_is_not_taken_for_the_white_edge() {
+    let mut rig = Rig::new();
+    let cam = rig.config.camera.model();
+    let glare = Glare {
+        centre: (0.62, 0.78),
+        radius: 0.07,
+        strength: 0.75,
+    };
+    rig.light = Some(Light::new(
+        &Appearance {
+            glare: Some(glare),
+            ..Appearance::nominal(0.0)
+        },
+        cam.width,
+        cam.height,
+    ));
+    // White mask pixels within half the glare's radius of its centre.
+    let in_core = |p: &Pipeline| {
+        let roi = p.roi();
+        let w = roi.width as usize;
+        let (cx, cy) = (
+            glare.centre.0 * cam.width as f64,
+            glare.centre.1 * cam.height as f64,
+        );
+        let r = 0.5 * glare.radius * cam.width as f64;
+        p.mask(LineKind::White)
+            .iter()
+            .enumerate()
+            .filter(|&(i, &m)| {
+                let (u, v) = roi.frame_point((i % w) as f64, (i / w) as f64);
+                m != 0 && (u - cx).hypot(v - cy) < r
+            })
+            .count()
+    };
+    let scene = straight(true, true);
+    for (y, yaw) in [(0.0, 0.0), (0.02, 6.0), (-0.02, -6.0)] {
+        let at = pose(y, yaw);
+        let (p, e) = rig.process(&scene, at, &DEFAULT_PALETTE, PixelFormat::Rgb24);
+        assert!(e.found.white && e.found.yellow, "{e:?}");
+        assert_pose(&e, yaw, y, 3.0, 0.02, "glare");
+        rig.config.vision.white_contrast = false;
+        let (without, _) = rig.process(&scene, at, &DEFAULT_PALETTE, PixelFormat::Rgb24);
+        rig.config.vision.white_contrast = true;
+        let (kept, before) = (in_core(&p), in_core(&without));
+        assert!(
+            before >= 100 && kept == 0,
+            "pose {at:?}: {kept} glare pixels in the white mask, {before} without the step"
         );
     }
 }

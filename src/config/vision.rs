@@ -42,6 +42,10 @@ pub struct VisionConfig {
     /// ([`NearestWhite`](crate::vision::nearest_white::NearestWhite)): a light floor beyond the
     /// road's edge is not the lane's. The paper's mode has no such step.
     pub nearest_white_only: bool,
+    /// Keep a row's run of white only if one of its ends is a sharp step
+    /// ([`WhiteContrast`](crate::vision::white_contrast::WhiteContrast)): a glare spot is bright
+    /// and colourless but fades out as a ramp. The paper's mode has no such step.
+    pub white_contrast: bool,
     pub max_segments: usize,
     pub lane_width_m: f64,
     pub yellow_width_m: f64,

@@ -36,6 +36,7 @@ pub mod nearest_white;
 pub mod pipeline;
 pub mod roi;
 pub mod spans;
+pub mod white_contrast;
 
 pub use hough::Segment;
 pub use pipeline::{NoTimer, Pipeline, Stage, StageTimer};

@@ -17,7 +17,7 @@
 use std::ops::Range;
 
 use super::roi::RoiGeometry;
-use super::spans::Span;
+use super::spans::{Runs, Span};
 use crate::hal::CameraModel;
 
 /// The fewest pixels a run needs to be taken for the tape, and the fewest dark pixels that end
@@ -94,24 +94,18 @@ impl NearestWhite {
 /// `min_gap` zero bytes: the column after that run, or `None` if no such run ends in `row`.
 fn first_run_end(row: &[u8], origin: usize, min_run: u16, min_gap: u16) -> Option<usize> {
     let (min_run, min_gap) = (min_run as usize, min_gap as usize);
-    let mut run_start = None;
-    let mut last_on = 0;
-    for (x, &b) in row.iter().enumerate().skip(origin) {
-        if b != 0 {
-            if run_start.is_none() {
-                run_start = Some(x);
-            }
-            last_on = x;
-        } else if let Some(start) = run_start
-            && x - last_on >= min_gap
-        {
-            if last_on + 1 - start >= min_run {
-                return Some(last_on + 1);
-            }
-            run_start = None;
-        }
+    let mut runs = Runs::from(origin);
+    // The runs seen since the last gap of `min_gap`, merged.
+    let mut group: Option<Range<usize>> = None;
+    let ends_a_tape = |g: &Range<usize>, next: usize| next - g.end >= min_gap && g.len() >= min_run;
+    while let Some(run) = runs.next_in(row) {
+        group = match group {
+            Some(g) if run.start - g.end < min_gap => Some(g.start..run.end),
+            Some(g) if ends_a_tape(&g, run.start) => return Some(g.end),
+            _ => Some(run),
+        };
     }
-    None
+    group.filter(|g| ends_a_tape(g, row.len())).map(|g| g.end)
 }
 
 #[cfg(test)]

@@ -21,6 +21,7 @@ use super::lines::{LaneFitter, LineFit};
 use super::nearest_white::NearestWhite;
 use super::roi::RoiGeometry;
 use super::spans::Span;
+use super::white_contrast::WhiteContrast;
 use super::{GreyView, GreyViewMut, LineKind, VisionError};
 use crate::config::Config;
 use crate::executor::Perceive;
@@ -92,6 +93,8 @@ pub struct Pipeline {
     /// ROI columns of each marking, by [`LineKind::index`].
     regions: [Range<usize>; 2],
     colour: ColourMasks,
+    /// Drops white pixels that do not stand out from the road (`vision.white_contrast`).
+    white_contrast: Option<WhiteContrast>,
     /// Drops the white mask past each row's first run (`vision.nearest_white_only`).
     nearest_white: Option<NearestWhite>,
     canny_low: i32,
@@ -175,6 +178,7 @@ impl Pipeline {
             roi,
             regions,
             colour: ColourMasks::new(v),
+            white_contrast: v.white_contrast.then_some(WhiteContrast),
             nearest_white: v
                 .nearest_white_only
                 .then(|| NearestWhite::new(&camera, &roi, v.white_width_m)),
@@ -238,6 +242,10 @@ impl Pipeline {
             &mut self.mask_row,
             [yellow_spans, white_spans],
         );
+        if let Some(contrast) = &self.white_contrast {
+            let white_cols = &self.regions[LineKind::White.index()];
+            contrast.apply(white, &self.rgb, w, white_cols, white_spans);
+        }
         if let Some(nearest) = &self.nearest_white {
             nearest.apply(white, w, &self.regions, white_spans, yellow_spans);
         }

@@ -55,6 +55,32 @@ impl Span {
     }
 }
 
+/// The maximal runs of non-zero bytes of a row, left to right, as a cursor: each step is given
+/// the row again, so the caller may clear a run before it asks for the next (the white-mask
+/// steps do). O(pixels scanned); no allocation.
+#[derive(Clone, Copy, Debug)]
+pub struct Runs {
+    at: usize,
+}
+
+impl Runs {
+    /// Runs at or after column `start`.
+    pub fn from(start: usize) -> Runs {
+        Runs { at: start }
+    }
+
+    /// The next run of `row`, or `None` when the row has no more.
+    pub fn next_in(&mut self, row: &[u8]) -> Option<std::ops::Range<usize>> {
+        let start = self.at + row.get(self.at..)?.iter().position(|&b| b != 0)?;
+        let end = row[start..]
+            .iter()
+            .position(|&b| b == 0)
+            .map_or(row.len(), |n| start + n);
+        self.at = end;
+        Some(start..end)
+    }
+}
+
 /// The span of the non-zero bytes of `row`. Budget: ~0.1 ns per byte (zero runs are skipped
 /// eight bytes at a time from both ends).
 pub fn nonzero_span(row: &[u8]) -> Span {
@@ -119,6 +145,20 @@ pub fn reach_of(spans: &[Span], y: usize, rows: usize, cols: u16, width: usize) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn runs_are_the_maximal_nonzero_stretches_and_survive_clearing() {
+        let mut row = [0u8, 7, 7, 0, 0, 9, 0, 1, 1, 1];
+        let mut runs = Runs::from(0);
+        assert_eq!(runs.next_in(&row), Some(1..3));
+        row[1..3].fill(0);
+        assert_eq!(runs.next_in(&row), Some(5..6));
+        assert_eq!(runs.next_in(&row), Some(7..10));
+        assert_eq!(runs.next_in(&row), None);
+        assert_eq!(Runs::from(6).next_in(&row), Some(7..10));
+        assert_eq!(Runs::from(2).next_in(&[0, 0, 5, 5]), Some(2..4));
+        assert_eq!(Runs::from(11).next_in(&row), None);
+    }
 
     #[test]
     fn spans_cover_exactly_the_nonzero_bytes() {
