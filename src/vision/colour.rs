@@ -96,7 +96,7 @@ impl ColourMasks {
                 .fold(0, |bits, k| bits | 1 << k),
             sdiv,
             hdiv,
-            balance: Balance::identity(),
+            balance: Balance::identity([bands[0][0][0], bands[0][1][0]]),
             band_v_floor: v_floor,
         }
     }
@@ -308,6 +308,8 @@ pub struct Balance {
     /// Sample histograms per channel, of the brightest channel, and of the brightest channel
     /// of the pale samples.
     histograms: [[u32; 256]; 5],
+    /// The yellow band's hues (OpenCV units), for [`Balance::whitens`].
+    yellow_hue: [u8; 2],
     /// Per brightest-channel value, the channel sums of the pale samples with that value.
     pale_sums: [[u32; 3]; 256],
 }
@@ -333,7 +335,8 @@ impl Balance {
     /// config; the brightest percentile is ~24).
     pub const MIN_PALE_BRIGHTS: u32 = 8;
 
-    pub fn identity() -> Balance {
+    /// The identity balance, for masks whose yellow band spans the hues `yellow_hue`.
+    pub fn identity(yellow_hue: [u8; 2]) -> Balance {
         let mut id = [0u8; 256];
         for (i, v) in id.iter_mut().enumerate() {
             *v = i as u8;
@@ -341,6 +344,7 @@ impl Balance {
         Balance {
             tables: [id; 3],
             histograms: [[0; 256]; 5],
+            yellow_hue,
             pale_sums: [[0; 3]; 256],
         }
     }
@@ -407,8 +411,7 @@ impl Balance {
         let gains = match brights {
             Some(brights)
                 if saturation(brights) < Self::NEUTRAL_SATURATION
-                    && saturation([0, 1, 2].map(|c| brights[c] * road_gains[c]))
-                        >= Self::WHITE_SATURATION =>
+                    && !self.whitens([0, 1, 2].map(|c| brights[c] * road_gains[c])) =>
             {
                 gains_to_grey(brights)
             }
@@ -422,6 +425,16 @@ impl Balance {
                 *out = v.clamp(0.0, 255.0) as u8;
             }
         }
+    }
+
+    /// Whether the masks would take a balanced `colour` for white: below the white band's
+    /// saturation, and not tinted towards yellow (which [`ColourMasks::classify`] never takes
+    /// for white).
+    fn whitens(&self, colour: [f32; 3]) -> bool {
+        let s = saturation(colour);
+        let [low, high] = self.yellow_hue.map(|h| h as f32);
+        let yellowish = (low..=high).contains(&hue(colour)) && s * 255.0 >= YELLOWISH_S as f32;
+        s < Self::WHITE_SATURATION && !yellowish
     }
 
     /// Mean colour of the pale samples of [`Balance::estimate`] whose brightest channel
@@ -456,6 +469,24 @@ fn percentile_of(h: &[u32; 256], n: u32, q: f32) -> u8 {
         }
     }
     255
+}
+
+/// HSV hue of a colour in OpenCV's units (0..180).
+fn hue(c: [f32; 3]) -> f32 {
+    let [r, g, b] = c;
+    let max = r.max(g).max(b);
+    let diff = max - r.min(g).min(b);
+    if diff <= 0.0 {
+        return 0.0;
+    }
+    let degrees = if max == r {
+        60.0 * (g - b) / diff
+    } else if max == g {
+        120.0 + 60.0 * (b - r) / diff
+    } else {
+        240.0 + 60.0 * (r - g) / diff
+    };
+    degrees.rem_euclid(360.0) / 2.0
 }
 
 /// HSV saturation of a colour, 0..=1: (max − min) / max.
@@ -584,6 +615,14 @@ mod tests {
         // Green paint under a white light: neutral tape. Balancing the road to grey would turn
         // the white magenta and the yellow orange (seen in the randomised simulator).
         let (white, yellow) = balanced_tape([22, 50, 22], [250, 250, 250], [228, 223, 29]);
+        assert_eq!((white, yellow), (0b10, 0b01));
+    }
+
+    #[test]
+    fn a_faintly_coloured_road_does_not_tint_white_tape_yellow() {
+        // A pale purple mat (simulator seed 2, run 5): its gains would only tint the tape
+        // (saturation ~0.2, within the white band) but towards yellow, which is never white.
+        let (white, yellow) = balanced_tape([95, 92, 126], [220, 221, 221], [210, 200, 40]);
         assert_eq!((white, yellow), (0b10, 0b01));
     }
 
