@@ -18,8 +18,10 @@ fn a_failed_allocation_commands_the_emergency_stop_first() {
     let log = drive.log();
     let guard = register(drive.emergency_stop());
     let impossible = Layout::from_size_align(1 << 62, 8).unwrap();
-    // SAFETY: a plain allocation request; a non-null result would be freed below.
-    let p = unsafe { ALLOCATOR.alloc(impossible) };
+    // SAFETY: a plain allocation request (a non-null result fails the test). `black_box`:
+    // the optimiser may otherwise drop an allocation whose pointer is only compared with null,
+    // and fold the comparison (seen in release builds with 16 codegen units).
+    let p = std::hint::black_box(unsafe { ALLOCATOR.alloc(impossible) });
     assert!(p.is_null(), "2^62 bytes cannot be allocated");
     assert_eq!(log.lock().unwrap().events, vec![DriveEvent::EmergencyStop]);
     // Ordinary allocations go through untouched, and after the guard is gone nothing is stopped.
@@ -27,7 +29,7 @@ fn a_failed_allocation_commands_the_emergency_stop_first() {
     assert_eq!(v.iter().sum::<u64>(), 499_500);
     drop(guard);
     // SAFETY: as above.
-    let p = unsafe { ALLOCATOR.alloc(impossible) };
+    let p = std::hint::black_box(unsafe { ALLOCATOR.alloc(impossible) });
     assert!(p.is_null());
     assert_eq!(
         log.lock().unwrap().events.len(),
