@@ -157,20 +157,17 @@ def main():
     failed = None
     from ducklane_gym.pipe import DucklaneError
     try:
-        if args.jobs == 1:
-            for task in tasks:
-                r = _worker(task)
+        import multiprocessing as mp
+        # Every episode in a process of its own: the gym's reset does not restore all of its
+        # state, and an episode run after another in the same process could end differently
+        # (small_loop_cw run 1: 11.3 s after run 0, 45.8 s alone).
+        with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+            for r in pool.imap_unordered(_worker, tasks):
                 results.append(r)
                 print(progress_line(r, len(results), len(tasks)), flush=True)
                 if r["controller_info"].get("exit_code") not in (None, 0):
                     print(f"  ducklane exited with {r['controller_info']['exit_code']}:\n"
                           f"{r['controller_info'].get('log_tail', '')}", flush=True)
-        else:
-            import multiprocessing as mp
-            with mp.get_context("spawn").Pool(args.jobs) as pool:
-                for r in pool.imap_unordered(_worker, tasks):
-                    results.append(r)
-                    print(progress_line(r, len(results), len(tasks)), flush=True)
     except DucklaneError as e:
         failed = str(e)
         print(f"eval.py: {e}", file=sys.stderr)
