@@ -14,7 +14,7 @@ use ducklane::executor::{ControlInput, Executor, RunLimits};
 use ducklane::hal::hut::MOTOR_ADDRESS;
 use ducklane::hal::mock::{OwnedImage, ScriptedCamera};
 use ducklane::hal::recording::{RecordingBus, StallingBus, TxLog};
-use ducklane::hal::{Camera, CaptureStats, Frame, HalError, ManualClock, PixelFormat, WheelDuty};
+use ducklane::hal::{Frame, ManualClock, PixelFormat, WheelDuty};
 use ducklane::lane::LaneEstimate;
 
 /// Where the loop stalls, at its `STALL_CYCLE`-th cycle.
@@ -29,24 +29,6 @@ enum Stage {
 }
 
 const STALL_CYCLE: u32 = 20;
-
-/// A camera that calls `before_read` with the read's number (from 1) before each read.
-struct GatedCamera<F: FnMut(u32)> {
-    inner: ScriptedCamera,
-    reads: u32,
-    before_read: F,
-}
-
-impl<F: FnMut(u32)> Camera for GatedCamera<F> {
-    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
-        self.reads += 1;
-        (self.before_read)(self.reads);
-        self.inner.latest()
-    }
-    fn stats(&self) -> CaptureStats {
-        self.inner.stats()
-    }
-}
 
 fn stall_in(stage: Stage) {
     let log = TxLog::default();
@@ -81,7 +63,7 @@ fn stall_in(stage: Stage) {
         }
     };
     let s0 = stall_here.clone();
-    let camera = GatedCamera {
+    let camera = crate::GatedCamera {
         inner: ScriptedCamera::new(
             vec![OwnedImage::filled(8, 4, PixelFormat::Grey, 9)],
             clock.clone(),

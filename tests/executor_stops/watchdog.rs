@@ -10,36 +10,8 @@ use std::time::Duration;
 use ducklane::config::Config;
 use ducklane::executor::{ControlInput, Executor, RunLimits, StopReason};
 use ducklane::hal::mock::{DriveEvent, OwnedImage, RecordingDrive, ScriptedCamera};
-use ducklane::hal::{
-    Camera, CaptureStats, Clock, Frame, HalError, ManualClock, MonotonicClock, PixelFormat,
-    WheelDuty,
-};
+use ducklane::hal::{Clock, Frame, ManualClock, MonotonicClock, PixelFormat, WheelDuty};
 use ducklane::lane::LaneEstimate;
-
-/// Delegates to a scripted camera, but its `stall_at`-th call blocks until `release` fires.
-struct StallingCamera {
-    inner: ScriptedCamera,
-    calls: u64,
-    stall_at: u64,
-    release: mpsc::Receiver<()>,
-    /// Wall time the stall began \[ns\].
-    stalled_at_ns: Arc<AtomicU64>,
-}
-
-impl Camera for StallingCamera {
-    fn latest(&mut self) -> Result<Option<Frame<'_>>, HalError> {
-        self.calls += 1;
-        if self.calls == self.stall_at {
-            self.stalled_at_ns
-                .store(MonotonicClock.now_ns(), Ordering::SeqCst);
-            let _ = self.release.recv();
-        }
-        self.inner.latest()
-    }
-    fn stats(&self) -> CaptureStats {
-        self.inner.stats()
-    }
-}
 
 #[test]
 fn a_stalled_camera_trips_the_watchdog_which_stops_the_motors() {
@@ -55,12 +27,17 @@ fn a_stalled_camera_trips_the_watchdog_which_stops_the_motors() {
     let period = config.executor.period_ns();
     let (release_tx, release_rx) = mpsc::channel();
     let stalled_at_ns = Arc::new(AtomicU64::new(0));
-    let camera = StallingCamera {
+    // The 30th read blocks until `release` fires.
+    let stalled = Arc::clone(&stalled_at_ns);
+    let camera = crate::GatedCamera {
         inner: ScriptedCamera::new(images, clock.clone()).periodic(0, period, 100),
-        calls: 0,
-        stall_at: 30,
-        release: release_rx,
-        stalled_at_ns: Arc::clone(&stalled_at_ns),
+        reads: 0,
+        before_read: move |n| {
+            if n == 30 {
+                stalled.store(MonotonicClock.now_ns(), Ordering::SeqCst);
+                let _ = release_rx.recv();
+            }
+        },
     };
     let drive = RecordingDrive::new(256);
     let log = drive.log();
