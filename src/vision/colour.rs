@@ -156,7 +156,7 @@ impl ColourMasks {
                 // hue that is not grey is never white.
                 let [h, s, _] = self.hsv(r, g, b);
                 let [low, high] = self.bands[0];
-                if (h >= low[0] && h <= high[0] && s >= YELLOWISH_S) || kinds & 1 != 0 {
+                if is_yellowish([low[0], high[0]], h as f32, s as f32) || kinds & 1 != 0 {
                     kinds & 1
                 } else {
                     kinds
@@ -432,9 +432,7 @@ impl Balance {
     /// for white).
     fn whitens(&self, colour: [f32; 3]) -> bool {
         let s = saturation(colour);
-        let [low, high] = self.yellow_hue.map(|h| h as f32);
-        let yellowish = (low..=high).contains(&hue(colour)) && s * 255.0 >= YELLOWISH_S as f32;
-        s < Self::WHITE_SATURATION && !yellowish
+        s < Self::WHITE_SATURATION && !is_yellowish(self.yellow_hue, hue(colour), s * 255.0)
     }
 
     /// Mean colour of the pale samples of [`Balance::estimate`] whose brightest channel
@@ -449,6 +447,13 @@ impl Balance {
         }
         (count >= Self::MIN_PALE_BRIGHTS).then(|| sum.map(|s| s as f32 / count as f32))
     }
+}
+
+/// Whether a colour of hue `h` (OpenCV units, 0..180) and saturation `s` (0..255) is tinted
+/// towards yellow: within the yellow band's hues `yellow_hue` and at least [`YELLOWISH_S`]
+/// saturated. The adaptive masks never take such a pixel for white.
+fn is_yellowish(yellow_hue: [u8; 2], h: f32, s: f32) -> bool {
+    (yellow_hue[0] as f32..=yellow_hue[1] as f32).contains(&h) && s >= YELLOWISH_S as f32
 }
 
 /// Whether an RGB sample is pale: HSV saturation below 0.5.
