@@ -34,8 +34,9 @@ pub const FAR_PX: usize = 8;
 const STEP_SHARE: u32 = 10;
 /// ...and by at least this many levels (sensor noise).
 const MIN_STEP_LEVELS: u32 = 12;
-/// How far up or down from a run the column test looks for the mask's edge \[rows\]: tape
-/// that crosses the view is thinner than this in every row the ROI holds at the default config.
+/// How far up or down from a run the column test looks for the mask's edge \[rows\], 40 % of
+/// the ROI's height at the default config: a mask taller than that down the run's middle is no
+/// tape crossing the view, and only the row test can keep it.
 const MAX_COLUMN_REACH: usize = 48;
 /// A marking pixel of the mask.
 const MARKED: u8 = 255;
@@ -55,7 +56,7 @@ impl WhiteContrast {
     /// region's columns) that pass neither the row test nor the column test above, on V of
     /// `rgb` (the ROI, RGB). Spans stay as they are (an
     /// upper bound is all the next stages need). Budget: one pass over each row's span, eight
-    /// pixel reads per run along the row and up to 2 × [`MAX_COLUMN_REACH`] mask reads for the
+    /// pixel reads per run along the row and up to 2 × `MAX_COLUMN_REACH` mask reads for the
     /// column; a second pass over the spans that reads each passed run's neighbouring rows;
     /// one pass to clear: ≤ 20 µs per frame at the default config. No allocation.
     pub fn apply(
