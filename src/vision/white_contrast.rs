@@ -54,8 +54,8 @@ pub struct WhiteContrast;
 impl WhiteContrast {
     /// Clear the runs of `white` (`width` px per row; its marking in `region`, its spans in the
     /// region's columns) that pass neither the row test nor the column test above, on V of
-    /// `rgb` (the ROI, RGB). Spans stay as they are (an
-    /// upper bound is all the next stages need). Budget: one pass over each row's span, eight
+    /// `rgb` (the ROI, RGB), and the passed runs with no passed run above or below them. Spans
+    /// stay as they are (an upper bound is all the next stages need). Budget: one pass over each row's span, eight
     /// pixel reads per run along the row and up to 2 × `MAX_COLUMN_REACH` mask reads for the
     /// column; a second pass over the spans that reads each passed run's neighbouring rows;
     /// one pass to clear: ≤ 20 µs per frame at the default config. No allocation.
@@ -184,34 +184,15 @@ mod tests {
     #[test]
     fn tape_stands_out_and_a_smooth_bright_spot_does_not() {
         let (w, h) = (320usize, 120usize);
-        // A dark road with a tape 50 px wide at 40..90 (as wide as near rows see it), softened
-        // by a one-pixel ramp at each edge, and a glare spot (a smooth bump of up to 190 over
-        // the road, 40 px in radius) centred at (220, 60).
-        let mut rgb = vec![0u8; w * h * 3];
-        for y in 0..h {
-            for x in 0..w {
-                let r2 = ((x as f64 - 220.0).powi(2) + (y as f64 - 60.0).powi(2)) / 1600.0;
-                let road = 30.0 + 190.0 * (-r2).exp();
-                let v = match x {
-                    40 | 89 => 130.0,
-                    41..89 => 235.0,
-                    _ => road,
-                };
-                rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].fill(v as u8);
-            }
+        // The glare of `glare`, and a tape 50 px wide at 40..90 (as wide as near rows see it),
+        // softened by a one-pixel ramp at each edge.
+        let mut grey = glare(w, h);
+        for row in grey.chunks_exact_mut(w) {
+            row[40] = 130;
+            row[41..89].fill(235);
+            row[89] = 130;
         }
-        // The white band's verdict: everything at V >= 150.
-        let mut white: Vec<u8> = rgb
-            .chunks(3)
-            .map(|p| if p[0] >= 150 { 255 } else { 0 })
-            .collect();
-        let spans = vec![
-            Span {
-                start: 0,
-                end: w as u16
-            };
-            h
-        ];
+        let (rgb, mut white, spans) = bright(&grey, w);
         let spot = |white: &[u8]| {
             white[60 * w + 160..60 * w + 280]
                 .iter()
@@ -310,8 +291,8 @@ mod tests {
 
     #[test]
     fn a_run_with_no_passed_run_above_or_below_is_dropped() {
-        // A bright streak one row high: both ends are steps, but tape is never one row thin
-        // at the resolution the ROI sees it. A tape 3 rows high stays.
+        // A bright streak one row high: both its ends are steps, but no passed run lies above
+        // or below it. A tape 3 rows high stays.
         let (w, h) = (320usize, 120usize);
         let mut grey = vec![30u8; w * h];
         grey[40 * w + 100..40 * w + 160].fill(230);
