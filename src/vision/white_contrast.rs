@@ -58,7 +58,7 @@ impl WhiteContrast {
     /// stay as they are (an upper bound is all the next stages need). Budget: one pass over each row's span, eight
     /// pixel reads per run along the row and up to 2 × `MAX_COLUMN_REACH` mask reads for the
     /// column; a second pass over the spans that reads each passed run's neighbouring rows;
-    /// one pass to clear: ≤ 20 µs per frame at the default config. No allocation.
+    /// a third to clear. No allocation.
     pub fn apply(
         &self,
         white: &mut [u8],
@@ -119,9 +119,11 @@ impl WhiteContrast {
                 }
             }
         }
-        for m in white[..height * width].iter_mut() {
-            if *m != MARKED {
-                *m = 0;
+        for (y, span) in spans.iter().enumerate().take(height) {
+            let cols = span.range();
+            let row = &mut white[y * width..(y + 1) * width];
+            for m in &mut row[region.start + cols.start..region.start + cols.end] {
+                *m = if *m == MARKED { MARKED } else { 0 };
             }
         }
     }
