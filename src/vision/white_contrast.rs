@@ -55,10 +55,10 @@ impl WhiteContrast {
     /// Clear the runs of `white` (`width` px per row; its marking in `region`, its spans in the
     /// region's columns) that pass neither the row test nor the column test above, on V of
     /// `rgb` (the ROI, RGB), and the passed runs with no passed run above or below them. Spans
-    /// stay as they are (an upper bound is all the next stages need). Budget: one pass over each row's span, eight
-    /// pixel reads per run along the row and up to 2 × `MAX_COLUMN_REACH` mask reads for the
-    /// column; a second pass over the spans that reads each passed run's neighbouring rows;
-    /// a third to clear. No allocation.
+    /// stay as they are (an upper bound is all the next stages need). Budget: one pass over
+    /// each row's span, eight pixel reads per run along the row and up to 2 ×
+    /// `MAX_COLUMN_REACH` mask reads for the column; a second pass over the spans that reads
+    /// each passed run's neighbouring rows; a third to clear. No allocation.
     pub fn apply(
         &self,
         white: &mut [u8],
@@ -72,11 +72,15 @@ impl WhiteContrast {
             let i = (row * width + x) * 3;
             rgb[i].max(rgb[i + 1]).max(rgb[i + 2]) as u32
         };
-        for (y, span) in spans.iter().enumerate().take(height) {
+        // A row's span, in the mask's columns.
+        let row_cols = |span: &Span| {
             let cols = span.range();
-            let (from, to) = (region.start + cols.start, region.start + cols.end);
-            let mut runs = Runs::from(from);
-            while let Some(run) = runs.next_in(&white[y * width..y * width + to]) {
+            region.start + cols.start..region.start + cols.end
+        };
+        for (y, span) in spans.iter().enumerate().take(height) {
+            let cols = row_cols(span);
+            let mut runs = Runs::from(cols.start);
+            while let Some(run) = runs.next_in(&white[y * width..y * width + cols.end]) {
                 let mid = (run.start + run.end) / 2;
                 // Each end is given as the index (column or row) of the first pixel past it, the
                 // step back into the run, and the pixel the run's inside must not pass.
@@ -104,10 +108,9 @@ impl WhiteContrast {
         // passed by chance (a floor seam meeting a glare's edge).
         let passed = |m: u8| m == MARKED || m == ISOLATED;
         for (y, span) in spans.iter().enumerate().take(height) {
-            let cols = span.range();
-            let (from, to) = (region.start + cols.start, region.start + cols.end);
-            let mut runs = Runs::from(from);
-            while let Some(run) = runs.next_in(&white[y * width..y * width + to]) {
+            let cols = row_cols(span);
+            let mut runs = Runs::from(cols.start);
+            while let Some(run) = runs.next_in(&white[y * width..y * width + cols.end]) {
                 let row = |r: usize| &white[r * width + run.start..r * width + run.end];
                 if row(y)[0] != MARKED {
                     continue;
@@ -120,9 +123,7 @@ impl WhiteContrast {
             }
         }
         for (y, span) in spans.iter().enumerate().take(height) {
-            let cols = span.range();
-            let row = &mut white[y * width..(y + 1) * width];
-            for m in &mut row[region.start + cols.start..region.start + cols.end] {
+            for m in &mut white[y * width..(y + 1) * width][row_cols(span)] {
                 *m = if *m == MARKED { MARKED } else { 0 };
             }
         }
