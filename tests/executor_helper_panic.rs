@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ducklane::config::Config;
-use ducklane::executor::{ControlInput, Executor, RunLimits, StopReason};
+use ducklane::executor::{ControlInput, Executor, RunLimits, StopReason, WatchdogMode};
 use ducklane::hal::HalError;
 use ducklane::hal::hut::MOTOR_ADDRESS;
 use ducklane::hal::leds::{LedWorker, Status, StatusLights};
@@ -29,7 +29,9 @@ use tracing_subscriber::layer::SubscriberExt;
 
 mod common;
 
-/// The cycle at which the helper is made to panic; the loop then waits for the panic.
+/// The cycle at which the helper is made to panic. The loop waits for the panic in the next
+/// cycle's decision, so that the record of this cycle reaches the recorder's writer (which
+/// otherwise sleeps until a record arrives) and the LED and reporter threads get their turn.
 const TRIGGER_CYCLE: u32 = 20;
 
 /// Set by whatever panics: the name of the thread it panicked on.
@@ -162,6 +164,7 @@ fn panic_while_driving(helper: Helper, reporter_armed: &Arc<AtomicBool>) {
         cycle += 1;
         if cycle == TRIGGER_CYCLE {
             (trigger.lock().unwrap())();
+        } else if cycle == TRIGGER_CYCLE + 1 {
             let until = Instant::now() + Duration::from_secs(30);
             while waiting.load(Ordering::SeqCst) == -1 && Instant::now() < until {
                 std::thread::sleep(Duration::from_millis(1));
@@ -173,6 +176,8 @@ fn panic_while_driving(helper: Helper, reporter_armed: &Arc<AtomicBool>) {
     let seen = Arc::clone(&exit_code);
     let mut ex = Executor::new(&config, camera, drive, clock, perceive, decide)
         .with_observer(RecordingObserver::new(recorder))
+        // The decision blocks until the panic: a wall-clock watchdog would race the hook.
+        .with_watchdog(WatchdogMode::Off)
         .with_exit_action(Arc::new(move |code| seen.store(code, Ordering::SeqCst)));
     let guard = ex.install_process_handlers().expect("install the handlers");
     let report = ex.run(RunLimits::cycles(100));
