@@ -16,6 +16,17 @@
 //! A controller that drives the robot back to the lane centre therefore commands
 //! ω ≈ −k_y·offset − k_θ·heading (plus a curvature feed-forward v·κ).
 
+/// A red stop line across the robot's path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StopLine {
+    /// Floor distance ahead of the robot to its near edge \[m\].
+    pub distance_m: f32,
+    /// The robot's heading relative to the lane, from the near edge's angle (the line is
+    /// square to the lane) \[rad\], positive = pointing left; `None` if too little of the edge
+    /// was traced.
+    pub heading_rad: Option<f32>,
+}
+
 /// Which markings perception found in this frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct LinesFound {
@@ -58,6 +69,13 @@ pub struct LaneEstimate {
     /// Standard deviations of offset, heading and curvature (0 = not estimated).
     pub std: LaneStd,
     pub found: LinesFound,
+    /// A red stop line across the robot's path, where an intersection begins; `None` when
+    /// there is none in view.
+    pub stop_line: Option<StopLine>,
+    /// Floor distance ahead to the near edge of a white line across the robot's path \[m\]:
+    /// inside an intersection, the far edge of a three-way junction met from its stem (the road
+    /// does not go straight on); `None` when there is none in view.
+    pub road_end_m: Option<f32>,
     /// Sequence number of the frame this came from.
     pub frame_seq: u64,
     /// Capture timestamp of that frame [ns, loop clock].

@@ -33,6 +33,7 @@ pub struct ControlConfig {
     pub speed_error_gain: f64,
     pub speed_curvature_gain_m: f64,
     pub coast_s: f64,
+    pub crossing_m: f64,
     pub min_confidence: f64,
 }
 
@@ -73,6 +74,7 @@ impl ControlConfig {
             5.0,
         );
         v.range("coast_s", self.coast_s, 0.0, 5.0);
+        v.range("crossing_m", self.crossing_m, 0.0, 2.0);
         v.range("min_confidence", self.min_confidence, 0.0, 1.0);
     }
 }

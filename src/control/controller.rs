@@ -18,13 +18,16 @@
 //! it, `ω = v·2y/(x² + y²)`, which needs no heading extrapolated to the robot and tolerates
 //! the delay of a heavy motor (a PD on offset and heading with gains `2v/L²`, `2v/L` and the
 //! curvature feed-forward, in effect). Speed `v = base/(1 + g_e·|θ| + g_κ·|κ|)`. Without
-//! measurements the filter's prediction drives for `coast_s` (through an intersection, a gap in
-//! the dashes); then the direction memory takes over.
+//! measurements the filter's prediction drives for `coast_s` (a gap in the dashes); then the
+//! direction memory takes over. From the moment a red stop line across the path passes out of
+//! view until `crossing_m` past it ([`Crossing`]), the prediction drives straight on and no
+//! measurement is taken.
 //!
 //! `update` never allocates: the command history is a ring buffer sized in `new`.
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::crossing::{Crossing, LaneChange};
 use super::direction::{DirectionMemory, Turn};
 use super::kinematics::Kinematics;
 use super::lane_filter::{Gate, LaneFilter, ProcessNoise};
@@ -65,6 +68,12 @@ const MAX_PREDICT_S: f64 = 2.0;
 /// Floors of a measurement's standard deviations (offset \[m\], heading \[rad\], curvature
 /// \[1/m\]): the fit's own covariance ignores the ground projection's errors.
 const MIN_STD: [f64; 3] = [0.01, 0.03, 0.5];
+/// The standard deviation of a heading from a stop line's angle \[rad\]: its near edge traced over
+/// 16 cm of floor, each point within a pixel (a few millimetres).
+const STOP_LINE_HEADING_STD: f64 = 0.03;
+/// The offset of a lane started from a stop line alone is not seen: its standard deviation
+/// \[m\], a quarter of a lane.
+const STOP_LINE_OFFSET_STD: f64 = 0.05;
 /// A measurement without curvature: its curvature's standard deviation \[1/m\].
 const NO_CURVATURE_STD: f64 = 100.0;
 
@@ -130,6 +139,9 @@ pub struct Controller {
     measured_ns: u64,
     last_pid_ns: Option<u64>,
     history: History,
+    crossing: Crossing,
+    /// The loop time of the last update \[ns\], for the distance driven.
+    last_update_ns: Option<u64>,
     last: Command,
 }
 
@@ -164,6 +176,8 @@ impl Controller {
             measured_ns: 0,
             last_pid_ns: None,
             history: History::new(capacity),
+            crossing: Crossing::new(c.crossing_m, config.vision.lane_width_m),
+            last_update_ns: None,
             last: Command {
                 v_mps: 0.0,
                 omega_radps: 0.0,
@@ -200,7 +214,7 @@ impl Controller {
         let fresh = estimate.filter(|e| self.usable(e)).copied();
         let command = match self.mode {
             ControlMode::Paper => self.paper(estimate.is_some(), fresh, now_ns),
-            ControlMode::Fused => self.fused(fresh, now_ns),
+            ControlMode::Fused => self.fused(estimate, fresh, now_ns),
         };
         self.finish(command, now_ns)
     }
@@ -221,6 +235,7 @@ impl Controller {
             Some((v, w)) => (v, w, ControlState::LostLine, 0.0, 0.0),
             None => {
                 self.filter.clear();
+                self.crossing.clear();
                 (0.0, 0.0, ControlState::Stopped, 0.0, 0.0)
             }
         }
@@ -258,11 +273,45 @@ impl Controller {
 
     fn fused(
         &mut self,
+        estimate: Option<&LaneEstimate>,
         fresh: Option<LaneEstimate>,
         now_ns: u64,
     ) -> (f64, f64, ControlState, f64, f64) {
-        if let Some(e) = fresh {
-            self.measure(&e, now_ns);
+        let mut change = self.advance_crossing(now_ns);
+        if let Some(e) = estimate
+            && self.filter.started()
+        {
+            change = change.or(self.crossing.observe(
+                e.stop_line.map(|l| l.distance_m),
+                e.road_end_m,
+                fresh.is_some(),
+            ));
+        }
+        match change {
+            Some(LaneChange::Straighten) => self.filter.x[2] = 0.0,
+            Some(LaneChange::Turn(curvature)) => {
+                self.filter.x[0] = 0.0;
+                self.filter.x[2] = curvature;
+            }
+            None => {}
+        }
+        if self.crossing.blind() {
+            // The prediction stands in for measurements: carried to now, and counted as fresh
+            // for the coast timeout (which restarts when the crossing ends).
+            let mut filter = self.filter;
+            self.predict(&mut filter, self.filter_ns, now_ns);
+            self.filter = filter;
+            self.filter_ns = self.filter_ns.max(now_ns);
+            self.measured_ns = now_ns;
+        } else {
+            if let Some(e) = fresh {
+                self.measure(&e, now_ns);
+            }
+            if let Some(e) = estimate
+                && let Some(heading) = e.stop_line.and_then(|l| l.heading_rad)
+            {
+                self.measure_heading(heading as f64, e.frame_timestamp_ns, now_ns);
+            }
         }
         if !self.filter.started() || now_ns.saturating_sub(self.measured_ns) > self.coast_ns {
             return self.lost(now_ns);
@@ -296,6 +345,15 @@ impl Controller {
         (v, v * pursuit, ControlState::Tracking, lane.d, lane.theta)
     }
 
+    /// Count the distance driven since the last update, at the speed acting on the wheels.
+    fn advance_crossing(&mut self, now_ns: u64) -> Option<LaneChange> {
+        let last = self.last_update_ns.replace(now_ns)?;
+        let mid = last / 2 + now_ns / 2;
+        let (v, _) = self.history.at(mid.saturating_sub(self.actuation_delay_ns));
+        self.crossing
+            .advance(v * now_ns.saturating_sub(last) as f64 * 1e-9)
+    }
+
     /// The filter takes estimate `e`: predicted to its capture instant, then updated.
     fn measure(&mut self, e: &LaneEstimate, now_ns: u64) {
         let mut filter = self.filter;
@@ -323,6 +381,26 @@ impl Controller {
         if self.filter.update(z, r) != Gate::Refused {
             self.measured_ns = now_ns;
         }
+    }
+
+    /// The filter takes a heading seen from a stop line's angle in the frame of `frame_ns`. A
+    /// filter not started yet (the robot started in front of the line, too near to see the
+    /// lane before it) starts from it: the lane straight on, square to the line, centred.
+    fn measure_heading(&mut self, heading_rad: f64, frame_ns: u64, now_ns: u64) {
+        if !self.filter.started() {
+            let std = [STOP_LINE_OFFSET_STD, STOP_LINE_HEADING_STD, MIN_STD[2]];
+            let r = Matrix3::from_diagonal(&Vector3::from_fn(|i, _| std[i].powi(2)));
+            self.filter.update(Vector3::new(0.0, heading_rad, 0.0), r);
+            self.filter_ns = frame_ns;
+            self.measured_ns = now_ns;
+            return;
+        }
+        let mut filter = self.filter;
+        self.predict(&mut filter, self.filter_ns, frame_ns);
+        self.filter = filter;
+        self.filter_ns = self.filter_ns.max(frame_ns);
+        self.filter
+            .update_heading(heading_rad, STOP_LINE_HEADING_STD.powi(2));
     }
 
     /// Predict `filter` from `from_ns` to `to_ns` with the commands acting on the wheels then
@@ -370,7 +448,7 @@ impl crate::executor::Decide for Controller {
 mod tests {
     use super::*;
     use crate::control::lane_filter::RESET_AFTER_REFUSALS;
-    use crate::lane::{LaneStd, LinesFound};
+    use crate::lane::{LaneStd, LinesFound, StopLine};
 
     fn config(mode: ControlMode) -> Config {
         let mut c = Config::default();
@@ -394,6 +472,8 @@ mod tests {
                 yellow: true,
                 white: true,
             },
+            stop_line: None,
+            road_end_m: None,
             frame_seq: 0,
             frame_timestamp_ns: t_ns,
             frame_age_ns: 0,
@@ -506,6 +586,54 @@ mod tests {
         c.update(None, t0 + 3_100_000_000);
         assert_eq!(c.last_command().state, ControlState::Stopped);
         assert_eq!(c.last_command().duty, WheelDuty::STOP);
+    }
+
+    #[test]
+    fn fused_crosses_an_intersection_straight_on_its_prediction() {
+        let cfg = config(ControlMode::Fused);
+        let mut c = Controller::new(&cfg);
+        let period = 33_333_333u64;
+        let mut t = 1_000_000_000u64;
+        // Centred on a straight lane, the last frames with a stop line ahead (the lane
+        // measured up to it), the last at 0.2 m.
+        for i in 0..30 {
+            let mut e = estimate(0.0, 0.0, t);
+            e.stop_line = (i >= 25).then_some(StopLine {
+                distance_m: 0.2 + 0.01 * (29 - i) as f32,
+                heading_rad: Some(0.0),
+            });
+            c.update(Some(&e), t);
+            t += period;
+        }
+        // In the intersection the lines read a sharp right bend far off the lane (a side
+        // road's corner): ignored, the robot drives straight on, and keeps driving past the
+        // coast timeout.
+        let mut corner = estimate(-0.1, -0.4, t);
+        corner.curvature_per_m = Some(-5.0);
+        let mut driven = 0.0;
+        let mut cycles = 0;
+        while driven < 0.2 + cfg.control.crossing_m - 0.02 {
+            corner.frame_timestamp_ns = t;
+            c.update(Some(&corner), t);
+            let cmd = c.last_command();
+            assert_eq!(cmd.state, ControlState::Tracking, "{cmd:?}");
+            assert!(cmd.omega_radps.abs() < 0.1, "{driven:.2} m: {cmd:?}");
+            driven += cmd.v_mps * period as f64 * 1e-9;
+            t += period;
+            cycles += 1;
+        }
+        assert!(
+            cycles as f64 * period as f64 * 1e-9 > cfg.control.coast_s,
+            "{cycles} cycles"
+        );
+        // Past the intersection the estimates are taken again (the filter restarts from them
+        // once they persist).
+        for _ in 0..30 {
+            corner.frame_timestamp_ns = t;
+            c.update(Some(&corner), t);
+            t += period;
+        }
+        assert!(c.last_command().offset_m < -0.08, "{:?}", c.last_command());
     }
 
     /// A frame in which nothing was found.

@@ -16,6 +16,8 @@ use nalgebra::{Matrix3, Vector3};
 pub const GATE_CHI2: f64 = 16.27;
 /// Consecutive refused measurements after which the filter restarts from the measurement.
 pub const RESET_AFTER_REFUSALS: u32 = 4;
+/// The gate of a heading-only measurement: χ²(1) at 0.999.
+pub const HEADING_GATE_CHI2: f64 = 10.83;
 
 /// Process noise of the filter: variance added per second and per metre driven.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -137,6 +139,25 @@ impl LaneFilter {
         self.p = i_k * self.p * i_k.transpose() + k * r * k.transpose();
         self.refusals = 0;
         Gate::Accepted
+    }
+
+    /// A measurement of the heading alone, `heading_rad` with variance `var`, gated at
+    /// [`HEADING_GATE_CHI2`]. A refusal is not counted towards a restart: the full
+    /// measurements decide that. Returns whether it was taken.
+    pub fn update_heading(&mut self, heading_rad: f64, var: f64) -> bool {
+        let s = self.p[(1, 1)] + var;
+        let innovation = heading_rad - self.x[1];
+        let mahalanobis2 = innovation * innovation / s;
+        if !self.started || mahalanobis2.is_nan() || mahalanobis2 > HEADING_GATE_CHI2 {
+            return false;
+        }
+        let k = self.p.column(1) / s;
+        self.x += k * innovation;
+        // Joseph form, with H = [0 1 0].
+        let mut i_k = Matrix3::identity();
+        i_k.set_column(1, &(i_k.column(1) - k));
+        self.p = i_k * self.p * i_k.transpose() + k * var * k.transpose();
+        true
     }
 
     fn refuse(&mut self, z: Vector3<f64>, r: Matrix3<f64>) -> Gate {

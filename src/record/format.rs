@@ -1,4 +1,5 @@
-//! The ducklane log format, version 2 (version 1 had no standard deviations in the estimate).
+//! The ducklane log format, version 3 (version 2 had no stop line in the estimate and is still
+//! read; version 1 had no standard deviations).
 //!
 //! A log is a file header followed by records. All integers and floats are little-endian.
 //!
@@ -7,7 +8,7 @@
 //! | bytes | field |
 //! |---|---|
 //! | 0..8 | magic `DUCKLOG\0` |
-//! | 8..12 | u32 format version (2) |
+//! | 8..12 | u32 format version (3) |
 //! | 12..16 | u32 length N of the configuration text |
 //! | 16..16+N | the configuration overrides the run used (TOML, UTF-8; empty = the defaults) |
 //!
@@ -24,15 +25,17 @@
 //! | frame present | u8 (0 = no new frame this cycle, 1 = frame metadata follows) |
 //! | frame | u64 sequence, u64 capture t_ns, u16 width, u16 height, 4-byte fourcc, u32 byte count B (0 when the log was decimated and this frame's pixels were not kept), B bytes |
 //! | estimate present | u8 |
-//! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, f32 × 3 standard deviations of offset, heading and curvature (0 = not estimated), u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
+//! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, f32 × 3 standard deviations of offset, heading and curvature (0 = not estimated), f32 stop line distance, f32 stop line heading, f32 road_end_m (NaN = none; none of the three in version 2), u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
 //! | command | f32 left, f32 right |
 //! | counters | u64 × [`COUNTERS`]: deadline misses, frames dropped, cycles without a frame, cycles without a line, I/O errors, records dropped from the log |
 
 use crate::hal::{PixelFormat, WheelDuty};
-use crate::lane::{LaneEstimate, LaneStd, LinesFound};
+use crate::lane::{LaneEstimate, LaneStd, LinesFound, StopLine};
 
 pub const MAGIC: [u8; 8] = *b"DUCKLOG\0";
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
+/// The oldest version this ducklane reads.
+pub const OLDEST_READABLE_VERSION: u32 = 2;
 pub const KIND_CYCLE: u8 = 1;
 /// Largest frame side the format allows (the pipe protocol's limit too) \[px\].
 pub const MAX_FRAME_SIDE: u32 = 4096;
@@ -42,7 +45,7 @@ pub const MAX_FRAME_BYTES: usize = (MAX_FRAME_SIDE * MAX_FRAME_SIDE * 3) as usiz
 pub const COUNTERS: usize = 6;
 /// Bytes of a cycle body without frame pixels.
 pub const CYCLE_FIXED_LEN: usize =
-    1 + 16 + 1 + (8 + 8 + 2 + 2 + 4 + 4) + 1 + (32 + 1 + 24) + 8 + 8 * COUNTERS;
+    1 + 16 + 1 + (8 + 8 + 2 + 2 + 4 + 4) + 1 + (44 + 1 + 24) + 8 + 8 * COUNTERS;
 
 /// Monitor counters carried in each record, cumulative since the run started.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -141,6 +144,9 @@ pub fn encode_cycle(c: &CycleLog<'_>, out: &mut Vec<u8>) {
                 e.std.offset_m,
                 e.std.heading_rad,
                 e.std.curvature_per_m,
+                e.stop_line.map_or(f32::NAN, |l| l.distance_m),
+                e.stop_line.and_then(|l| l.heading_rad).unwrap_or(f32::NAN),
+                e.road_end_m.unwrap_or(f32::NAN),
             ] {
                 out.extend_from_slice(&v.to_le_bytes());
             }
@@ -216,8 +222,14 @@ fn not_nan(v: f32) -> Option<f32> {
     (!v.is_nan()).then_some(v)
 }
 
-/// Decode a cycle body; frame pixels borrow from `body`.
+/// Decode a cycle body of the current [`VERSION`]; frame pixels borrow from `body`.
 pub fn decode_cycle(body: &[u8]) -> Result<CycleLog<'_>, BodyError> {
+    decode_cycle_of_version(body, VERSION)
+}
+
+/// Decode a cycle body of a log of format `version` (from [`OLDEST_READABLE_VERSION`] to
+/// [`VERSION`]).
+pub fn decode_cycle_of_version(body: &[u8], version: u32) -> Result<CycleLog<'_>, BodyError> {
     let mut c = Cursor { b: body, at: 0 };
     let kind = c.u8()?;
     if kind != KIND_CYCLE {
@@ -268,6 +280,18 @@ pub fn decode_cycle(body: &[u8]) -> Result<CycleLog<'_>, BodyError> {
                 heading_rad: c.f32()?,
                 curvature_per_m: c.f32()?,
             };
+            let (stop_line, road_end_m) = if version >= 3 {
+                let distance = not_nan(c.f32()?);
+                let heading_rad = not_nan(c.f32()?);
+                let road_end_m = not_nan(c.f32()?);
+                let stop_line = distance.map(|distance_m| StopLine {
+                    distance_m,
+                    heading_rad,
+                });
+                (stop_line, road_end_m)
+            } else {
+                (None, None)
+            };
             let found = c.u8()?;
             Some(LaneEstimate {
                 heading_rad,
@@ -280,6 +304,8 @@ pub fn decode_cycle(body: &[u8]) -> Result<CycleLog<'_>, BodyError> {
                     yellow: found & 1 != 0,
                     white: found & 2 != 0,
                 },
+                stop_line,
+                road_end_m,
                 frame_seq: c.u64()?,
                 frame_timestamp_ns: c.u64()?,
                 frame_age_ns: c.u64()?,
@@ -338,6 +364,11 @@ mod tests {
                     yellow: true,
                     white: false,
                 },
+                stop_line: Some(StopLine {
+                    distance_m: 0.3,
+                    heading_rad: None,
+                }),
+                road_end_m: None,
                 frame_seq: 9,
                 frame_timestamp_ns: 90_000_000,
                 frame_age_ns: 10_000_000,

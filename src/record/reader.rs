@@ -14,7 +14,8 @@ use std::path::{Path, PathBuf};
 use crate::stream::read_full;
 
 use super::format::{
-    BodyError, CYCLE_FIXED_LEN, CycleLog, MAGIC, MAX_FRAME_BYTES, VERSION, decode_cycle,
+    BodyError, CYCLE_FIXED_LEN, CycleLog, MAGIC, MAX_FRAME_BYTES, OLDEST_READABLE_VERSION, VERSION,
+    decode_cycle_of_version,
 };
 
 /// Longest configuration text a header may carry.
@@ -29,7 +30,10 @@ pub enum LogError {
     Io { path: PathBuf, source: io::Error },
     #[error("{path}: not a ducklane log (magic {found:?})")]
     NotALog { path: PathBuf, found: String },
-    #[error("{path}: log format version {found}; this ducklane reads version {VERSION}")]
+    #[error(
+        "{path}: log format version {found}; this ducklane reads versions \
+         {OLDEST_READABLE_VERSION} to {VERSION}"
+    )]
     Version { path: PathBuf, found: u32 },
     #[error("{path}: the configuration text in the header is not UTF-8")]
     ConfigText { path: PathBuf },
@@ -69,6 +73,8 @@ pub struct LogReader {
     input: BufReader<File>,
     path: PathBuf,
     config_text: String,
+    /// The log's format version.
+    version: u32,
     body: Vec<u8>,
     offset: u64,
     index: u64,
@@ -91,7 +97,7 @@ impl LogReader {
             });
         }
         let version = u32::from_le_bytes(head[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
+        if !(OLDEST_READABLE_VERSION..=VERSION).contains(&version) {
             return Err(LogError::Version {
                 path: path.to_path_buf(),
                 found: version,
@@ -118,6 +124,7 @@ impl LogReader {
             input,
             path: path.to_path_buf(),
             config_text,
+            version,
             body: Vec::new(),
             offset: 16 + n as u64,
             index: 0,
@@ -191,7 +198,7 @@ impl LogReader {
         let (index, offset) = (self.index, self.offset);
         self.index += 1;
         self.offset += 8 + len as u64;
-        decode_cycle(&self.body)
+        decode_cycle_of_version(&self.body, self.version)
             .map(Some)
             .map_err(|source| LogError::Body {
                 path: self.path.clone(),

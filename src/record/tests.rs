@@ -214,8 +214,51 @@ fn not_a_log_and_wrong_version_are_clear_errors() {
     std::fs::write(&path, &v1).unwrap();
     let e = LogReader::open(&path).err().unwrap().to_string();
     assert!(
-        e.ends_with("log format version 1; this ducklane reads version 2"),
+        e.ends_with("log format version 1; this ducklane reads versions 2 to 3"),
         "{e}"
     );
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn a_version_2_log_reads_with_no_stop_line() {
+    let estimate = crate::lane::LaneEstimate {
+        offset_m: 0.02,
+        stop_line: Some(crate::lane::StopLine {
+            distance_m: 0.3,
+            heading_rad: Some(0.1),
+        }),
+        road_end_m: Some(0.4),
+        ..Default::default()
+    };
+    let c = CycleLog {
+        frame: None,
+        estimate: Some(estimate),
+        ..cycle(1, &[])
+    };
+    let mut body = Vec::new();
+    format::encode_cycle(&c, &mut body);
+    // Version 2's estimate has no stop line or road end: the 9th to 11th f32 after kind,
+    // cycle, now, the absent frame's byte and the estimate's byte.
+    let at = 1 + 16 + 1 + 1 + 8 * 4;
+    assert_eq!(body[at..at + 4], 0.3f32.to_le_bytes());
+    body.drain(at..at + 12);
+    let mut log = b"DUCKLOG\0".to_vec();
+    log.extend(2u32.to_le_bytes());
+    log.extend(0u32.to_le_bytes());
+    log.extend((body.len() as u32).to_le_bytes());
+    log.extend(crc32fast::hash(&body).to_le_bytes());
+    log.extend(&body);
+    let path = temp_log("version2");
+    std::fs::write(&path, &log).unwrap();
+    let mut r = LogReader::open(&path).unwrap();
+    let read = r.next_cycle().unwrap().unwrap();
+    let expected = crate::lane::LaneEstimate {
+        stop_line: None,
+        road_end_m: None,
+        ..estimate
+    };
+    assert_eq!(read.estimate, Some(expected));
+    assert_eq!(read.command, c.command);
     std::fs::remove_file(&path).unwrap();
 }

@@ -101,6 +101,11 @@ impl ColourMasks {
         }
     }
 
+    /// The colour balance of the last frame (`adaptive` mode; the identity in the others).
+    pub fn balance(&self) -> &Balance {
+        &self.balance
+    }
+
     /// OpenCV `COLOR_RGB2HSV` of one 8-bit pixel: [H 0..=180, S, V].
     #[inline]
     pub fn hsv(&self, r: u8, g: u8, b: u8) -> [u8; 3] {

@@ -115,6 +115,7 @@ fn glyph(ch: char) -> [u8; 5] {
         'O' => [0b111, 0b101, 0b101, 0b101, 0b111],
         'Y' => [0b101, 0b101, 0b010, 0b010, 0b010],
         'W' => [0b101, 0b101, 0b101, 0b111, 0b101],
+        'R' => [0b110, 0b101, 0b110, 0b101, 0b101],
         _ => [0; 5],
     }
 }
@@ -272,6 +273,22 @@ pub fn write_stage_images(
         let o = format!("O{:.1}", estimate.offset_m * 100.0);
         lines.text(2 * scale, row, &o, [40, 220, 40], scale);
     }
+    if let Some(d) = estimate.stop_line.map(|l| l.distance_m) {
+        // The stop line's near edge across the path, and its distance.
+        let half = crate::vision::across_path::PATH_HALF_WIDTH_M;
+        let ends = [half, -half].map(|y| {
+            pipeline
+                .fitter()
+                .ground_to_roi(d as f64, y)
+                .map(|(u, v)| to_frame(u, v))
+        });
+        if let [Some(a), Some(b)] = ends {
+            lines.line(a, b, [255, 0, 255], 3);
+        }
+        row += 7 * scale;
+        let s = format!("R{:.1}", d * 100.0);
+        lines.text(2 * scale, row, &s, [255, 0, 255], scale);
+    }
     let path = dir.join("lines.png");
     lines.save(&path)?;
     written.push(path);
@@ -287,6 +304,9 @@ pub fn estimate_json(e: &LaneEstimate) -> serde_json::Value {
         "paper_angle_rad": e.paper_angle_rad,
         "confidence": e.confidence,
         "found": { "yellow": e.found.yellow, "white": e.found.white },
+        "stop_line_m": e.stop_line.map(|l| l.distance_m),
+        "stop_line_heading_rad": e.stop_line.and_then(|l| l.heading_rad),
+        "road_end_m": e.road_end_m,
         "frame_seq": e.frame_seq,
         "frame_timestamp_ns": e.frame_timestamp_ns,
         "frame_age_ns": e.frame_age_ns,

@@ -43,6 +43,12 @@ use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::CameraModel;
 use crate::lane::{LaneEstimate, LaneStd, LinesFound};
 
+/// Floor before a stop line that is not the lane's \[m\]: where the line meets the white edge,
+/// the edge's corner into the side road begins (a tape's width, and the blur of the seam).
+const STOP_LINE_MARGIN_M: f64 = 0.05;
+/// The least floor before a stop line (past the margin) a lane is fitted to \[m\]: a shorter
+/// stretch gives a heading from a few centimetres of tape, worse than the lane filter's.
+const MIN_LANE_BEFORE_STOP_LINE_M: f64 = 0.08;
 /// Most samples taken along one segment.
 const MAX_SAMPLES_PER_SEGMENT: usize = 9;
 /// A bend is kept only if it fits at least this share of the yellow points the straight lane
@@ -91,6 +97,8 @@ pub struct LaneFitter {
     roi: RoiGeometry,
     min_curve_span_m: f64,
     max_range_m: f64,
+    /// The nearest floor the ROI sees, ahead of the robot \[m\].
+    near_m: f64,
     /// Lateral position of the lane centre relative to each marking's centre [m, + left].
     centre_shift_m: [f64; 2],
     /// The configured lane width and the one measured so far \[m\], from the markings'
@@ -130,6 +138,7 @@ impl LaneFitter {
             roi,
             min_curve_span_m: cfg.min_curve_span_m,
             max_range_m: cfg.max_range_m,
+            near_m: 0.0,
             centre_shift_m,
             nominal_lane_width_m: cfg.lane_width_m,
             lane_width_m: cfg.lane_width_m,
@@ -144,6 +153,10 @@ impl LaneFitter {
         for (i, shift) in centre_shift_m.iter().enumerate() {
             fitter.straight_angle_rad[i] = fitter.straight_image_angle(-shift);
         }
+        let bottom_centre = (roi.width as f64 / 2.0, roi.height as f64);
+        fitter.near_m = fitter
+            .roi_to_ground(bottom_centre.0, bottom_centre.1)
+            .map_or(0.0, |(x, _)| x);
         fitter
     }
 
@@ -193,15 +206,24 @@ impl LaneFitter {
     }
 
     /// Fit both markings and estimate the lane. `segments` and `masks` by [`LineKind::index`],
-    /// in ROI pixels (`mask_width` px per row). Budget: ≤ 100 µs for 2 × 128 segments (one floor
+    /// in ROI pixels (`mask_width` px per row); with a stop line `stop_line_m` ahead, only the
+    /// floor before it, and nothing when too little of it is in view. Budget: ≤ 100 µs for 2 × 128 segments (one floor
     /// projection per sample). The returned estimate's frame fields are 0.
     pub fn run(
         &mut self,
         segments: [&[Segment]; 2],
         masks: [&[u8]; 2],
         mask_width: usize,
+        stop_line_m: Option<f32>,
     ) -> ([LineFit; 2], LaneEstimate) {
         self.arc_points.clear();
+        // Past a stop line lies an intersection, whose lines are not the lane's.
+        let range_m = stop_line_m.map_or(self.max_range_m, |d| {
+            self.max_range_m.min(d as f64 - STOP_LINE_MARGIN_M)
+        });
+        if range_m - self.near_m < MIN_LANE_BEFORE_STOP_LINE_M {
+            return ([LineFit::default(); 2], LaneEstimate::default());
+        }
         let half_lane = self.lane_width_m / 2.0;
         self.centre_shift_m = [
             -(half_lane + self.half_width_m[0]),
@@ -210,7 +232,7 @@ impl LaneFitter {
         let mut fits = [LineFit::default(); 2];
         for kind in LineKind::BOTH {
             let i = kind.index();
-            fits[i] = self.fit_marking(kind, segments[i], masks[i], mask_width);
+            fits[i] = self.fit_marking(kind, segments[i], masks[i], mask_width, range_m);
             if kind == LineKind::Yellow {
                 self.yellow_points = self.arc_points.len();
             }
@@ -225,6 +247,7 @@ impl LaneFitter {
         segments: &[Segment],
         mask: &[u8],
         mask_width: usize,
+        range_m: f64,
     ) -> LineFit {
         let straight = self.straight_angle_rad[kind.index()] as f32;
         let mut fit = LineFit {
@@ -257,7 +280,7 @@ impl LaneFitter {
                 let t = k as f64 / n as f64;
                 let (x, y) = (seg.x1 as f64 + t * dx, seg.y1 as f64 + t * dy);
                 if let Some(p) = self.edge_to_ground(x, y)
-                    && p.0 <= self.max_range_m
+                    && p.0 <= range_m
                 {
                     self.points.push((p.0 + to_tape.0, p.1 + to_tape.1));
                 }
@@ -585,8 +608,13 @@ mod tests {
         let mut f = fitter();
         let (segments, masks) = straight_lane_view(&f, offset_m, heading_rad);
         let w = f.roi.width as usize;
-        f.run([&segments[0], &segments[1]], [&masks[0], &masks[1]], w)
-            .1
+        f.run(
+            [&segments[0], &segments[1]],
+            [&masks[0], &masks[1]],
+            w,
+            None,
+        )
+        .1
     }
 
     #[test]

@@ -25,6 +25,7 @@
 //! nearest-neighbour (see [`roi`]). Each kernel here is a few dozen lines over preallocated
 //! slices, checked bit for bit against OpenCV fixtures (`tests/vision_opencv_parity.rs`).
 
+pub mod across_path;
 pub mod blur;
 pub mod canny;
 pub mod colour;

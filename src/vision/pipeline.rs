@@ -13,6 +13,7 @@
 
 use std::ops::Range;
 
+use super::across_path::PathStrip;
 use super::blur::Blur5;
 use super::canny::Canny;
 use super::colour::{ColourMasks, MaskRow};
@@ -97,6 +98,8 @@ pub struct Pipeline {
     white_contrast: Option<WhiteContrast>,
     /// Drops the white mask past each row's first run (`vision.nearest_white_only`).
     nearest_white: Option<NearestWhite>,
+    /// The stop line and the road's end across the path.
+    path: PathStrip,
     canny_low: i32,
     canny_high: i32,
     rgb: Vec<u8>,
@@ -182,6 +185,7 @@ impl Pipeline {
             nearest_white: v
                 .nearest_white_only
                 .then(|| NearestWhite::new(&camera, &roi, v.white_width_m)),
+            path: PathStrip::new(&camera, &roi),
             canny_low: v.canny_low as i32,
             canny_high: v.canny_high as i32,
             rgb: vec![0; w * h * 3],
@@ -249,6 +253,8 @@ impl Pipeline {
         if let Some(nearest) = &self.nearest_white {
             nearest.apply(white, w, &self.regions, white_spans, yellow_spans);
         }
+        let stop_line = self.path.stop_line(&self.rgb, w, self.colour.balance());
+        let road_end_m = self.path.white_line(white, w);
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
             let i = kind.index();
@@ -284,8 +290,11 @@ impl Pipeline {
             [&self.segments[0], &self.segments[1]],
             [&self.masks[0], &self.masks[1]],
             w,
+            stop_line.map(|l| l.distance_m),
         );
         self.fits = fits;
+        est.stop_line = stop_line;
+        est.road_end_m = road_end_m;
         est.frame_seq = frame.sequence;
         est.frame_timestamp_ns = frame.timestamp_ns;
         est.frame_age_ns = now_ns.saturating_sub(frame.timestamp_ns);
