@@ -72,10 +72,6 @@ pub struct LaneEstimate {
     /// A red stop line across the robot's path, where an intersection begins; `None` when
     /// there is none in view.
     pub stop_line: Option<StopLine>,
-    /// Floor distance ahead to the near edge of a white line across the robot's path \[m\]:
-    /// inside an intersection, the far edge of a three-way junction met from its stem (the road
-    /// does not go straight on); `None` when there is none in view.
-    pub road_end_m: Option<f32>,
     /// Sequence number of the frame this came from.
     pub frame_seq: u64,
     /// Capture timestamp of that frame [ns, loop clock].

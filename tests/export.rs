@@ -15,8 +15,8 @@ fn temp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("ducklane-export-{name}-{}", std::process::id()))
 }
 
-/// The estimate of cycle `i`: none for cycle 1; no curvature, no paper angle, no stop line and
-/// no road end for cycle 2.
+/// The estimate of cycle `i`: none for cycle 1; no curvature, no paper angle and no stop line
+/// for cycle 2.
 fn estimate(i: u64) -> Option<LaneEstimate> {
     (i != 1).then(|| LaneEstimate {
         heading_rad: 0.01 * i as f32,
@@ -33,7 +33,6 @@ fn estimate(i: u64) -> Option<LaneEstimate> {
             distance_m: 0.25,
             heading_rad: Some(-0.0625),
         }),
-        road_end_m: (i != 2).then_some(0.375),
         frame_seq: 100 + i,
         frame_timestamp_ns: i * 1_000_000,
         frame_age_ns: 2_000_000,
@@ -166,16 +165,16 @@ fn an_rgb_log_exports_every_frame_with_its_labels() {
     let rows = csv(&out);
     assert_eq!(rows[0].join(","), ducklane::record::export::CSV_HEADER);
     assert_eq!(rows.len(), 1 + 5);
-    assert!(rows.iter().all(|r| r.len() == 17));
+    assert!(rows.iter().all(|r| r.len() == 16));
     // Cycle 1: no estimate, every estimate field empty.
     let r = &rows[1];
     assert_eq!(
         r[..5],
         ["frames/000001.png", "1", "33333333", "101", "1000000"]
     );
-    assert!(r[5..15].iter().all(String::is_empty), "{r:?}");
-    assert_eq!(f32_field(&r[15]), command(1).left);
-    assert_eq!(f32_field(&r[16]), -0.5);
+    assert!(r[5..14].iter().all(String::is_empty), "{r:?}");
+    assert_eq!(f32_field(&r[14]), command(1).left);
+    assert_eq!(f32_field(&r[15]), -0.5);
     // Cycle 2: an estimate without curvature or paper angle, yellow not found.
     let r = &rows[2];
     let e = estimate(2).unwrap();
@@ -185,7 +184,7 @@ fn an_rgb_log_exports_every_frame_with_its_labels() {
     assert_eq!((r[7].as_str(), r[8].as_str()), ("", ""));
     assert_eq!(f32_field(&r[9]), 0.75);
     assert_eq!((r[10].as_str(), r[11].as_str()), ("0", "1"));
-    assert!(r[12..15].iter().all(String::is_empty), "{r:?}");
+    assert!(r[12..14].iter().all(String::is_empty), "{r:?}");
     // Cycle 4 (cycle 3 had no frame, so no row): every field present.
     let r = &rows[3];
     let e = estimate(4).unwrap();
@@ -196,9 +195,9 @@ fn an_rgb_log_exports_every_frame_with_its_labels() {
     assert_eq!(f32_field(&r[7]), 0.5);
     assert_eq!(f32_field(&r[8]), e.paper_angle_rad.unwrap());
     assert_eq!((r[10].as_str(), r[11].as_str()), ("1", "1"));
-    let [stop, heading, road_end] = [12, 13, 14].map(|i| f32_field(&r[i]));
-    assert_eq!((stop, heading, road_end), (0.25, -0.0625, 0.375));
-    assert_eq!(f32_field(&r[15]), command(4).left);
+    let [stop, heading] = [12, 13].map(|i| f32_field(&r[i]));
+    assert_eq!((stop, heading), (0.25, -0.0625));
+    assert_eq!(f32_field(&r[14]), command(4).left);
     std::fs::remove_dir_all(&out).unwrap();
     std::fs::remove_file(&log).unwrap();
 }

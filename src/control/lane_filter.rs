@@ -123,22 +123,37 @@ impl LaneFilter {
             self.restart(z, r);
             return Gate::Started;
         }
-        let innovation = z - self.x;
-        let s = self.p + r;
-        let Some(s_inv) = s.try_inverse() else {
+        if !self.take(z, r, GATE_CHI2) {
             return self.refuse(z, r);
+        }
+        self.refusals = 0;
+        Gate::Accepted
+    }
+
+    /// Take measurement `z` with covariance `r` through the same gate as [`LaneFilter::update`]
+    /// (a started filter), but a refusal is not counted towards a restart: for stretches where
+    /// wrong measurements can persist (inside an intersection). Returns whether it was taken.
+    pub fn update_without_restart(&mut self, z: Vector3<f64>, r: Matrix3<f64>) -> bool {
+        self.started && self.take(z, r, GATE_CHI2)
+    }
+
+    /// The Kalman update with `z` and `r` if the innovation's squared Mahalanobis distance is
+    /// at most `gate_chi2`.
+    fn take(&mut self, z: Vector3<f64>, r: Matrix3<f64>, gate_chi2: f64) -> bool {
+        let innovation = z - self.x;
+        let Some(s_inv) = (self.p + r).try_inverse() else {
+            return false;
         };
         let mahalanobis2 = (innovation.transpose() * s_inv * innovation)[0];
-        if mahalanobis2.is_nan() || mahalanobis2 > GATE_CHI2 {
-            return self.refuse(z, r);
+        if mahalanobis2.is_nan() || mahalanobis2 > gate_chi2 {
+            return false;
         }
         let k = self.p * s_inv;
         self.x += k * innovation;
         // Joseph form: stays symmetric and positive definite.
         let i_k = Matrix3::identity() - k;
         self.p = i_k * self.p * i_k.transpose() + k * r * k.transpose();
-        self.refusals = 0;
-        Gate::Accepted
+        true
     }
 
     /// A measurement of the heading alone, `heading_rad` with variance `var`, gated at

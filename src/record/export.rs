@@ -47,7 +47,7 @@ pub const MAX_SIDE_PX: u32 = 4096;
 
 /// The first line of `labels.csv`.
 pub const CSV_HEADER: &str = "frame_file,cycle,now_ns,frame_seq,frame_timestamp_ns,heading_rad,\
-offset_m,curvature_per_m,paper_angle_rad,confidence,yellow,white,stop_line_m,stop_line_heading_rad,road_end_m,left_duty,right_duty";
+offset_m,curvature_per_m,paper_angle_rad,confidence,yellow,white,stop_line_m,stop_line_heading_rad,left_duty,right_duty";
 
 /// Size of the exported images \[px\].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -222,7 +222,7 @@ impl Exporter {
         match &c.estimate {
             Some(e) => write!(
                 self.csv,
-                "{},{},{},{},{},{},{},{},{},{},",
+                "{},{},{},{},{},{},{},{},{},",
                 e.heading_rad,
                 e.offset_m,
                 Maybe(e.curvature_per_m),
@@ -231,10 +231,9 @@ impl Exporter {
                 u8::from(e.found.yellow),
                 u8::from(e.found.white),
                 Maybe(e.stop_line.map(|l| l.distance_m)),
-                Maybe(e.stop_line.and_then(|l| l.heading_rad)),
-                Maybe(e.road_end_m)
+                Maybe(e.stop_line.and_then(|l| l.heading_rad))
             )?,
-            None => self.csv.write_all(b",,,,,,,,,,")?,
+            None => self.csv.write_all(b",,,,,,,,,")?,
         }
         writeln!(self.csv, "{},{}", c.command.left, c.command.right)
     }

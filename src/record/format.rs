@@ -25,7 +25,7 @@
 //! | frame present | u8 (0 = no new frame this cycle, 1 = frame metadata follows) |
 //! | frame | u64 sequence, u64 capture t_ns, u16 width, u16 height, 4-byte fourcc, u32 byte count B (0 when the log was decimated and this frame's pixels were not kept), B bytes |
 //! | estimate present | u8 |
-//! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, f32 × 3 standard deviations of offset, heading and curvature (0 = not estimated), f32 stop line distance, f32 stop line heading, f32 road_end_m (NaN = none; none of the three in version 2), u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
+//! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, f32 × 3 standard deviations of offset, heading and curvature (0 = not estimated), f32 stop line distance, f32 stop line heading (NaN = none; neither in version 2), u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
 //! | command | f32 left, f32 right |
 //! | counters | u64 × [`COUNTERS`]: deadline misses, frames dropped, cycles without a frame, cycles without a line, I/O errors, records dropped from the log |
 
@@ -45,7 +45,7 @@ pub const MAX_FRAME_BYTES: usize = (MAX_FRAME_SIDE * MAX_FRAME_SIDE * 3) as usiz
 pub const COUNTERS: usize = 6;
 /// Bytes of a cycle body without frame pixels.
 pub const CYCLE_FIXED_LEN: usize =
-    1 + 16 + 1 + (8 + 8 + 2 + 2 + 4 + 4) + 1 + (44 + 1 + 24) + 8 + 8 * COUNTERS;
+    1 + 16 + 1 + (8 + 8 + 2 + 2 + 4 + 4) + 1 + (40 + 1 + 24) + 8 + 8 * COUNTERS;
 
 /// Monitor counters carried in each record, cumulative since the run started.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -146,7 +146,6 @@ pub fn encode_cycle(c: &CycleLog<'_>, out: &mut Vec<u8>) {
                 e.std.curvature_per_m,
                 e.stop_line.map_or(f32::NAN, |l| l.distance_m),
                 e.stop_line.and_then(|l| l.heading_rad).unwrap_or(f32::NAN),
-                e.road_end_m.unwrap_or(f32::NAN),
             ] {
                 out.extend_from_slice(&v.to_le_bytes());
             }
@@ -280,17 +279,15 @@ pub fn decode_cycle_of_version(body: &[u8], version: u32) -> Result<CycleLog<'_>
                 heading_rad: c.f32()?,
                 curvature_per_m: c.f32()?,
             };
-            let (stop_line, road_end_m) = if version >= 3 {
+            let stop_line = if version >= 3 {
                 let distance = not_nan(c.f32()?);
                 let heading_rad = not_nan(c.f32()?);
-                let road_end_m = not_nan(c.f32()?);
-                let stop_line = distance.map(|distance_m| StopLine {
+                distance.map(|distance_m| StopLine {
                     distance_m,
                     heading_rad,
-                });
-                (stop_line, road_end_m)
+                })
             } else {
-                (None, None)
+                None
             };
             let found = c.u8()?;
             Some(LaneEstimate {
@@ -305,7 +302,6 @@ pub fn decode_cycle_of_version(body: &[u8], version: u32) -> Result<CycleLog<'_>
                     white: found & 2 != 0,
                 },
                 stop_line,
-                road_end_m,
                 frame_seq: c.u64()?,
                 frame_timestamp_ns: c.u64()?,
                 frame_age_ns: c.u64()?,
@@ -368,7 +364,6 @@ mod tests {
                     distance_m: 0.3,
                     heading_rad: None,
                 }),
-                road_end_m: None,
                 frame_seq: 9,
                 frame_timestamp_ns: 90_000_000,
                 frame_age_ns: 10_000_000,

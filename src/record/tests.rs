@@ -228,7 +228,6 @@ fn a_version_2_log_reads_with_no_stop_line() {
             distance_m: 0.3,
             heading_rad: Some(0.1),
         }),
-        road_end_m: Some(0.4),
         ..Default::default()
     };
     let c = CycleLog {
@@ -238,11 +237,11 @@ fn a_version_2_log_reads_with_no_stop_line() {
     };
     let mut body = Vec::new();
     format::encode_cycle(&c, &mut body);
-    // Version 2's estimate has no stop line or road end: the 9th to 11th f32 after kind,
-    // cycle, now, the absent frame's byte and the estimate's byte.
+    // Version 2's estimate has no stop line: the 9th and 10th f32 after kind, cycle, now, the
+    // absent frame's byte and the estimate's byte.
     let at = 1 + 16 + 1 + 1 + 8 * 4;
     assert_eq!(body[at..at + 4], 0.3f32.to_le_bytes());
-    body.drain(at..at + 12);
+    body.drain(at..at + 8);
     let mut log = b"DUCKLOG\0".to_vec();
     log.extend(2u32.to_le_bytes());
     log.extend(0u32.to_le_bytes());
@@ -255,7 +254,6 @@ fn a_version_2_log_reads_with_no_stop_line() {
     let read = r.next_cycle().unwrap().unwrap();
     let expected = crate::lane::LaneEstimate {
         stop_line: None,
-        road_end_m: None,
         ..estimate
     };
     assert_eq!(read.estimate, Some(expected));

@@ -1,21 +1,18 @@
-//! Stage 2c: lines across the robot's path, where an intersection begins and where its road
-//! ends.
+//! Stage 2c: the red stop line across the robot's path, where an intersection begins.
 //!
-//! * The **stop line**: Duckietown paints a red line across each lane where it enters an
-//!   intersection tile. Inside the tile the lane has no markings of its own, and the white edges
-//!   that are there turn into the side roads: the controller crosses it on its lane filter's
-//!   prediction instead ([`crate::control::crossing`]), and the stop line tells it where the
-//!   tile begins. Found on the frame's balanced colours ([`Balance`]: a red light tints the road
-//!   as much as the tape, and balancing takes the tint out of both).
-//! * The **road's end**: a white line across the path inside an intersection is the far edge of
-//!   a three-way junction met from its stem: the road does not go straight on. Found on the
-//!   white mask.
+//! Duckietown paints a red line across each lane where it enters an intersection tile. Inside
+//! the tile the lane has no markings of its own, and the white edges that are there turn into
+//! the side roads: the controller crosses it on its lane filter's prediction instead
+//! ([`crate::control::crossing`]), and the stop line tells it where the tile begins and, by its
+//! angle, how the robot heads against the lane.
 //!
-//! Both test, per ROI row, the pixels of a strip of floor straight ahead of the robot
-//! ([`PATH_HALF_WIDTH_M`] either side of its axis, columns computed at start-up). A row is on
-//! the line when at least half its strip is; the line is the nearest run of [`MIN_ROWS`] such
-//! rows, and its distance the floor distance of that run's nearest row. A red or white object
-//! beside the path, or another lane's stop line, covers no strip.
+//! Per ROI row, the pixels of a strip of floor straight ahead of the robot
+//! ([`PATH_HALF_WIDTH_M`] either side of its axis, columns computed at start-up) are tested for
+//! red on the frame's balanced colours ([`Balance`]: a red light tints the road as much as the
+//! tape, and balancing takes the tint out of both). A row is on the line when at least half its
+//! strip is; the line is the nearest run of [`MIN_ROWS`] such rows, and its distance the floor
+//! distance of that run's nearest row. A red object beside the path, or another lane's stop
+//! line, covers no strip.
 
 use std::ops::Range;
 
@@ -35,9 +32,14 @@ pub const TRACE_HALF_WIDTH_M: f64 = 0.08;
 /// Rows either side of the strip's near row searched, per column, for the near edge.
 const TRACE_ROWS: usize = 12;
 
-/// The fewest columns, and the least floor across, that the near edge's angle is fitted to.
+/// The fewest columns that the near edge's angle is fitted to, and how far out either side of
+/// the axis they must reach \[m\]: an edge seen on one side only (the rest lost in glare) gives,
+/// through a lens the calibration knows only roughly, the angle of a bent line's one end.
 const MIN_TRACE_POINTS: usize = 6;
-const MIN_TRACE_SPAN_M: f64 = 0.06;
+const MIN_TRACE_REACH_M: f64 = 0.05;
+/// The largest standard deviation of a traced heading that is given \[rad\] (what the
+/// controller takes it for).
+const MAX_TRACE_HEADING_STD_RAD: f64 = 0.03;
 
 /// The fewest consecutive rows that make a line: one row can be a glint or a compression
 /// block.
@@ -110,12 +112,13 @@ impl PathStrip {
     /// The heading from the angle of the near edge of the red line whose nearest strip row is
     /// `near_row`: per column of the trace's width, the lowest red pixel (with red above it)
     /// within [`TRACE_ROWS`] of that row, projected to the floor; the slope of floor distance
-    /// against lateral position is the tangent of the heading.
+    /// against lateral position is the tangent of the heading. `None` when the points scatter
+    /// too much about their line for the heading to be within [`MAX_TRACE_HEADING_STD_RAD`].
     fn trace_heading(&self, near_row: usize, red: &impl Fn(usize, usize) -> bool) -> Option<f32> {
         let (first, end) = self.trace_columns[near_row];
         let low = near_row.saturating_sub(TRACE_ROWS).max(1);
         let high = (near_row + TRACE_ROWS).min(self.rows.len() - 1);
-        let mut sums = [0.0f64; 5]; // n, Σy, Σy², Σx, Σxy
+        let mut sums = [0.0f64; 6]; // n, Σy, Σy², Σx, Σxy, Σx²
         let (mut y_min, mut y_max) = (f64::MAX, f64::MIN);
         for x in (first as usize..end as usize).step_by(2) {
             let Some(edge) = (low..=high).rev().find(|&y| red(x, y) && red(x, y - 1)) else {
@@ -132,26 +135,24 @@ impl PathStrip {
                 sums[2] + gy * gy,
                 sums[3] + gx,
                 sums[4] + gx * gy,
+                sums[5] + gx * gx,
             ];
             (y_min, y_max) = (y_min.min(gy), y_max.max(gy));
         }
-        let [n, sy, syy, sx, sxy] = sums;
+        let [n, sy, syy, sx, sxy, sxx] = sums;
         let det = n * syy - sy * sy;
-        if (n as usize) < MIN_TRACE_POINTS || y_max - y_min < MIN_TRACE_SPAN_M || det <= 0.0 {
+        let reaches = y_min <= -MIN_TRACE_REACH_M && y_max >= MIN_TRACE_REACH_M;
+        if (n as usize) < MIN_TRACE_POINTS || !reaches || det <= 0.0 {
             return None;
         }
-        Some(((n * sxy - sy * sx) / det).atan() as f32)
-    }
-
-    /// The floor distance ahead of the robot \[m\] of the nearest white line across its path in
-    /// the white `mask` (ROI size, `width` px per row); `None` if there is none. Budget: the
-    /// strip's bytes, ≤ 3 µs per frame. No allocation.
-    pub fn white_line(&self, mask: &[u8], width: usize) -> Option<f32> {
-        let near_row = self.nearest_line(|y, columns| {
-            let row = &mask[y * width..][columns];
-            row.iter().filter(|&&m| m != 0).count()
-        })?;
-        Some(self.rows[near_row].2)
+        let slope = (n * sxy - sy * sx) / det;
+        // The slope's standard deviation from the residuals: an edge broken by glare or a
+        // lens the calibration does not know scatters, and says nothing of the heading.
+        let (y_var, x_var, xy_cov) = (syy - sy * sy / n, sxx - sx * sx / n, sxy - sx * sy / n);
+        let residual_var = (x_var - slope * xy_cov).max(0.0) / (n - 2.0);
+        let slope_std = (residual_var / y_var).sqrt();
+        (slope_std / (1.0 + slope * slope) <= MAX_TRACE_HEADING_STD_RAD)
+            .then_some(slope.atan() as f32)
     }
 
     /// The nearest row of the nearest run of [`MIN_ROWS`] rows, from the bottom of the ROI up,
@@ -297,31 +298,5 @@ mod tests {
             row[(w - 20) * 3..].copy_from_slice(&[255u8, 200, 200].repeat(20));
         }
         assert_eq!(find(&rgb), None);
-    }
-
-    #[test]
-    fn a_white_line_across_the_path_is_found_in_the_mask_and_one_beside_it_is_not() {
-        let (camera, roi) = setup();
-        let strip = PathStrip::new(&camera, &roi);
-        let (w, h) = (roi.width as usize, roi.height as usize);
-        let mask_of = |inside: &dyn Fn(f64, f64) -> bool| {
-            let mut mask = vec![0u8; w * h];
-            for y in 0..h {
-                for x in 0..w {
-                    let (u, v) = roi.frame_point(x as f64 + 0.5, y as f64 + 0.5);
-                    if let Some((gx, gy)) = camera.pixel_to_ground(u, v)
-                        && inside(gx, gy)
-                    {
-                        mask[y * w + x] = 255;
-                    }
-                }
-            }
-            mask
-        };
-        let across = mask_of(&|x, _| (0.30..0.35).contains(&x));
-        let d = strip.white_line(&across, w).expect("the line across");
-        assert!((d - 0.30).abs() < 0.01, "{d}");
-        let edge = mask_of(&|_, y| (-0.15..-0.10).contains(&y));
-        assert_eq!(strip.white_line(&edge, w), None);
     }
 }

@@ -98,7 +98,7 @@ pub struct Pipeline {
     white_contrast: Option<WhiteContrast>,
     /// Drops the white mask past each row's first run (`vision.nearest_white_only`).
     nearest_white: Option<NearestWhite>,
-    /// The stop line and the road's end across the path.
+    /// The stop line across the path.
     path: PathStrip,
     canny_low: i32,
     canny_high: i32,
@@ -254,7 +254,6 @@ impl Pipeline {
             nearest.apply(white, w, &self.regions, white_spans, yellow_spans);
         }
         let stop_line = self.path.stop_line(&self.rgb, w, self.colour.balance());
-        let road_end_m = self.path.white_line(white, w);
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
             let i = kind.index();
@@ -294,7 +293,6 @@ impl Pipeline {
         );
         self.fits = fits;
         est.stop_line = stop_line;
-        est.road_end_m = road_end_m;
         est.frame_seq = frame.sequence;
         est.frame_timestamp_ns = frame.timestamp_ns;
         est.frame_age_ns = now_ns.saturating_sub(frame.timestamp_ns);
