@@ -20,8 +20,8 @@
 //! curvature feed-forward, in effect). Speed `v = base/(1 + g_e·|θ| + g_κ·|κ|)`. Without
 //! measurements the filter's prediction drives for `coast_s` (a gap in the dashes); then the
 //! direction memory takes over. From the moment a red stop line across the path passes out of
-//! view until `crossing_m` past it ([`Crossing`]), the prediction drives straight on, and only
-//! estimates that agree with it are taken.
+//! view until `crossing_m` past it ([`Crossing`]), the prediction drives straight on, taking the
+//! estimates the gate admits but never their curvature, and never restarting from the others.
 //!
 //! `update` never allocates: the command history is a ring buffer sized in `new`.
 
@@ -288,9 +288,9 @@ impl Controller {
             self.filter.x[2] = 0.0;
         }
         if self.crossing.inside() {
-            // The prediction drives, corrected only by estimates that agree with it: carried
-            // to now, and counted as fresh for the coast timeout (which restarts when the
-            // crossing ends).
+            // The prediction drives, corrected by the estimates the gate admits: carried to
+            // now, and counted as fresh for the coast timeout (which restarts when the crossing
+            // ends).
             if let Some(e) = fresh {
                 self.measure_in_crossing(&e);
             }
