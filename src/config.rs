@@ -73,6 +73,7 @@ impl Config {
     /// half of the view). What `ducklane sim --mode paper` runs.
     pub fn use_paper_mode(&mut self) {
         self.control.mode = ControlMode::Paper;
+        self.control.crossing_m = 0.0;
         self.vision.mask = MaskMode::Grey;
         self.vision.roi_top_fraction = 0.5;
         self.vision.yellow_region = [0.0, 0.5];

@@ -22,8 +22,8 @@ pub struct StopLine {
     /// Floor distance ahead of the robot to its near edge \[m\].
     pub distance_m: f32,
     /// The robot's heading relative to the lane, from the near edge's angle (the line is
-    /// square to the lane) \[rad\], positive = pointing left; `None` if too little of the edge
-    /// was traced.
+    /// square to the lane) \[rad\], positive = pointing left; `None` if the edge was not traced
+    /// out to both sides or its points scatter.
     pub heading_rad: Option<f32>,
 }
 

@@ -207,7 +207,8 @@ impl LaneFitter {
 
     /// Fit both markings and estimate the lane. `segments` and `masks` by [`LineKind::index`],
     /// in ROI pixels (`mask_width` px per row); with a stop line `stop_line_m` ahead, only the
-    /// floor before it, and nothing when too little of it is in view. Budget: ≤ 100 µs for 2 × 128 segments (one floor
+    /// floor before it, and nothing when too little of it is in view. Budget: ≤ 100 µs for
+    /// 2 × 128 segments (one floor
     /// projection per sample). The returned estimate's frame fields are 0.
     pub fn run(
         &mut self,

@@ -100,6 +100,9 @@ pub struct Pipeline {
     nearest_white: Option<NearestWhite>,
     /// The stop line across the path.
     path: PathStrip,
+    /// Whether the lane fit stops at a stop line (what the controller's crossing needs; the
+    /// paper's algorithm has none).
+    fit_to_stop_line: bool,
     canny_low: i32,
     canny_high: i32,
     rgb: Vec<u8>,
@@ -186,6 +189,7 @@ impl Pipeline {
                 .nearest_white_only
                 .then(|| NearestWhite::new(&camera, &roi, v.white_width_m)),
             path: PathStrip::new(&camera, &roi),
+            fit_to_stop_line: config.control.crossing_m > 0.0,
             canny_low: v.canny_low as i32,
             canny_high: v.canny_high as i32,
             rgb: vec![0; w * h * 3],
@@ -289,7 +293,9 @@ impl Pipeline {
             [&self.segments[0], &self.segments[1]],
             [&self.masks[0], &self.masks[1]],
             w,
-            stop_line.map(|l| l.distance_m),
+            stop_line
+                .filter(|_| self.fit_to_stop_line)
+                .map(|l| l.distance_m),
         );
         self.fits = fits;
         est.stop_line = stop_line;
