@@ -294,10 +294,7 @@ impl Controller {
             if let Some(e) = fresh {
                 self.measure_in_crossing(&e);
             }
-            let mut filter = self.filter;
-            self.predict(&mut filter, self.filter_ns, now_ns);
-            self.filter = filter;
-            self.filter_ns = self.filter_ns.max(now_ns);
+            self.predict_filter_to(now_ns);
             self.measured_ns = now_ns;
         } else {
             if let Some(e) = fresh {
@@ -375,10 +372,7 @@ impl Controller {
         e: &LaneEstimate,
         curvature_per_m: Option<f32>,
     ) -> (Vector3<f64>, Matrix3<f64>) {
-        let mut filter = self.filter;
-        self.predict(&mut filter, self.filter_ns, e.frame_timestamp_ns);
-        self.filter = filter;
-        self.filter_ns = self.filter_ns.max(e.frame_timestamp_ns);
+        self.predict_filter_to(e.frame_timestamp_ns);
         let weight = (e.confidence as f64).clamp(0.05, 1.0);
         let std = [
             e.std.offset_m as f64,
@@ -412,12 +406,17 @@ impl Controller {
             self.measured_ns = now_ns;
             return;
         }
-        let mut filter = self.filter;
-        self.predict(&mut filter, self.filter_ns, frame_ns);
-        self.filter = filter;
-        self.filter_ns = self.filter_ns.max(frame_ns);
+        self.predict_filter_to(frame_ns);
         self.filter
             .update_heading(heading_rad, STOP_LINE_HEADING_STD.powi(2));
+    }
+
+    /// Predict the filter itself to `t_ns` (nothing if it describes a later instant already).
+    fn predict_filter_to(&mut self, t_ns: u64) {
+        let mut filter = self.filter;
+        self.predict(&mut filter, self.filter_ns, t_ns);
+        self.filter = filter;
+        self.filter_ns = self.filter_ns.max(t_ns);
     }
 
     /// Predict `filter` from `from_ns` to `to_ns` with the commands acting on the wheels then
@@ -604,23 +603,36 @@ mod tests {
         assert_eq!(c.last_command().duty, WheelDuty::STOP);
     }
 
+    const PERIOD_NS: u64 = 33_333_333;
+
+    /// 30 frames centred on a straight lane from `t_ns`, frame `i` seeing `stop_line(i)`;
+    /// returns the time after them.
+    fn approach(
+        c: &mut Controller,
+        mut t_ns: u64,
+        stop_line: impl Fn(u32) -> Option<StopLine>,
+    ) -> u64 {
+        for i in 0..30 {
+            let mut e = estimate(0.0, 0.0, t_ns);
+            e.stop_line = stop_line(i);
+            c.update(Some(&e), t_ns);
+            t_ns += PERIOD_NS;
+        }
+        t_ns
+    }
+
     #[test]
     fn fused_crosses_an_intersection_on_its_prediction_refusing_a_corner() {
         let cfg = config(ControlMode::Fused);
         let mut c = Controller::new(&cfg);
-        let period = 33_333_333u64;
-        let mut t = 1_000_000_000u64;
         // Centred on a straight lane, the last frames with a stop line ahead (the lane
         // measured up to it), the last at 0.2 m.
-        for i in 0..30 {
-            let mut e = estimate(0.0, 0.0, t);
-            e.stop_line = (i >= 25).then_some(StopLine {
+        let mut t = approach(&mut c, 1_000_000_000, |i| {
+            (i >= 25).then_some(StopLine {
                 distance_m: 0.2 + 0.01 * (29 - i) as f32,
                 heading_rad: Some(0.0),
-            });
-            c.update(Some(&e), t);
-            t += period;
-        }
+            })
+        });
         // In the intersection the lines read a sharp right bend far off the lane (a side
         // road's corner): refused at first (the robot drives straight on), never a restart,
         // and the robot keeps driving past the coast timeout.
@@ -636,42 +648,36 @@ mod tests {
             if driven < 0.1 {
                 assert!(cmd.omega_radps.abs() < 0.1, "{driven:.2} m: {cmd:?}");
             }
-            driven += cmd.v_mps * period as f64 * 1e-9;
-            t += period;
+            driven += cmd.v_mps * PERIOD_NS as f64 * 1e-9;
+            t += PERIOD_NS;
             cycles += 1;
         }
         assert!(
-            cycles as f64 * period as f64 * 1e-9 > cfg.control.coast_s,
+            cycles as f64 * PERIOD_NS as f64 * 1e-9 > cfg.control.coast_s,
             "{cycles} cycles"
         );
         // Past the intersection the estimates are taken as ever.
         for _ in 0..30 {
             corner.frame_timestamp_ns = t;
             c.update(Some(&corner), t);
-            t += period;
+            t += PERIOD_NS;
         }
         assert!(c.last_command().offset_m < -0.08, "{:?}", c.last_command());
     }
 
     #[test]
     fn inside_an_intersection_estimates_that_agree_correct_the_drift() {
-        let cfg = config(ControlMode::Fused);
-        let mut c = Controller::new(&cfg);
-        let period = 33_333_333u64;
-        let mut t = 1_000_000_000u64;
-        for i in 0..30 {
-            let mut e = estimate(0.0, 0.0, t);
-            e.stop_line = (i >= 28).then_some(StopLine {
+        let mut c = Controller::new(&config(ControlMode::Fused));
+        let mut t = approach(&mut c, 1_000_000_000, |i| {
+            (i >= 28).then_some(StopLine {
                 distance_m: 0.15,
                 heading_rad: None,
-            });
-            c.update(Some(&e), t);
-            t += period;
-        }
+            })
+        });
         // Inside: the lane seen 3 cm to the right, consistently (the robot drifted left).
         for _ in 0..20 {
             c.update(Some(&estimate(0.03, 0.0, t)), t);
-            t += period;
+            t += PERIOD_NS;
         }
         let cmd = c.last_command();
         assert!(cmd.offset_m > 0.02, "{cmd:?}");

@@ -17,6 +17,7 @@
 use std::ops::Range;
 
 use super::colour::Balance;
+use super::least_squares::XOnY;
 use super::roi::RoiGeometry;
 use crate::hal::CameraModel;
 use crate::lane::StopLine;
@@ -118,7 +119,7 @@ impl PathStrip {
         let (first, end) = self.trace_columns[near_row];
         let low = near_row.saturating_sub(TRACE_ROWS).max(1);
         let high = (near_row + TRACE_ROWS).min(self.rows.len() - 1);
-        let mut sums = [0.0f64; 6]; // n, Σy, Σy², Σx, Σxy, Σx²
+        let mut fit = XOnY::default(); // floor distance on lateral position
         let (mut y_min, mut y_max) = (f64::MAX, f64::MIN);
         for x in (first as usize..end as usize).step_by(2) {
             let Some(edge) = (low..=high).rev().find(|&y| red(x, y) && red(x, y - 1)) else {
@@ -129,29 +130,17 @@ impl PathStrip {
             let Some((gx, gy)) = self.camera.pixel_to_ground(u, v) else {
                 continue;
             };
-            sums = [
-                sums[0] + 1.0,
-                sums[1] + gy,
-                sums[2] + gy * gy,
-                sums[3] + gx,
-                sums[4] + gx * gy,
-                sums[5] + gx * gx,
-            ];
+            fit.add(gx, gy);
             (y_min, y_max) = (y_min.min(gy), y_max.max(gy));
         }
-        let [n, sy, syy, sx, sxy, sxx] = sums;
-        let det = n * syy - sy * sy;
         let reaches = y_min <= -MIN_TRACE_REACH_M && y_max >= MIN_TRACE_REACH_M;
-        if (n as usize) < MIN_TRACE_POINTS || !reaches || det <= 0.0 {
+        if fit.count() < MIN_TRACE_POINTS || !reaches {
             return None;
         }
-        let slope = (n * sxy - sy * sx) / det;
+        let (_, slope) = fit.line()?;
         // The slope's standard deviation from the residuals: an edge broken by glare or a
         // lens the calibration does not know scatters, and says nothing of the heading.
-        let (y_var, x_var, xy_cov) = (syy - sy * sy / n, sxx - sx * sx / n, sxy - sx * sy / n);
-        let residual_var = (x_var - slope * xy_cov).max(0.0) / (n - 2.0);
-        let slope_std = (residual_var / y_var).sqrt();
-        (slope_std / (1.0 + slope * slope) <= MAX_TRACE_HEADING_STD_RAD)
+        (fit.slope_std(slope) / (1.0 + slope * slope) <= MAX_TRACE_HEADING_STD_RAD)
             .then_some(slope.atan() as f32)
     }
 
@@ -200,9 +189,9 @@ mod tests {
         (camera, roi)
     }
 
-    /// A grey road ROI with the floor band `[near, far)` m ahead painted `colour`, across
-    /// `half_width` m either side of the axis.
-    fn road_with_band(near: f64, far: f64, half_width: f64, colour: [u8; 3]) -> Vec<u8> {
+    /// A grey road ROI with the floor points (x ahead, y left) for which `inside` holds
+    /// painted `colour`.
+    fn road_painted(inside: impl Fn(f64, f64) -> bool, colour: [u8; 3]) -> Vec<u8> {
         let (camera, roi) = setup();
         let (w, h) = (roi.width as usize, roi.height as usize);
         let mut rgb = [60u8, 60, 60].repeat(w * h);
@@ -210,14 +199,22 @@ mod tests {
             for x in 0..w {
                 let (u, v) = roi.frame_point(x as f64 + 0.5, y as f64 + 0.5);
                 if let Some((gx, gy)) = camera.pixel_to_ground(u, v)
-                    && (near..far).contains(&gx)
-                    && gy.abs() <= half_width
+                    && inside(gx, gy)
                 {
                     rgb[(y * w + x) * 3..][..3].copy_from_slice(&colour);
                 }
             }
         }
         rgb
+    }
+
+    /// [`road_painted`] with the floor band `[near, far)` m ahead, across `half_width` m either
+    /// side of the axis.
+    fn road_with_band(near: f64, far: f64, half_width: f64, colour: [u8; 3]) -> Vec<u8> {
+        road_painted(
+            |x, y| (near..far).contains(&x) && y.abs() <= half_width,
+            colour,
+        )
     }
 
     fn find(rgb: &[u8]) -> Option<StopLine> {
@@ -239,20 +236,10 @@ mod tests {
     #[test]
     fn a_line_seen_at_an_angle_gives_the_heading() {
         // Heading 0.2 rad left of the lane: the line's points are x = 0.25 + y·tan(0.2).
-        let (camera, roi) = setup();
-        let (w, h) = (roi.width as usize, roi.height as usize);
-        let mut rgb = [60u8, 60, 60].repeat(w * h);
-        for y in 0..h {
-            for x in 0..w {
-                let (u, v) = roi.frame_point(x as f64 + 0.5, y as f64 + 0.5);
-                if let Some((gx, gy)) = camera.pixel_to_ground(u, v)
-                    && (0.0..0.05).contains(&(gx - 0.25 - gy * 0.2f64.tan()))
-                    && gy.abs() <= 0.12
-                {
-                    rgb[(y * w + x) * 3..][..3].copy_from_slice(&[200, 40, 50]);
-                }
-            }
-        }
+        let rgb = road_painted(
+            |x, y| (0.0..0.05).contains(&(x - 0.25 - y * 0.2f64.tan())) && y.abs() <= 0.12,
+            [200, 40, 50],
+        );
         let line = find(&rgb).expect("a stop line");
         let heading = line.heading_rad.expect("traced");
         assert!((heading - 0.2).abs() < 0.02, "{line:?}");
@@ -261,21 +248,11 @@ mod tests {
     #[test]
     fn red_beside_the_path_or_a_single_row_is_not_a_stop_line() {
         // Another lane's line: 10-30 cm to the left.
-        let (camera, roi) = setup();
-        let (w, h) = (roi.width as usize, roi.height as usize);
-        let mut rgb = [60u8, 60, 60].repeat(w * h);
-        for y in 0..h {
-            for x in 0..w {
-                let (u, v) = roi.frame_point(x as f64 + 0.5, y as f64 + 0.5);
-                if let Some((_, gy)) = camera.pixel_to_ground(u, v)
-                    && (0.1..0.3).contains(&gy)
-                {
-                    rgb[(y * w + x) * 3..][..3].copy_from_slice(&[200, 40, 50]);
-                }
-            }
-        }
+        let rgb = road_painted(|_, y| (0.1..0.3).contains(&y), [200, 40, 50]);
         assert_eq!(find(&rgb), None);
         // One ROI row of red.
+        let (_, roi) = setup();
+        let (w, h) = (roi.width as usize, roi.height as usize);
         let mut rgb = [60u8, 60, 60].repeat(w * h);
         rgb[(h / 2) * w * 3..][..w * 3].copy_from_slice(&[200u8, 40, 50].repeat(w));
         assert_eq!(find(&rgb), None);

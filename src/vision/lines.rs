@@ -38,6 +38,7 @@
 use super::LineKind;
 use super::hough::Segment;
 use super::lane_model::{ArcFit, ArcPoint, ArcPrior, LaneArc, fit_arc, principal_line};
+use super::least_squares::XOnY;
 use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::CameraModel;
@@ -165,22 +166,21 @@ impl LaneFitter {
     /// ahead; 0 if fewer than two such points are visible. Start-up only.
     fn straight_image_angle(&self, y_m: f64) -> f64 {
         let (w, h) = (self.roi.width as f64, self.roi.height as f64);
-        let mut s = [0.0f64; 5]; // n, Σy, Σy², Σx, Σxy (x = p + q·y in ROI pixels)
+        let mut fit = XOnY::default(); // x = p + q·y in ROI pixels
         let mut x_m = 0.1;
         while x_m <= self.max_range_m {
             if let Some((x, y)) = self.ground_to_roi(x_m, y_m)
                 && (0.0..w).contains(&x)
                 && (0.0..h).contains(&y)
             {
-                s = [s[0] + 1.0, s[1] + y, s[2] + y * y, s[3] + x, s[4] + x * y];
+                fit.add(x, y);
             }
             x_m += 0.01;
         }
-        let det = s[0] * s[2] - s[1] * s[1];
-        if s[0] < 2.0 || det.abs() < 1e-9 {
-            return 0.0;
+        match fit.line() {
+            Some((_, q)) if fit.count() >= 2 => q.atan(),
+            _ => 0.0,
         }
-        ((s[0] * s[4] - s[1] * s[3]) / det).atan()
     }
 
     /// Where ROI point (x, y) lies on the floor, robot frame \[m\].
@@ -208,8 +208,8 @@ impl LaneFitter {
     /// Fit both markings and estimate the lane. `segments` and `masks` by [`LineKind::index`],
     /// in ROI pixels (`mask_width` px per row); with a stop line `stop_line_m` ahead, only the
     /// floor before it, and nothing when too little of it is in view. Budget: ≤ 100 µs for
-    /// 2 × 128 segments (one floor
-    /// projection per sample). The returned estimate's frame fields are 0.
+    /// 2 × 128 segments (one floor projection per sample). The returned estimate's frame fields
+    /// are 0.
     pub fn run(
         &mut self,
         segments: [&[Segment]; 2],
@@ -499,30 +499,21 @@ impl LaneFitter {
     }
 }
 
-/// The least-squares image line `x = p + q·y` through the segments' endpoints (ROI pixels),
-/// with the rows it spans: `(p, q, y_top, y_bottom)`. Fitting x on y keeps the line's slope
-/// insensitive to short segments across it (the ends of yellow dashes).
+/// The least-squares image line `x = p + q·y` through the segments' endpoints (ROI pixels,
+/// [`XOnY`]: the ends of yellow dashes across it barely tilt it), with the rows it spans:
+/// `(p, q, y_top, y_bottom)`.
 pub fn image_line(segments: &[Segment]) -> Option<(f64, f64, f64, f64)> {
-    let mut s = [0f64; 5]; // n, Σy, Σy², Σx, Σxy
+    let mut fit = XOnY::default();
     let (mut y_top, mut y_bottom) = (f64::MAX, f64::MIN);
     for seg in segments {
         for (x, y) in [(seg.x1, seg.y1), (seg.x2, seg.y2)] {
             let (x, y) = (x as f64, y as f64);
-            s[0] += 1.0;
-            s[1] += y;
-            s[2] += y * y;
-            s[3] += x;
-            s[4] += x * y;
+            fit.add(x, y);
             y_top = y_top.min(y);
             y_bottom = y_bottom.max(y);
         }
     }
-    let det = s[0] * s[2] - s[1] * s[1];
-    if det.abs() < 1e-9 {
-        return None;
-    }
-    let q = (s[0] * s[4] - s[1] * s[3]) / det;
-    let p = (s[3] - q * s[1]) / s[0];
+    let (p, q) = fit.line()?;
     Some((p, q, y_top, y_bottom))
 }
 

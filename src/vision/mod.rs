@@ -32,6 +32,7 @@ pub mod colour;
 pub mod hough;
 pub mod inspect;
 pub mod lane_model;
+pub mod least_squares;
 pub mod lines;
 pub mod nearest_white;
 pub mod pipeline;
