@@ -128,6 +128,11 @@ fn main() -> ExitCode {
         eprintln!("ducklane: {e:#}");
         return ExitCode::from(exit::USAGE as u8);
     }
+    // A malformed fault injection (a test's environment) is refused, not silently ignored.
+    if let Err(e) = ducklane::hal::inject::from_environment() {
+        eprintln!("ducklane: {e}");
+        return ExitCode::from(exit::USAGE as u8);
+    }
     // The subcommand's name as typed (a subcommand is required, so there is one).
     let name = matches.subcommand_name().unwrap_or_default();
     let outcome = match cli.command {

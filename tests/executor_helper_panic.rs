@@ -7,7 +7,8 @@
 //! process-wide; the cases run one after another in one test for the same reason.
 //!
 //! The capture and encoder threads talk to kernel devices only (a V4L2 stream, GPIO line
-//! events), so nothing here can make them panic; they run under the same hook.
+//! events); the HIL scenario `helper-panic` makes them panic on a real kernel, through the
+//! binary's fault injection (`hal::inject`).
 
 use std::io::{self, Write};
 use std::path::Path;

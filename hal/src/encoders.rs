@@ -18,6 +18,7 @@ use std::thread::JoinHandle;
 
 use gpio_cdev::{Chip, EventRequestFlags, LineEventHandle, LineRequestFlags};
 
+use crate::inject::{Helper, Injected};
 use crate::{EncoderTicks, Encoders, FaultKind, HalError, WheelDuty};
 
 /// The sign (+1/-1) of each wheel's last command outside the dead zone.
@@ -159,6 +160,7 @@ const POLL_FAILURES: u32 = 50;
 
 fn count_edges(mut handles: [LineEventHandle; 2], counter: &TickCounter, stop: &AtomicBool) {
     let wheels = [Wheel::Left, Wheel::Right];
+    let mut injected = Injected::for_thread(Helper::Encoders);
     let mut failures = 0;
     while !stop.load(Ordering::Relaxed) {
         let mut fds = [
@@ -199,6 +201,7 @@ fn count_edges(mut handles: [LineEventHandle; 2], counter: &TickCounter, stop: &
             }
             if fds[i].revents & libc::POLLIN != 0 && handles[i].get_event().is_ok() {
                 counter.edge(wheels[i]);
+                injected.count();
             }
         }
     }

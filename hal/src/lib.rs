@@ -27,6 +27,7 @@ pub mod encoders;
 pub mod gpio;
 pub mod hut;
 pub mod i2c;
+pub mod inject;
 pub mod leds;
 /// Test doubles (feature `test-support`, on for this workspace's tests and benchmarks).
 #[cfg(any(test, feature = "test-support"))]

@@ -16,6 +16,23 @@ fn run_options_that_do_not_fit_the_world_are_refused_with_exit_2() {
     );
 }
 
+/// The fault injection that the HIL scenario `helper-panic` arms is refused when malformed,
+/// before anything starts: a typo must not quietly run a test without its fault.
+#[test]
+fn a_malformed_fault_injection_is_refused_with_exit_2() {
+    let mut cmd = crate::common::ducklane();
+    cmd.args(["config", "default"])
+        .env("DUCKLANE_INJECT_PANIC", "encoder:5");
+    let out = crate::common::finish(cmd, Vec::new());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("DUCKLANE_INJECT_PANIC=\"encoder:5\": expected THREAD:N"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+}
+
 #[test]
 fn wheel_check_refuses_a_high_duty() {
     let (code, _, err) = ducklane(&["hw", "wheels", "--duty", "0.9"]);

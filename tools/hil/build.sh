@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the hardware-in-the-loop VM: a Debian kernel and a small initramfs with the test drivers
-# (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector), busybox, kmod, i2c-tools, v4l2-ctl, the static x86_64
+# (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector and GPIO chip), busybox, kmod, i2c-tools, v4l2-ctl, the static x86_64
 # `ducklane` binary and the scenario scripts. Idempotent and non-interactive; downloads and
 # extracted kernels are cached under $HIL_CACHE (default tools/hil/cache/, gitignored).
 #
@@ -115,22 +115,33 @@ if [ ! -f "$kroot/vmlinux" ]; then
   python3 "$here/extract_vmlinux.py" "$kroot/boot/vmlinuz-$kver" "$kroot/vmlinux.tmp" >&2
   mv "$kroot/vmlinux.tmp" "$kroot/vmlinux"
 fi
-# The I2C fault injector (tools/hil/kmod), built with kbuild against the same headers.
+# tools/hil/kmod's modules (the I2C fault injector, the pulsed GPIO chip), built with kbuild
+# against the same headers; rebuilt when a source is newer than its module.
+kmods=(hil_i2c_fault hil_gpio)
 kmod_build=$cache/kmod-build/$kver
-if [ ! -f "$kmod_build/hil_i2c_fault.ko" ] || [ "$here/kmod/hil_i2c_fault.c" -nt "$kmod_build/hil_i2c_fault.ko" ]; then
-  say "building hil_i2c_fault.ko for $kver"
-  rm -rf "$cache/kmod-build"
-  mkdir -p "$kmod_build"
-  cp "$here/kmod/hil_i2c_fault.c" "$here/kmod/Kbuild" "$kmod_build/"
-  make -s -C "/lib/modules/$kver/build" M="$kmod_build" modules 2>&1 | grep -v 'Skipping BTF' >&2 || true
-  [ -f "$kmod_build/hil_i2c_fault.ko" ] || die "building tools/hil/kmod/hil_i2c_fault.c against linux-headers-$kver failed"
-fi
+for m in "${kmods[@]}"; do
+  if [ ! -f "$kmod_build/$m.ko" ] || [ "$here/kmod/$m.c" -nt "$kmod_build/$m.ko" ]; then
+    say "building tools/hil/kmod for $kver"
+    rm -rf "$cache/kmod-build"
+    mkdir -p "$kmod_build"
+    cp "$here"/kmod/*.c "$here/kmod/Kbuild" "$kmod_build/"
+    make -s -C "/lib/modules/$kver/build" M="$kmod_build" modules 2>&1 | grep -v 'Skipping BTF' >&2 || true
+    break
+  fi
+done
+for m in "${kmods[@]}"; do
+  [ -f "$kmod_build/$m.ko" ] || die "building tools/hil/kmod/$m.c against linux-headers-$kver failed"
+done
 # The out-of-tree modules join the extracted tree so that modprobe resolves their dependencies.
 mkdir -p "$kroot/lib/modules/$kver/updates/dkms" "$kroot/lib/modules/$kver/extra"
-if ! cmp -s "$loopback_ko" "$kroot/lib/modules/$kver/updates/dkms/$(basename "$loopback_ko")" ||
-  ! cmp -s "$kmod_build/hil_i2c_fault.ko" "$kroot/lib/modules/$kver/extra/hil_i2c_fault.ko"; then
+stale=0
+cmp -s "$loopback_ko" "$kroot/lib/modules/$kver/updates/dkms/$(basename "$loopback_ko")" || stale=1
+for m in "${kmods[@]}"; do
+  cmp -s "$kmod_build/$m.ko" "$kroot/lib/modules/$kver/extra/$m.ko" || stale=1
+done
+if [ "$stale" = 1 ]; then
   cp "$loopback_ko" "$kroot/lib/modules/$kver/updates/dkms/"
-  cp "$kmod_build/hil_i2c_fault.ko" "$kroot/lib/modules/$kver/extra/"
+  for m in "${kmods[@]}"; do cp "$kmod_build/$m.ko" "$kroot/lib/modules/$kver/extra/"; done
   depmod -b "$kroot" "$kver"
 fi
 
@@ -181,7 +192,7 @@ mknod -m 600 "$root/dev/console" c 5 1
 
 # The modules the scenarios load, with everything modules.dep says they need, in place so that
 # the guest's modprobe finds them.
-mods=(i2c-dev i2c-stub v4l2loopback hil_i2c_fault)
+mods=(i2c-dev i2c-stub v4l2loopback hil_i2c_fault hil_gpio)
 for m in "${mods[@]}"; do
   modprobe -d "$kroot" -S "$kver" --show-depends "$m" ||
     die "module $m not found for $kver (is it in linux-image-$kver, or built by DKMS?)"

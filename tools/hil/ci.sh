@@ -24,7 +24,10 @@ cache=${HIL_CACHE:-$here/cache}
 #   camera-recover 6: feeder pauses in each capture mode -> stop, reopen, drive again, exit 0
 #   stops         7: SIGHUP, SIGQUIT -> PWM 0, exit 0; `hw stop` stops wheels left turning, and
 #                    with the HUT not answering holds it in reset (keep-alive low), exit 4
-enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame capture-bench camera-recover stops)
+#   helper-panic  8: a panic injected on the encoder thread (edges from hil_gpio) and on the
+#                  capture thread while driving -> PWM 0, exit 101
+enabled=(smoke dry-run curves camera-gone i2c-gone latest-frame capture-bench camera-recover stops
+  helper-panic)
 # shellcheck disable=SC2206 # a space-separated list on purpose
 [ -n "${HIL_SCENARIOS:-}" ] && enabled=(${HIL_SCENARIOS})
 

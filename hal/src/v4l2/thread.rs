@@ -32,6 +32,7 @@ use super::format::Geometry;
 use super::queue::Drain;
 use super::stream::DEVICE;
 use super::{Open, frame_of};
+use crate::inject::{Helper, Injected};
 use crate::triple::{Reader, Writer, triple};
 use crate::{CaptureStats, Clock, FaultKind, Frame, HalError, MonotonicClock};
 
@@ -244,6 +245,7 @@ fn capture(mut open: Open, mut parts: Parts, p: ThreadParams, shared: &Shared) -
     drain.reset();
     let frame_bytes = p.geometry.frame_bytes;
     let mut last_frame_ns = clock.now_ns();
+    let mut injected = Injected::for_thread(Helper::Capture);
     let fault = loop {
         if shared.stop.load(Ordering::Acquire) {
             break None;
@@ -305,6 +307,7 @@ fn capture(mut open: Open, mut parts: Parts, p: ThreadParams, shared: &Shared) -
         *replaced += u64::from(writer.publish());
         last_frame_ns = now;
         shared.store(drain, *replaced);
+        injected.count();
     };
     if let Some(e) = fault {
         let slot = writer.input();
