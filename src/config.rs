@@ -16,6 +16,7 @@
 //!
 //! Nothing here runs inside the control loop: loading allocates freely.
 
+mod calibration;
 mod camera;
 mod control;
 mod executor;
@@ -30,6 +31,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, DeValue};
 
+pub use calibration::CalibrationConfig;
 pub use camera::CameraConfig;
 pub use control::{ControlConfig, ControlMode};
 pub use executor::ExecutorConfig;
@@ -51,9 +53,14 @@ pub struct Config {
     pub vision: VisionConfig,
     pub control: ControlConfig,
     pub kinematics: KinematicsConfig,
+    pub calibration: CalibrationConfig,
     pub executor: ExecutorConfig,
     pub hardware: HardwareConfig,
     pub sim: SimConfig,
+    /// The calibration files `[calibration]` names, read when the configuration is loaded;
+    /// their kinematics are already in `kinematics`.
+    #[serde(skip)]
+    pub calibrated: Option<std::sync::Arc<crate::calibration::Calibration>>,
 }
 
 impl Default for Config {
@@ -175,6 +182,8 @@ impl Config {
         let mut v = Validator::default();
         config.validate(&mut v);
         if v.problems.is_empty() {
+            let mut config = config;
+            config.read_calibration()?;
             Ok(config)
         } else {
             let problems = v
@@ -202,6 +211,35 @@ impl Config {
         }
     }
 
+    /// Read the calibration files `[calibration]` names (if any) and lay their kinematics over
+    /// `[kinematics]`.
+    fn read_calibration(&mut self) -> Result<(), ConfigError> {
+        let Some((dir, robot)) = self.calibration.files() else {
+            return Ok(());
+        };
+        let c = crate::calibration::load(&dir, &robot, self.camera.width, self.camera.height)
+            .map_err(|e| {
+                ConfigError::single(Problem {
+                    file: e.file,
+                    position: e.line.map(|line| Position { line, column: 1 }),
+                    key: e.key,
+                    message: e.message,
+                })
+            })?;
+        self.kinematics = c.kinematics.apply_to(&self.kinematics);
+        self.calibrated = Some(std::sync::Arc::new(c));
+        Ok(())
+    }
+
+    /// Pixel ↔ floor for frames of `width`×`height`: the calibration's when there is one, else
+    /// `[camera]`'s model.
+    pub fn camera_projection(&self, width: u32, height: u32) -> crate::hal::Projection {
+        match &self.calibrated {
+            Some(c) => crate::hal::Projection::calibrated(c.camera.clone(), width),
+            None => crate::hal::Projection::Model(self.camera.model_for_size(width, height)),
+        }
+    }
+
     /// The complete configuration as TOML (every key): what a log's header records, so a
     /// replay runs with exactly the settings of the recorded run.
     pub fn to_toml(&self) -> String {
@@ -213,6 +251,7 @@ impl Config {
         v.section("vision", |v| self.vision.validate(v));
         v.section("control", |v| self.control.validate(v));
         v.section("kinematics", |v| self.kinematics.validate(v));
+        v.section("calibration", |v| self.calibration.validate(v));
         v.section("executor", |v| self.executor.validate(v));
         v.section("hardware", |v| self.hardware.validate(v));
         v.section("sim", |v| self.sim.validate(v));

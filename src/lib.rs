@@ -30,6 +30,7 @@
 //!
 //! Hardware, mocks and the simulator live in the `ducklane-hal` crate, behind traits.
 
+pub mod calibration;
 pub mod cli;
 pub mod compose;
 pub mod config;

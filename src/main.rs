@@ -37,6 +37,9 @@ enum Command {
     /// Check or print configuration files.
     #[command(subcommand)]
     Config(ConfigCommand),
+    /// The robot's Duckietown calibration in effect (`[calibration]`).
+    #[command(subcommand)]
+    Calibration(CalibrationCommand),
     /// Write simulator-rendered road frames to a V4L2 output device (hardware-in-the-loop VM).
     #[command(hide = true)]
     HilFeed(ducklane::dev::hil_feed::FeedArgs),
@@ -106,6 +109,19 @@ enum Command {
 }
 
 #[derive(Subcommand, Debug)]
+enum CalibrationCommand {
+    /// The effective camera and kinematics, where each value came from, and the floor point of
+    /// a grid of image pixels (to check the projection against the mat with a ruler).
+    Show {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand, Debug)]
 enum ConfigCommand {
     /// Validate FILE (laid over the defaults); exit 0 if good, 2 with every problem if not.
     Check { file: PathBuf },
@@ -146,6 +162,21 @@ fn main() -> ExitCode {
                 println!("{}: ok", file.display());
                 exit::OK
             })
+        }
+        Command::Calibration(CalibrationCommand::Show { config, json }) => {
+            Config::load_or_default(config.as_deref())
+                .or_exit(exit::USAGE)
+                .map(|c| {
+                    let report = ducklane::calibration::show::report(&c);
+                    let text = if json {
+                        format!("{report:#}\n")
+                    } else {
+                        ducklane::calibration::show::text(&report)
+                    };
+                    // A reader that closes the pipe early (`| head`) is not an error.
+                    let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
+                    exit::OK
+                })
         }
         Command::HilFeed(args) => ducklane::dev::hil_feed::run(&args),
         Command::HilCaptureBench(args) => ducklane::dev::capture_bench::run(&args),

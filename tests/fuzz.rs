@@ -1,5 +1,6 @@
-//! Mutation fuzzing of the four parsers that read untrusted bytes: the pipe protocol's frame
-//! reader, the log reader, the configuration loader and the map parser. Each starts from valid
+//! Mutation fuzzing of the parsers that read untrusted bytes: the pipe protocol's frame reader,
+//! the log reader, the configuration loader, the map parser and the Duckietown calibration
+//! reader. Each starts from valid
 //! inputs (a seed corpus built here) and mutates them with a seeded generator (bit flips, byte
 //! sets, inserts, deletes, splices, interesting integers), for `DUCKLANE_FUZZ_SECONDS` per target
 //! (default 2: CI; run it for 600 to meet the ten minutes). A panic, or one input taking
@@ -231,5 +232,54 @@ fn the_map_parser_never_panics_or_hangs() {
         {
             let _ = ducklane::sim::world::LaneGraph::new(&map);
         }
+    });
+}
+
+/// An input is one calibration file: its first byte picks the kind (intrinsic, extrinsic,
+/// kinematics), the rest is the file; the other file of a camera is a valid one.
+#[test]
+fn the_calibration_reader_never_panics_or_hangs() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calibration");
+    let read = |kind: &str, robot: &str| {
+        std::fs::read_to_string(dir.join(kind).join(format!("{robot}.yaml"))).unwrap()
+    };
+    let intrinsic = read("camera_intrinsic", "default");
+    let extrinsic = read("camera_extrinsic", "default");
+    let mut corpus = Vec::new();
+    for (tag, kind, robots) in [
+        (
+            0u8,
+            "camera_intrinsic",
+            &["default", "anas", "backseatdriver"][..],
+        ),
+        (
+            1,
+            "camera_extrinsic",
+            &["default", "anas", "backseatdriver"][..],
+        ),
+        (2, "kinematics", &["default", "backseatdriver"][..]),
+    ] {
+        for robot in robots {
+            let mut input = vec![tag];
+            input.extend_from_slice(read(kind, robot).as_bytes());
+            corpus.push(input);
+        }
+    }
+    let name = Path::new("fuzz.yaml");
+    fuzz("calibration", corpus, 5, |input| {
+        let Some((&tag, rest)) = input.split_first() else {
+            return;
+        };
+        let Ok(text) = std::str::from_utf8(rest) else {
+            return;
+        };
+        let _ =
+            match tag % 3 {
+                0 => ducklane::calibration::camera((name, text), (name, &extrinsic), 640, 480)
+                    .map(drop),
+                1 => ducklane::calibration::camera((name, &intrinsic), (name, text), 640, 480)
+                    .map(drop),
+                _ => ducklane::calibration::kinematics(name, text).map(drop),
+            };
     });
 }

@@ -21,6 +21,7 @@
 //! watchdog thread, a signal handler thread or the panic hook can use to stop the wheels without
 //! going through the loop (which may be the thing that is stuck).
 
+pub mod calibrated_camera;
 pub mod camera_model;
 pub mod clock;
 pub mod encoders;
@@ -32,6 +33,7 @@ pub mod leds;
 /// Test doubles (feature `test-support`, on for this workspace's tests and benchmarks).
 #[cfg(any(test, feature = "test-support"))]
 pub mod mock;
+pub mod projection;
 #[cfg(any(test, feature = "test-support"))]
 pub mod recording;
 pub mod sched;
@@ -42,6 +44,7 @@ use core::fmt;
 
 pub use camera_model::CameraModel;
 pub use clock::{ManualClock, MonotonicClock};
+pub use projection::Projection;
 
 /// How the bytes of a [`Frame`] encode pixels. The names follow V4L2's fourcc codes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

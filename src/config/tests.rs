@@ -94,7 +94,9 @@ fn unknown_key_lists_the_allowed_keys() {
 fn unknown_section_is_an_unknown_top_level_key() {
     let e = error("[motors]\nspeed = 1\n");
     assert!(
-        e.starts_with("robot.toml:1:2: motors: unknown key at the top level; allowed: camera"),
+        e.starts_with(
+            "robot.toml:1:2: motors: unknown key at the top level; allowed: calibration, camera"
+        ),
         "{e}"
     );
 }

@@ -194,6 +194,67 @@ pub struct BenchReport {
     pub cold: Option<ColdReport>,
     /// Frames in which any marking was found.
     pub found: usize,
+    pub floor_table: FloorTableCost,
+}
+
+/// What the floor table costs: lookups per frame (counted over the warm frames) and the time of
+/// one lookup beside one projection through the camera itself, at the same ROI points.
+#[derive(Clone, Copy, Debug)]
+pub struct FloorTableCost {
+    pub lookups_per_frame: f64,
+    pub lookup_ns: f64,
+    pub projection_ns: f64,
+}
+
+impl FloorTableCost {
+    /// Points looked up per timing round, at deterministic pseudo-random places in the ROI.
+    const POINTS: usize = 4096;
+    const ROUNDS: usize = 50;
+
+    fn measure(
+        config: &Config,
+        pipeline: &Pipeline,
+        (width, height): (u32, u32),
+        lookups_per_frame: f64,
+    ) -> FloorTableCost {
+        let roi = *pipeline.roi();
+        let table = pipeline.floor_table();
+        let projection = config.camera_projection(width, height);
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let points: Vec<(f64, f64)> = (0..Self::POINTS)
+            .map(|_| (next() * roi.width as f64, next() * roi.height as f64))
+            .collect();
+        let time = |f: &dyn Fn(f64, f64) -> Option<(f64, f64)>| {
+            let t0 = Instant::now();
+            for _ in 0..Self::ROUNDS {
+                for &(x, y) in &points {
+                    black_box(f(black_box(x), black_box(y)));
+                }
+            }
+            t0.elapsed().as_nanos() as f64 / (Self::ROUNDS * Self::POINTS) as f64
+        };
+        let lookup_ns = time(&|x, y| table.ground(x, y));
+        let projection_ns = time(&|x, y| {
+            let (u, v) = roi.frame_point(x, y);
+            projection.pixel_to_ground(u, v)
+        });
+        FloorTableCost {
+            lookups_per_frame,
+            lookup_ns,
+            projection_ns,
+        }
+    }
+
+    /// The table's time per frame over the pipeline's median.
+    pub fn share_of(&self, pipeline: &Summary) -> f64 {
+        self.lookups_per_frame * self.lookup_ns / pipeline.median_ns.max(1) as f64
+    }
 }
 
 /// The cold-frame half of a [`BenchReport`].
@@ -247,6 +308,12 @@ impl BenchReport {
                 "pipeline_over_floor": c.floor_ratio(),
             })),
             "frames_with_lines": self.found,
+            "floor_table": {
+                "lookups_per_frame": self.floor_table.lookups_per_frame,
+                "lookup_ns": self.floor_table.lookup_ns,
+                "projection_ns": self.floor_table.projection_ns,
+                "share_of_pipeline": self.floor_table.share_of(&self.pipeline),
+            },
         })
     }
 
@@ -287,6 +354,17 @@ impl BenchReport {
             "  lines found in {} of {} frames\n",
             self.found, self.frames
         ));
+        let t = &self.floor_table;
+        s.push_str(&format!(
+            "  floor table: {:.0} lookups per frame, {:.1} ns each (projecting through the camera: \
+             {:.1} ns, {:.1}x), {:.1} us per frame = {:.2} % of the pipeline\n",
+            t.lookups_per_frame,
+            t.lookup_ns,
+            t.projection_ns,
+            t.projection_ns / t.lookup_ns.max(1e-3),
+            t.lookups_per_frame * t.lookup_ns / 1000.0,
+            100.0 * t.share_of(&self.pipeline)
+        ));
         s
     }
 }
@@ -318,6 +396,7 @@ pub fn measure(
     let mut floor = Vec::with_capacity(count);
     let mut reread = Vec::with_capacity(count);
     let mut found = 0;
+    let lookups_before = pipeline.floor_table().lookups();
     let roi_bytes = roi.top_row as usize * stride..height as usize * stride;
     let copies: Vec<Vec<u8>> = frames
         .iter()
@@ -335,6 +414,8 @@ pub fn measure(
         floor.push(read_once_ns(&copies[i % copies.len()]));
         reread.push(read_once_ns(&frame.data()[roi_bytes.clone()]));
     }
+    let lookups_per_frame =
+        (pipeline.floor_table().lookups() - lookups_before) as f64 / count as f64;
     // The cold runs come after all the warm ones, not between them: lines flushed and read
     // again do not come back to the last-level cache the way lines evicted from L2 do, and the
     // flushes themselves disturb the caches, so interleaving made the warm runs partly cold
@@ -379,6 +460,7 @@ pub fn measure(
             floor: Summary::of(&mut cold_floor),
         }),
         found,
+        floor_table: FloorTableCost::measure(config, &pipeline, (width, height), lookups_per_frame),
     })
 }
 

@@ -15,11 +15,13 @@
 //! line, covers no strip.
 
 use std::ops::Range;
+use std::sync::Arc;
 
 use super::colour::Balance;
+use super::floor_table::FloorTable;
 use super::least_squares::XOnY;
 use super::roi::RoiGeometry;
-use crate::hal::CameraModel;
+use crate::hal::Projection;
 use crate::lane::StopLine;
 
 /// Half the width of the floor strip ahead that a stop line must cover \[m\]: well inside a
@@ -54,13 +56,13 @@ pub struct PathStrip {
     rows: Vec<(u16, u16, f32)>,
     /// Per row, the columns of [`TRACE_HALF_WIDTH_M`] either side of the axis.
     trace_columns: Vec<(u16, u16)>,
-    camera: CameraModel,
-    roi: RoiGeometry,
+    floor: Arc<FloorTable>,
 }
 
 impl PathStrip {
-    /// The strip's columns per row of `roi`, from the camera model. Start-up only.
-    pub fn new(camera: &CameraModel, roi: &RoiGeometry) -> PathStrip {
+    /// The strip's columns per row of `roi`, from the camera's projection; `floor` is its table
+    /// for `roi`. Start-up only.
+    pub fn new(camera: &Projection, floor: Arc<FloorTable>, roi: &RoiGeometry) -> PathStrip {
         let d = roi.decimation as f64;
         let (u0, _) = roi.frame_point(0.0, 0.0);
         let centre = roi.width as f64 / 2.0;
@@ -88,8 +90,7 @@ impl PathStrip {
         PathStrip {
             rows,
             trace_columns,
-            camera: *camera,
-            roi: *roi,
+            floor,
         }
     }
 
@@ -126,8 +127,7 @@ impl PathStrip {
                 continue;
             };
             // The edge is the lower border of that pixel.
-            let (u, v) = self.roi.frame_point(x as f64 + 0.5, edge as f64 + 1.0);
-            let Some((gx, gy)) = self.camera.pixel_to_ground(u, v) else {
+            let Some((gx, gy)) = self.floor.ground(x as f64 + 0.5, edge as f64 + 1.0) else {
                 continue;
             };
             fit.add(gx, gy);
@@ -182,9 +182,9 @@ mod tests {
     use super::*;
     use crate::hal::PixelFormat;
 
-    fn setup() -> (CameraModel, RoiGeometry) {
+    fn setup() -> (Projection, RoiGeometry) {
         let cfg = crate::config::Config::default();
-        let camera = cfg.camera.model_for_size(640, 480);
+        let camera = cfg.camera_projection(640, 480);
         let roi = RoiGeometry::new(640, 480, PixelFormat::Rgb24, 0.5, 2);
         (camera, roi)
     }
@@ -219,7 +219,7 @@ mod tests {
 
     fn find(rgb: &[u8]) -> Option<StopLine> {
         let (camera, roi) = setup();
-        let strip = PathStrip::new(&camera, &roi);
+        let strip = PathStrip::new(&camera, Arc::new(FloorTable::new(&camera, &roi)), &roi);
         let mut balance = Balance::identity([20, 40]);
         balance.estimate(rgb, roi.width as usize);
         strip.stop_line(rgb, roi.width as usize, &balance)

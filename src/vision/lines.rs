@@ -35,13 +35,16 @@
 //! `exp(−rms / 2 cm)` of the arc's residuals. The estimate also carries the arc's standard
 //! deviations, the lane filter's measurement noise.
 
+use std::sync::Arc;
+
 use super::LineKind;
+use super::floor_table::FloorTable;
 use super::hough::Segment;
 use super::lane_model::{ArcFit, ArcPoint, ArcPrior, LaneArc, fit_arc, principal_line};
 use super::least_squares::XOnY;
 use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
-use crate::hal::CameraModel;
+use crate::hal::Projection;
 use crate::lane::{LaneEstimate, LaneStd, LinesFound};
 
 /// Floor before a stop line that is not the lane's \[m\]: where the line meets the white edge,
@@ -94,7 +97,9 @@ pub struct LineFit {
 /// Turns segments into [`LineFit`]s and the [`LaneEstimate`]. Owns its point buffers.
 #[derive(Clone, Debug)]
 pub struct LaneFitter {
-    camera: CameraModel,
+    camera: Projection,
+    /// `camera`'s floor point of every ROI pixel corner: what the loop projects through.
+    floor: Arc<FloorTable>,
     roi: RoiGeometry,
     min_curve_span_m: f64,
     max_range_m: f64,
@@ -127,8 +132,14 @@ pub struct LaneFitter {
 }
 
 impl LaneFitter {
-    /// `camera` is the model at the frame's size; `roi` maps ROI pixels into the frame.
-    pub fn new(cfg: &VisionConfig, camera: CameraModel, roi: RoiGeometry) -> LaneFitter {
+    /// `camera` is the projection at the frame's size, `floor` its table for `roi`, which maps
+    /// ROI pixels into the frame.
+    pub fn new(
+        cfg: &VisionConfig,
+        camera: Projection,
+        floor: Arc<FloorTable>,
+        roi: RoiGeometry,
+    ) -> LaneFitter {
         let half_lane = cfg.lane_width_m / 2.0;
         let centre_shift_m = [
             -(half_lane + cfg.yellow_width_m / 2.0),
@@ -136,6 +147,7 @@ impl LaneFitter {
         ];
         let mut fitter = LaneFitter {
             camera,
+            floor,
             roi,
             min_curve_span_m: cfg.min_curve_span_m,
             max_range_m: cfg.max_range_m,
@@ -183,10 +195,13 @@ impl LaneFitter {
         }
     }
 
-    /// Where ROI point (x, y) lies on the floor, robot frame \[m\].
+    /// Where ROI point (x, y) lies on the floor, robot frame \[m\]: from the floor table, or
+    /// outside the ROI (a normal's end past its border) from the projection itself.
     pub fn roi_to_ground(&self, x: f64, y: f64) -> Option<(f64, f64)> {
-        let (u, v) = self.roi.frame_point(x, y);
-        self.camera.pixel_to_ground(u, v)
+        self.floor.ground(x, y).or_else(|| {
+            let (u, v) = self.roi.frame_point(x, y);
+            self.camera.pixel_to_ground(u, v)
+        })
     }
 
     /// The ROI point that sees floor point (x, y), if in front of the camera.
@@ -201,8 +216,7 @@ impl LaneFitter {
     /// non-maximum suppression keeps the left (upper) one of the two equal pixels either side of
     /// a step, so the boundary between them lies half a pixel right of and below the edge pixel.
     fn edge_to_ground(&self, x: f64, y: f64) -> Option<(f64, f64)> {
-        let (u, v) = self.roi.frame_point(x + 0.5, y + 0.5);
-        self.camera.pixel_to_ground(u, v)
+        self.roi_to_ground(x + 0.5, y + 0.5)
     }
 
     /// Fit both markings and estimate the lane. `segments` and `masks` by [`LineKind::index`],
@@ -540,7 +554,9 @@ mod tests {
         let v = &c.vision;
         let (w, h) = (c.camera.width, c.camera.height);
         let roi = RoiGeometry::new(w, h, PixelFormat::Rgb24, v.roi_top_fraction, v.decimation);
-        LaneFitter::new(v, c.camera.model_for_size(w, h), roi)
+        let camera = c.camera_projection(w, h);
+        let floor = Arc::new(FloorTable::new(&camera, &roi));
+        LaneFitter::new(v, camera, floor, roi)
     }
 
     /// A straight lane as seen by a robot `offset_m` left of its lane centre, pointing
@@ -615,7 +631,8 @@ mod tests {
         for (x, y) in [(0.2, 0.0), (0.35, 0.1), (0.5, -0.12)] {
             let (u, v) = f.ground_to_roi(x, y).unwrap();
             let (x2, y2) = f.roi_to_ground(u, v).unwrap();
-            assert!((x2 - x).abs() < 1e-6 && (y2 - y).abs() < 1e-6, "{x2}, {y2}");
+            // Through the floor table: bilinear between pixel corners.
+            assert!((x2 - x).abs() < 1e-4 && (y2 - y).abs() < 1e-4, "{x2}, {y2}");
         }
         // Left of the robot is left in the image; further ahead is higher up.
         let (left, _) = f.ground_to_roi(0.3, 0.05).unwrap();

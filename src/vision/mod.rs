@@ -29,6 +29,7 @@ pub mod across_path;
 pub mod blur;
 pub mod canny;
 pub mod colour;
+pub mod floor_table;
 pub mod hough;
 pub mod inspect;
 pub mod lane_model;

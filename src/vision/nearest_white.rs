@@ -18,7 +18,7 @@ use std::ops::Range;
 
 use super::roi::RoiGeometry;
 use super::spans::{Runs, Span};
-use crate::hal::CameraModel;
+use crate::hal::Projection;
 
 /// The fewest pixels a run needs to be taken for the tape, and the fewest dark pixels that end
 /// it, whatever the row's resolution.
@@ -35,7 +35,7 @@ pub struct NearestWhite {
 impl NearestWhite {
     /// The per-row thresholds from the tape's width seen across the middle of each row:
     /// half of it for a run, a fifth (about the tile margin) for the gap. Start-up only.
-    pub fn new(camera: &CameraModel, roi: &RoiGeometry, white_width_m: f64) -> NearestWhite {
+    pub fn new(camera: &Projection, roi: &RoiGeometry, white_width_m: f64) -> NearestWhite {
         let d = roi.decimation as f64;
         let centre = roi.width as f64 / 2.0;
         let rows = (0..roi.height)
@@ -133,9 +133,7 @@ mod tests {
 
     #[test]
     fn a_row_keeps_its_tape_and_loses_the_floor_beyond() {
-        let camera = crate::config::Config::default()
-            .camera
-            .model_for_size(640, 480);
+        let camera = crate::config::Config::default().camera_projection(640, 480);
         let roi = RoiGeometry::new(640, 480, crate::hal::PixelFormat::Rgb24, 0.5, 2);
         let nearest = NearestWhite::new(&camera, &roi, 0.048);
         let (w, h) = (roi.width as usize, roi.height as usize);

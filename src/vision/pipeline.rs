@@ -12,11 +12,13 @@
 //! stages alone. `ducklane bench` passes a timer that reads the clock.
 
 use std::ops::Range;
+use std::sync::Arc;
 
 use super::across_path::PathStrip;
 use super::blur::Blur5;
 use super::canny::Canny;
 use super::colour::{ColourMasks, MaskRow};
+use super::floor_table::FloorTable;
 use super::hough::{Hough, HoughParams, Segments};
 use super::lines::{LaneFitter, LineFit};
 use super::nearest_white::NearestWhite;
@@ -100,6 +102,8 @@ pub struct Pipeline {
     nearest_white: Option<NearestWhite>,
     /// The stop line across the path.
     path: PathStrip,
+    /// The floor point of every ROI pixel corner (shared with `fitter` and `path`).
+    floor: Arc<FloorTable>,
     /// Whether the lane fit stops at a stop line (what the controller's crossing needs; the
     /// paper's algorithm has none).
     fit_to_stop_line: bool,
@@ -176,7 +180,8 @@ impl Pipeline {
             max_line_gap: v.hough_max_line_gap_px as i32,
             max_lines: v.max_segments,
         };
-        let camera = config.camera.model_for_size(width, height);
+        let camera = config.camera_projection(width, height);
+        let floor = Arc::new(FloorTable::new(&camera, &roi));
         Ok(Pipeline {
             frame_width: width,
             frame_height: height,
@@ -188,7 +193,8 @@ impl Pipeline {
             nearest_white: v
                 .nearest_white_only
                 .then(|| NearestWhite::new(&camera, &roi, v.white_width_m)),
-            path: PathStrip::new(&camera, &roi),
+            path: PathStrip::new(&camera, Arc::clone(&floor), &roi),
+            floor: Arc::clone(&floor),
             fit_to_stop_line: config.control.crossing_m > 0.0,
             canny_low: v.canny_low as i32,
             canny_high: v.canny_high as i32,
@@ -203,7 +209,7 @@ impl Pipeline {
             canny: Canny::new(widest, h),
             hough: Hough::new(params, widest, h),
             segments: [Segments::new(), Segments::new()],
-            fitter: LaneFitter::new(v, camera, roi),
+            fitter: LaneFitter::new(v, camera, floor, roi),
             fits: [LineFit::default(); 2],
             mismatched_frames: 0,
         })
@@ -309,6 +315,10 @@ impl Pipeline {
     /// Where the ROI is in the frame.
     pub fn roi(&self) -> &RoiGeometry {
         &self.roi
+    }
+    /// The floor table the lane fit and the stop line's trace project through.
+    pub fn floor_table(&self) -> &FloorTable {
+        &self.floor
     }
     /// The ROI columns of a marking.
     pub fn region(&self, kind: LineKind) -> Range<usize> {
