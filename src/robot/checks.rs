@@ -7,11 +7,13 @@
 //! sets a flag that the waits check every 10 ms), on an error, and on a panic (a hook calls the
 //! drive's emergency stop before the process aborts).
 
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 
+use super::trim::{AGREEMENT, MAX_RUNS, TrimDrive, TrimRun, calibrate, kinematics_yaml};
 use super::{bring_up, bring_up_board};
 use crate::config::Config;
 use crate::hal::leds::{LED_COUNT, Status, StatusLights};
@@ -46,7 +48,7 @@ fn stop_on_panic(estop: Arc<dyn EmergencyStop>) {
 }
 
 /// Wait until `deadline_ns` or until `stop` is set; false if interrupted.
-fn wait(clock: &dyn Clock, deadline_ns: u64, stop: &AtomicBool) -> bool {
+pub(super) fn wait(clock: &dyn Clock, deadline_ns: u64, stop: &AtomicBool) -> bool {
     while clock.now_ns() < deadline_ns {
         if stop.load(Ordering::SeqCst) {
             return false;
@@ -172,6 +174,86 @@ pub fn wheels(c: &Config, duty: f32, seconds: f64) -> Result<()> {
     println!(
         "bus: {} writes, {} retries, {} failed",
         s.writes, s.retries, s.failed_writes
+    );
+    Ok(())
+}
+
+/// `ducklane hw trim`: the trim from straight runs on the robot's encoders, or in the built-in
+/// simulator with its motors `simulate` apart (the right `1 + simulate` times the nominal rate,
+/// the left `1 - simulate` times); written as the robot's Duckietown kinematics file.
+pub fn trim(c: &Config, how: TrimDrive, out: Option<&Path>, simulate: Option<f64>) -> Result<()> {
+    let (path, existing) = super::trim::destination(c, out)?;
+    let stop = catch_signals();
+    let print = |run: usize, r: &TrimRun| {
+        println!(
+            "run {run}: with trim {:+.4} the encoders counted left {} right {} ticks: trim {:+.4}",
+            r.trim, r.ticks.left, r.ticks.right, r.next_trim
+        )
+    };
+    let found = match simulate {
+        Some(mismatch) => {
+            let world = crate::sim::episode::straight_world(c, mismatch)?;
+            println!(
+                "simulated robot on map {:?}: right motor {:+.3}, left {:+.3} of nominal",
+                c.sim.map, mismatch, -mismatch
+            );
+            calibrate(
+                &mut world.drive(),
+                &world.clock(),
+                &world.encoders(),
+                &c.kinematics,
+                how,
+                stop,
+                print,
+            )?
+        }
+        None => {
+            let mut board = bring_up_board(c)?;
+            for line in &board.report {
+                println!("{line}");
+            }
+            stop_on_panic(board.drive.emergency_stop());
+            let Some(chip) = board.gpio.chip() else {
+                anyhow::bail!(
+                    "the encoders need the GPIO character device (hardware.gpio_backend = \"cdev\")"
+                );
+            };
+            let encoders = crate::hal::encoders::GpioEncoders::start(
+                chip,
+                c.hardware.encoder_left_line,
+                c.hardware.encoder_right_line,
+                board.drive.directions(),
+            )?;
+            println!(
+                "Wheels on the floor, about {:.1} m clear ahead! Ctrl-C stops at any time.",
+                MAX_RUNS as f64 * how.speed_mps * (how.seconds + 0.5)
+            );
+            calibrate(
+                &mut board.drive,
+                &MonotonicClock,
+                &encoders,
+                &c.kinematics,
+                how,
+                stop,
+                print,
+            )?
+        }
+    };
+    let Some(trim) = found else {
+        println!("interrupted: motors stopped, nothing written");
+        return Ok(());
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(
+        &path,
+        kinematics_yaml(existing.as_deref(), &c.kinematics, trim),
+    )
+    .with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "trim {trim:+.4} (confirmed by two runs within {AGREEMENT}) written to {}",
+        path.display()
     );
     Ok(())
 }

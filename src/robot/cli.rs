@@ -55,6 +55,26 @@ pub enum HwCommand {
         #[arg(long, default_value_t = 1.0, value_parser = in_range(0.1, 5.0))]
         seconds: f64,
     },
+    /// Measure Duckietown's wheel trim with the encoders: straight runs at low speed (wheels on
+    /// the floor, about a metre clear ahead) until two agree, then write it into the robot's
+    /// Duckietown kinematics file (its other keys kept). Ctrl-C stops at any time.
+    Trim {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Speed of each run \[m/s\], 0.05..=0.3.
+        #[arg(long, default_value_t = 0.15, value_parser = in_range(0.05, 0.3))]
+        speed: f64,
+        /// Counting time of each run \[s\], 1..=10.
+        #[arg(long, default_value_t = 2.0, value_parser = in_range(1.0, 10.0))]
+        seconds: f64,
+        /// Write here instead of `[calibration] directory`/kinematics/ROBOT.yaml.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Measure in the built-in simulator instead, its right motor 1 + X times the nominal
+        /// rate and its left 1 - X times, -0.3..=0.3 (the trim found should be -gain·X).
+        #[arg(long, allow_hyphen_values = true, value_parser = in_range(-0.3, 0.3))]
+        simulate: Option<f64>,
+    },
     /// Light each physical LED in turn (to check their order), then each status colour.
     Leds {
         #[arg(long)]
@@ -112,6 +132,21 @@ pub fn hw(cmd: &HwCommand) -> Outcome {
             seconds,
         } => super::checks::wheels(&load(config)?, *duty as f32, *seconds),
         HwCommand::Leds { config } => super::checks::leds(&load(config)?),
+        HwCommand::Trim {
+            config,
+            speed,
+            seconds,
+            out,
+            simulate,
+        } => super::checks::trim(
+            &load(config)?,
+            super::trim::TrimDrive {
+                speed_mps: *speed,
+                seconds: *seconds,
+            },
+            out.as_deref(),
+            *simulate,
+        ),
         HwCommand::Stop { config } => super::stop_motors(&load(config)?).map(|report| {
             for line in report {
                 println!("{line}");

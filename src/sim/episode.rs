@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
-use ducklane_hal::Drive;
+use ducklane_hal::{Drive, Projection};
 
 use super::world::devices::{START_NS, randomize_camera};
 use super::world::map::TileKind;
@@ -90,12 +90,15 @@ pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
     let k = &config.kinematics;
     let effects = spec.effects(config);
     let mut rng = SplitMix64::stream(s.seed, run as u64 + 1);
+    // The motors the kinematics describe: with Duckietown's u = ω·(gain ± trim)/k a wheel turns
+    // k/(gain ± trim) rad/s per unit duty, so a calibrated robot's gain and trim are exact here.
+    let (right, left) = (k.k / (k.gain + k.trim), k.k / (k.gain - k.trim));
     let mut physics = PhysicsParams {
         dt_s: s.physics_dt_s,
         actuation_delay_s: spec.delay_s.unwrap_or(s.actuation_delay_s),
         motor_time_constant_s: s.motor_time_constant_s,
-        motor_k_radps: k.k,
-        motor_trim: 0.0,
+        motor_k_radps: (right + left) / 2.0,
+        motor_trim: (right - left) / (right + left),
         wheel_radius_m: k.radius_m,
         baseline_m: k.baseline_m,
         encoder_ticks_per_rev: config.hardware.encoder_ticks_per_rev,
@@ -109,12 +112,18 @@ pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
     ];
     if effects.contains(Effects::MOTORS) {
         physics.motor_k_radps *= motors[0];
-        physics.motor_trim = motors[1];
+        physics.motor_trim += motors[1];
         physics.baseline_m *= motors[2];
         physics.actuation_delay_s = spec.delay_s.unwrap_or(motors[3]);
         physics.motor_time_constant_s = motors[4];
     }
-    let camera = randomize_camera(&config.camera.model(), &mut rng, effects);
+    // A calibrated robot's camera is the calibrated one; the lens and mount effects vary the
+    // [camera] model (`sim` refuses them with a calibration).
+    let model = randomize_camera(&config.camera.model(), &mut rng, effects);
+    let camera = match &config.calibrated {
+        Some(c) => Projection::calibrated(c.camera.clone(), config.camera.width),
+        None => Projection::Model(model),
+    };
     let appearance = if effects.is_empty() {
         Appearance::nominal(s.noise_std)
     } else {
@@ -132,6 +141,24 @@ pub fn sim_params(config: &Config, spec: &SeriesSpec, run: usize) -> SimParams {
     }
 }
 
+/// A world for measuring the wheels (`hw trim --simulate`): the config's map and robot, nothing
+/// randomised, the right motor `1 + motor_trim` times the nominal rate and the left `1 −
+/// motor_trim` times, at the first start pose of a series.
+pub fn straight_world(config: &Config, motor_trim: f64) -> Result<SimWorld> {
+    let track = Arc::new(Track::new(super::load_map(&config.sim.map)?));
+    let spec = SeriesSpec {
+        runs: 1,
+        seconds: 60.0,
+        randomize: Effects::NONE,
+        delay_s: None,
+        realtime: false,
+    };
+    let mut params = sim_params(config, &spec, 0);
+    params.physics.motor_trim = motor_trim;
+    let (start, _) = start_poses(&track, 1, config.sim.seed, false)[0];
+    Ok(SimWorld::new(params, track, start))
+}
+
 /// What the robot of a run believes about itself: `config`, except that under
 /// [`Effects::LENS`] its camera calibration holds the simulated lens's distortion to within
 /// ±5 % per coefficient (a lens nobody calibrated is a configuration error, not a test).
@@ -139,9 +166,12 @@ pub fn robot_config(config: &Config, spec: &SeriesSpec, params: &SimParams, run:
     let mut robot = config.clone();
     let mut rng = SplitMix64::stream(config.sim.seed ^ 0xCA11B, run as u64 + 1);
     let (e1, e2) = (rng.range(0.95, 1.05), rng.range(0.95, 1.05));
-    if spec.effects(config).contains(Effects::LENS) {
-        robot.camera.distortion_k1 = params.camera.k1 * e1;
-        robot.camera.distortion_k2 = params.camera.k2 * e2;
+    if let (true, Some(lens)) = (
+        spec.effects(config).contains(Effects::LENS),
+        params.camera.model(),
+    ) {
+        robot.camera.distortion_k1 = lens.k1 * e1;
+        robot.camera.distortion_k2 = lens.k2 * e2;
     }
     robot
 }
@@ -373,7 +403,7 @@ mod tests {
             config.sim.actuation_delay_s
         );
         assert_eq!(nominal.physics.motor_k_radps, config.kinematics.k);
-        assert_eq!(nominal.camera, config.camera.model());
+        assert_eq!(nominal.camera, Projection::Model(config.camera.model()));
         let delayed = sim_params(
             &config,
             &SeriesSpec {
@@ -390,8 +420,9 @@ mod tests {
         let (a, b) = (sim_params(&config, &r, 0), sim_params(&config, &r, 1));
         assert_ne!(a.physics.motor_k_radps, config.kinematics.k);
         assert!((0.10..=0.20).contains(&a.physics.actuation_delay_s));
-        assert_ne!(a.camera.pitch_rad, b.camera.pitch_rad, "each run its own");
-        assert!(a.camera.k1 < 0.0 && a.camera.yaw_rad != 0.0);
+        let (am, bm) = (a.camera.model().unwrap(), b.camera.model().unwrap());
+        assert_ne!(am.pitch_rad, bm.pitch_rad, "each run its own");
+        assert!(am.k1 < 0.0 && am.yaw_rad != 0.0);
         assert_eq!(
             a,
             sim_params(&config, &r, 0),
@@ -407,8 +438,8 @@ mod tests {
         );
         // The robot knows its lens from a calibration, not its mounting error.
         let robot = robot_config(&config, &r, &a, 0).camera;
-        assert!((robot.distortion_k1 / a.camera.k1 - 1.0).abs() <= 0.05);
-        assert_ne!(robot.distortion_k1, a.camera.k1);
+        assert!((robot.distortion_k1 / am.k1 - 1.0).abs() <= 0.05);
+        assert_ne!(robot.distortion_k1, am.k1);
         assert_eq!(robot.pitch_deg, config.camera.pitch_deg);
         // One effect alone leaves the others nominal.
         let lens_only = SeriesSpec {
@@ -416,10 +447,8 @@ mod tests {
             ..spec()
         };
         let l = sim_params(&config, &lens_only, 0);
-        assert_eq!(
-            (l.camera.k1, l.camera.pitch_rad),
-            (a.camera.k1, nominal.camera.pitch_rad)
-        );
+        let (lm, nm) = (l.camera.model().unwrap(), nominal.camera.model().unwrap());
+        assert_eq!((lm.k1, lm.pitch_rad), (am.k1, nm.pitch_rad));
         assert_eq!(l.physics, nominal.physics);
     }
 }

@@ -155,6 +155,16 @@ fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
         delay_s: args.delay,
         realtime: args.realtime,
     };
+    let effects = spec.effects(&config);
+    if config.calibrated.is_some()
+        && (effects.contains(Effects::LENS) || effects.contains(Effects::MOUNT))
+    {
+        bail!(
+            "the simulated camera is the robot's Duckietown calibration ([calibration]): the lens \
+             and mount effects vary the [camera] model, so leave them out of --randomize (and \
+             [sim] randomize = false)"
+        );
+    }
     let perception = args.perception;
     let bar = if std::io::stdout().is_terminal() && args.seconds * f64::from(args.runs) > 5.0 {
         indicatif::ProgressBar::new((args.seconds * f64::from(args.runs)) as u64)

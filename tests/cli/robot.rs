@@ -33,6 +33,52 @@ fn a_malformed_fault_injection_is_refused_with_exit_2() {
     assert!(out.stdout.is_empty());
 }
 
+/// `hw trim` in the simulator: two runs that agree, and the robot's kinematics file written
+/// with the trim, its other keys kept.
+#[test]
+fn trim_in_the_simulator_writes_the_kinematics_file() {
+    let dir = std::env::temp_dir().join(format!("ducklane-cli-trim-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("kinematics")).unwrap();
+    std::fs::write(
+        dir.join("kinematics/default.yaml"),
+        "baseline: 0.1\ngain: 1.0\nk: 27.0\nlimit: 1.0\nradius: 0.0318\ntrim: 0.0\n",
+    )
+    .unwrap();
+    let config = dir.join("c.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[calibration]\ndirectory = \"{}\"\nrobot = \"quacky\"\n",
+            dir.display()
+        ),
+    )
+    .unwrap();
+    let args = [
+        "hw",
+        "trim",
+        "--simulate",
+        "-0.08",
+        "--config",
+        config.to_str().unwrap(),
+    ];
+    let (code, out, err) = ducklane(&args);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("run 2: with trim +0.0"), "{out}");
+    let written = std::fs::read_to_string(dir.join("kinematics/quacky.yaml")).unwrap();
+    assert!(
+        written.starts_with("baseline: 0.1\ngain: 1.0\n"),
+        "{written}"
+    );
+    let trim: f64 = written
+        .lines()
+        .find_map(|l| l.strip_prefix("trim: "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((trim - 0.08).abs() < 0.01, "{written}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn wheel_check_refuses_a_high_duty() {
     let (code, _, err) = ducklane(&["hw", "wheels", "--duty", "0.9"]);

@@ -30,7 +30,7 @@ use super::physics::{Physics, PhysicsParams};
 use super::rng::SplitMix64;
 use super::road;
 use crate::hal::{
-    CameraModel, CaptureStats, EncoderTicks, Frame, HalError, PixelFormat, WheelDuty,
+    CameraModel, CaptureStats, EncoderTicks, Frame, HalError, PixelFormat, Projection, WheelDuty,
 };
 use crate::sim::world::scene::{self, FloorTexture, Pose2, Renderer, Shading};
 
@@ -89,11 +89,11 @@ pub fn randomize_camera(
 }
 
 /// Everything needed to build a simulated world (the ducklane side maps its config onto this).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SimParams {
     pub physics: PhysicsParams,
-    /// The camera as mounted on the simulated robot.
-    pub camera: CameraModel,
+    /// The camera as mounted on the simulated robot: a model, or a Duckietown calibration.
+    pub camera: Projection,
     pub fps: f64,
     pub pixel_format: PixelFormat,
     pub appearance: Appearance,
@@ -420,7 +420,7 @@ impl SimCamera {
         params: &SimParams,
         rendering: bool,
     ) -> SimCamera {
-        let renderer = Renderer::new(&params.camera);
+        let renderer = Renderer::for_projection(&params.camera);
         let (w, h) = (renderer.width(), renderer.height());
         let mut rng = SplitMix64::stream(params.seed, 0xCA3E4A);
         let noise = (0..(w * h * 3) as usize + NOISE_SLACK)
@@ -578,7 +578,7 @@ mod tests {
         let start = track.graph.pieces[p].point_at(0.0);
         let params = SimParams {
             physics: PhysicsParams::DB21M,
-            camera: CameraModel::from_fov(
+            camera: Projection::Model(CameraModel::from_fov(
                 64,
                 48,
                 75f64.to_radians(),
@@ -587,7 +587,7 @@ mod tests {
                 0.1,
                 0.066,
                 19f64.to_radians(),
-            ),
+            )),
             fps,
             pixel_format: PixelFormat::BayerRggb8,
             appearance: Appearance::nominal(2.0),

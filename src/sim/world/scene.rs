@@ -15,7 +15,7 @@
 //!
 //! [`encode`] turns the rendered RGB image into any [`PixelFormat`] the camera could deliver.
 
-use crate::hal::{CameraModel, PixelFormat};
+use crate::hal::{CameraModel, PixelFormat, Projection};
 
 /// What a texel is painted with. Indices into a [`Palette`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -444,9 +444,16 @@ impl Renderer {
     /// Precompute each pixel's floor point (pixel centres). Costs one undistortion per pixel,
     /// once.
     pub fn new(camera: &CameraModel) -> Renderer {
-        let mut ground = Vec::with_capacity((camera.width * camera.height) as usize);
-        for v in 0..camera.height {
-            for u in 0..camera.width {
+        Renderer::for_projection(&Projection::Model(*camera))
+    }
+
+    /// The same through any projection: a Duckietown calibration renders what the calibrated
+    /// camera sees, pixel for pixel where its own undistortion and homography put the floor.
+    pub fn for_projection(camera: &Projection) -> Renderer {
+        let (width, height) = camera.image_size();
+        let mut ground = Vec::with_capacity((width * height) as usize);
+        for v in 0..height {
+            for u in 0..width {
                 ground.push(
                     match camera.pixel_to_ground(u as f64 + 0.5, v as f64 + 0.5) {
                         // Rays that reach the floor only beyond 20 m look like the horizon.
@@ -457,8 +464,8 @@ impl Renderer {
             }
         }
         Renderer {
-            width: camera.width,
-            height: camera.height,
+            width,
+            height,
             ground,
         }
     }
