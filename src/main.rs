@@ -119,6 +119,20 @@ enum CalibrationCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Render what the configured camera sees of Duckietown's extrinsic calibration board,
+    /// placed as Duckietown's procedure places it (a test frame for
+    /// tools/calibration/extrinsic.py).
+    Board {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write the [camera] model as Duckietown calibration files under this directory
+        /// (robot "sim"): the truth the helper should recover.
+        #[arg(long)]
+        truth: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -177,6 +191,15 @@ fn main() -> ExitCode {
                     let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
                     exit::OK
                 })
+        }
+        Command::Calibration(CalibrationCommand::Board { config, out, truth }) => {
+            Config::load_or_default(config.as_deref())
+                .or_exit(exit::USAGE)
+                .and_then(|c| {
+                    ducklane::calibration::board::run(&c, &out, truth.as_deref())
+                        .or_exit(exit::USAGE)
+                })
+                .map(|()| exit::OK)
         }
         Command::HilFeed(args) => ducklane::dev::hil_feed::run(&args),
         Command::HilCaptureBench(args) => ducklane::dev::capture_bench::run(&args),

@@ -1,6 +1,10 @@
 //! Pixel ↔ floor for perception: the configured camera model, or a Duckietown calibration when
 //! the robot has one ([`CalibratedCamera`], used at any frame size of the calibration's aspect
 //! by scaling pixel coordinates). Start-up and per-segment use; not per pixel.
+//!
+//! Coordinates are continuous, as the camera model's: pixel (i, j) spans [i, i + 1) × [j, j + 1)
+//! and its centre is (i + 0.5, j + 0.5). OpenCV and Duckietown put pixel (i, j)'s centre at
+//! (i, j), so a calibration sees coordinates half a pixel less.
 
 use crate::calibrated_camera::CalibratedCamera;
 use crate::camera_model::CameraModel;
@@ -49,7 +53,7 @@ impl Projection {
         match self {
             Projection::Model(m) => m.pixel_to_ground(u, v),
             Projection::Calibrated { camera, scale } => {
-                camera.pixel_to_ground(u * scale, v * scale)
+                camera.pixel_to_ground(u * scale - 0.5, v * scale - 0.5)
             }
         }
     }
@@ -60,7 +64,7 @@ impl Projection {
             Projection::Model(m) => m.ground_to_pixel(x_m, y_m),
             Projection::Calibrated { camera, scale } => camera
                 .ground_to_pixel(x_m, y_m)
-                .map(|(u, v)| (u / scale, v / scale)),
+                .map(|(u, v)| ((u + 0.5) / scale, (v + 0.5) / scale)),
         }
     }
 }

@@ -4,6 +4,7 @@
 //! As Duckietown does, a robot without its own file uses `default.yaml` in the same folder, and
 //! the log says so. Every error names the file, the line and the key. Start-up only.
 
+pub mod board;
 pub mod pose;
 pub mod show;
 mod yaml;

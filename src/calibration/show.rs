@@ -19,13 +19,14 @@ pub fn report(config: &Config) -> Json {
     let mut grid = Vec::new();
     let mut v = h - 1;
     loop {
-        let centre = projection.pixel_to_ground(w as f64 / 2.0, v as f64);
+        let centre = projection.pixel_to_ground(w as f64 / 2.0, v as f64 + 0.5);
         if !centre.is_some_and(|(x, _)| x <= MAX_RANGE_M) {
             break;
         }
         for i in 0..COLUMNS {
             let u = (w - 1) * i / (COLUMNS - 1);
-            if let Some((x, y)) = projection.pixel_to_ground(u as f64, v as f64) {
+            // The pixel's centre (OpenCV's pixel u is [u, u + 1) in continuous coordinates).
+            if let Some((x, y)) = projection.pixel_to_ground(u as f64 + 0.5, v as f64 + 0.5) {
                 grid.push(json!({"u": u, "v": v, "x_m": x, "y_m": y}));
             }
         }

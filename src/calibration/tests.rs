@@ -143,7 +143,9 @@ fn a_config_with_a_calibration_projects_and_drives_with_it() {
     let cal = c.calibrated.as_ref().unwrap();
     let projection = c.camera_projection(320, 240);
     let full = cal.camera.pixel_to_ground(320.0, 400.0).unwrap();
-    assert_eq!(projection.pixel_to_ground(160.0, 200.0), Some(full));
+    // Continuous coordinates, half-frame scale: (160.25, 200.25) is full-resolution (320.5,
+    // 400.5), OpenCV's pixel (320, 400).
+    assert_eq!(projection.pixel_to_ground(160.25, 200.25), Some(full));
     // A calibration error is a configuration error naming the calibration file.
     let bad = text.replace("backseatdriver", "r/x");
     let e = Config::from_str_named(Path::new("cal.toml"), &bad)

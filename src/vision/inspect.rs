@@ -120,7 +120,8 @@ fn glyph(ch: char) -> [u8; 5] {
     }
 }
 
-fn write_png(
+/// Write `data` (rows top first, tightly packed) as an 8-bit PNG of `colour`.
+pub(crate) fn write_png(
     path: &Path,
     width: usize,
     height: usize,

@@ -38,7 +38,16 @@ fn a_malformed_fault_injection_is_refused_with_exit_2() {
 #[test]
 fn trim_in_the_simulator_writes_the_kinematics_file() {
     let dir = std::env::temp_dir().join(format!("ducklane-cli-trim-{}", std::process::id()));
-    std::fs::create_dir_all(dir.join("kinematics")).unwrap();
+    // Duckietown's defaults for the camera (the config reads the whole calibration).
+    let fixtures =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calibration");
+    for kind in ["camera_intrinsic", "camera_extrinsic", "kinematics"] {
+        std::fs::create_dir_all(dir.join(kind)).unwrap();
+    }
+    for kind in ["camera_intrinsic", "camera_extrinsic"] {
+        let file = format!("{kind}/default.yaml");
+        std::fs::copy(fixtures.join(&file), dir.join(&file)).unwrap();
+    }
     std::fs::write(
         dir.join("kinematics/default.yaml"),
         "baseline: 0.1\ngain: 1.0\nk: 27.0\nlimit: 1.0\nradius: 0.0318\ntrim: 0.0\n",
