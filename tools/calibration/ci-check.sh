@@ -27,6 +27,10 @@ while [ $# -gt 0 ]; do
     esac
 done
 [ -x "$binary" ] || { echo "ci-check.sh: no ducklane binary at $binary" >&2; exit 2; }
+[ -x "$python" ] || { echo "ci-check.sh: no Python at $python (--python)" >&2; exit 2; }
+# The helpers run from their own folder: make both paths absolute.
+binary="$(cd "$(dirname "$binary")" && pwd)/$(basename "$binary")"
+python="$(cd "$(dirname "$python")" && pwd)/$(basename "$python")"
 [ -n "$out" ] || out="$(mktemp -d /tmp/ducklane-calibration-ci.XXXXXX)"
 # name|[camera] overrides: the default camera, a strongly distorting one pitched and yawed
 # differently, and one mounted higher with a narrower lens.
