@@ -10,6 +10,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::config::Config;
 use crate::hal::calibrated_camera::CalibratedCamera;
@@ -82,30 +83,24 @@ pub fn render(projection: &Projection) -> (u32, u32, Vec<u8>) {
 pub fn as_calibration(m: &CameraModel) -> CalibratedCamera {
     let k = [m.fx, 0.0, m.cx - 0.5, 0.0, m.fy, m.cy - 0.5, 0.0, 0.0, 1.0];
     let (sp, cp) = m.pitch_rad.sin_cos();
-    let (sy, cy) = m.yaw_rad.sin_cos();
-    let yawed = |[x, y, z]: [f64; 3]| [cy * x - sy * y, sy * x + cy * y, z];
+    let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), m.yaw_rad);
     // The optical frame's axes in the robot frame (camera_model.rs), turned by the yaw.
     let axes = [
-        yawed([0.0, -1.0, 0.0]),
-        yawed([-sp, 0.0, -cp]),
-        yawed([cp, 0.0, -sp]),
-    ];
-    let centre = [m.forward_offset_m, 0.0, m.mount_height_m];
-    let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        Vector3::new(0.0, -1.0, 0.0),
+        Vector3::new(-sp, 0.0, -cp),
+        Vector3::new(cp, 0.0, -sp),
+    ]
+    .map(|a| yaw * a);
+    let centre = Vector3::new(m.forward_offset_m, 0.0, m.mount_height_m);
     // Columns: where floor x and y point, and where the floor origin is, in camera coordinates.
-    let mut rt = [0.0; 9];
-    for (row, axis) in axes.iter().enumerate() {
-        rt[3 * row] = axis[0];
-        rt[3 * row + 1] = axis[1];
-        rt[3 * row + 2] = -dot(axis, &centre);
-    }
-    let mut h_inv = [0.0; 9];
-    for i in 0..3 {
-        for j in 0..3 {
-            h_inv[3 * i + j] = (0..3).map(|l| k[3 * i + l] * rt[3 * l + j]).sum();
-        }
-    }
-    let h = invert(&h_inv);
+    let rt = Matrix3::from_fn(|row, col| match col {
+        2 => -axes[row].dot(&centre),
+        _ => axes[row][col],
+    });
+    let h = (Matrix3::from_row_slice(&k) * rt)
+        .try_inverse()
+        .expect("a camera above the floor has an invertible homography");
+    let h: [f64; 9] = std::array::from_fn(|i| h[(i / 3, i % 3)]);
     CalibratedCamera {
         width: m.width,
         height: m.height,
@@ -117,13 +112,6 @@ pub fn as_calibration(m: &CameraModel) -> CalibratedCamera {
         ],
         h: h.map(|x| x / h[8]),
     }
-}
-
-fn invert(m: &[f64; 9]) -> [f64; 9] {
-    let inv = nalgebra::Matrix3::from_row_slice(m)
-        .try_inverse()
-        .expect("a camera above the floor has an invertible homography");
-    std::array::from_fn(|i| inv[(i / 3, i % 3)])
 }
 
 fn list(values: &[f64]) -> String {
