@@ -34,7 +34,16 @@ fn main() {
         realtime: false,
     };
     let t = cpu_s();
-    let runs = run_series(&track, &config, &spec, Perception::Oracle, None, &mut || {}).unwrap();
+    let runs = run_series(
+        &track,
+        &config,
+        &spec,
+        Perception::Oracle,
+        None,
+        &Default::default(),
+        &mut || {},
+    )
+    .unwrap();
     let wall = cpu_s() - t;
     let simulated: f64 = runs.iter().map(|r| r.metrics.survival_s).sum();
     println!(

@@ -18,6 +18,8 @@ use crate::executor::{Executor, Observer, Perceive, WatchdogMode};
 use crate::hal::{Camera, Clock, Drive, Frame, PixelFormat};
 use crate::lane::LaneEstimate;
 use crate::sim::oracle::OracleStage;
+use crate::tuning::Retune;
+use crate::view::{Live, Tap, TapObserver};
 use crate::vision::{Pipeline, VisionError};
 
 /// Size and pixel format of the frames a world delivers: what the vision pipeline is built for.
@@ -58,6 +60,16 @@ pub enum PerceptionStage {
     Blind,
 }
 
+impl PerceptionStage {
+    /// The vision pipeline, when this stage is one.
+    pub fn pipeline(&self) -> Option<&Pipeline> {
+        match self {
+            PerceptionStage::Vision(p) => Some(p),
+            _ => None,
+        }
+    }
+}
+
 impl Perceive for PerceptionStage {
     fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
         match self {
@@ -67,6 +79,32 @@ impl Perceive for PerceptionStage {
                 LaneEstimate::nothing_found(frame.sequence, frame.timestamp_ns, now_ns)
             }
         }
+    }
+
+    fn retune(&mut self, change: &mut Retune) {
+        if let PerceptionStage::Vision(p) = self {
+            p.retune(change);
+        }
+    }
+}
+
+/// The perception stage with the live view's tap after it (when a view watches).
+pub struct Viewed {
+    pub stage: PerceptionStage,
+    tap: Option<Arc<Tap>>,
+}
+
+impl Perceive for Viewed {
+    fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate {
+        let estimate = self.stage.perceive(frame, now_ns);
+        if let Some(tap) = &self.tap {
+            tap.offer_frame(frame, now_ns, self.stage.pipeline(), &estimate);
+        }
+        estimate
+    }
+
+    fn retune(&mut self, change: &mut Retune) {
+        self.stage.retune(change);
     }
 }
 
@@ -136,17 +174,25 @@ impl<Cam, Drv, Clk> World<Cam, Drv, Clk> {
     }
 }
 
-/// The loop every world runs.
-pub type Loop<Cam, Drv, Clk, Obs> = Executor<Cam, Drv, Clk, PerceptionStage, Controller, Obs>;
+/// The loop every world runs: the world's observer first, then the live view's.
+pub type Loop<Cam, Drv, Clk, Obs> =
+    Executor<Cam, Drv, Clk, Viewed, Controller, (Obs, Option<TapObserver>)>;
 
 /// The running loop: the world's devices, the perception stage, the controller of the config,
-/// and the observer (the recorder, the LEDs, the simulator's metrics).
+/// the observer (the recorder, the LEDs, the simulator's metrics) and, when a view watches
+/// ([`Live`]), its tap, its tuning changes, its hold and its stop.
 pub fn assemble<Cam: Camera, Drv: Drive, Clk: Clock, Obs: Observer>(
     config: &Config,
     world: World<Cam, Drv, Clk>,
     perceive: PerceptionStage,
     observer: Obs,
+    live: Live,
 ) -> Loop<Cam, Drv, Clk, Obs> {
+    let shape = perceive.pipeline().map(Pipeline::frame_shape);
+    let perceive = Viewed {
+        stage: perceive,
+        tap: live.tap.clone(),
+    };
     let ex = Executor::new(
         config,
         world.camera,
@@ -155,15 +201,32 @@ pub fn assemble<Cam: Camera, Drv: Drive, Clk: Clock, Obs: Observer>(
         perceive,
         control(config),
     );
+    if let (Some(tap), Some(shape)) = (&live.tap, shape) {
+        let camera = config.camera_projection(shape.width, shape.height);
+        tap.prepare(
+            shape,
+            ex.perception().stage.pipeline(),
+            ex.snapshot(),
+            camera,
+        );
+    }
+    let ex = match live.tuning {
+        Some(exchange) => ex.with_tuning(exchange),
+        None => ex,
+    };
+    let ex = match live.hold {
+        Some(hold) => ex.with_hold(hold),
+        None => ex,
+    };
     let ex = match world.pace {
         Pace::Wall => ex,
         Pace::External => ex.with_watchdog(WatchdogMode::Off),
     };
-    let ex = match world.stop {
+    let ex = match world.stop.or(live.stop) {
         Some(flag) => ex.with_stop_flag(flag),
         None => ex,
     };
-    ex.with_observer(observer)
+    ex.with_observer((observer, live.tap.map(TapObserver)))
 }
 
 #[cfg(test)]

@@ -23,6 +23,7 @@ mod executor;
 mod hardware;
 mod kinematics;
 mod sim;
+mod view;
 mod vision;
 
 use std::fmt;
@@ -38,6 +39,7 @@ pub use executor::ExecutorConfig;
 pub use hardware::{GpioBackend, HardwareConfig};
 pub use kinematics::KinematicsConfig;
 pub use sim::SimConfig;
+pub use view::ViewConfig;
 pub use vision::{MAX_SEGMENTS, MaskMode, VisionConfig};
 
 /// The text of `config/default.toml`, compiled in.
@@ -57,6 +59,7 @@ pub struct Config {
     pub executor: ExecutorConfig,
     pub hardware: HardwareConfig,
     pub sim: SimConfig,
+    pub view: ViewConfig,
     /// The calibration files `[calibration]` names, read when the configuration is loaded;
     /// their kinematics are already in `kinematics`.
     #[serde(skip)]
@@ -255,6 +258,7 @@ impl Config {
         v.section("executor", |v| self.executor.validate(v));
         v.section("hardware", |v| self.hardware.validate(v));
         v.section("sim", |v| self.sim.validate(v));
+        v.section("view", |v| self.view.validate(v));
     }
 }
 

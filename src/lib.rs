@@ -45,6 +45,8 @@ pub mod record;
 pub mod robot;
 pub mod sim;
 pub mod stream;
+pub mod tuning;
+pub mod view;
 pub mod vision;
 
 pub use ducklane_hal as hal;

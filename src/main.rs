@@ -56,6 +56,8 @@ enum Command {
         /// Write the comparison as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+        #[command(flatten)]
+        view: ducklane::view::ViewArgs,
     },
     /// Export a log as a dataset: PNG frames in DIR/frames and their labels in DIR/labels.csv.
     Export {
@@ -204,9 +206,12 @@ fn main() -> ExitCode {
         Command::HilFeed(args) => ducklane::dev::hil_feed::run(&args),
         Command::HilCaptureBench(args) => ducklane::dev::capture_bench::run(&args),
         Command::Run(args) => robot_cli::run(&args),
-        Command::Replay { file, config, json } => {
-            ducklane::lockstep::replay::run(&file, config.as_deref(), json.as_deref())
-        }
+        Command::Replay {
+            file,
+            config,
+            json,
+            view,
+        } => ducklane::lockstep::replay::run(&file, config.as_deref(), json.as_deref(), &view),
         Command::Export {
             file,
             out,

@@ -105,6 +105,10 @@ impl History {
     }
 
     /// The command in force (issued last) at time `t_ns`; standing still before the first.
+    fn clear(&mut self) {
+        (self.head, self.len) = (0, 0);
+    }
+
     fn at(&self, t_ns: u64) -> (f64, f64) {
         let cap = self.entries.len();
         for i in (0..self.len).rev() {
@@ -143,7 +147,19 @@ pub struct Controller {
     /// The loop time of the last update \[ns\], for the distance driven.
     last_update_ns: Option<u64>,
     last: Command,
+    /// The state parts as built, for [`Controller::restart`].
+    initial: (DirectionMemory, Crossing, LaneFilter),
 }
+
+/// The command of a controller that has not started.
+const STOPPED: Command = Command {
+    v_mps: 0.0,
+    omega_radps: 0.0,
+    duty: WheelDuty::STOP,
+    state: ControlState::Stopped,
+    offset_m: 0.0,
+    heading_rad: 0.0,
+};
 
 impl Controller {
     pub fn new(config: &Config) -> Controller {
@@ -153,16 +169,19 @@ impl Controller {
         // most `coast_s` (+ a margin) old.
         let horizon_s = c.coast_s + 2.0 * c.actuation_delay_s + 0.5;
         let capacity = (horizon_s * config.executor.rate_hz).ceil() as usize + 4;
+        let memory = DirectionMemory::new(
+            c.straight_band_deg.to_radians(),
+            c.lost_line_speed_fraction,
+            c.lost_line_omega_radps,
+            c.lost_line_timeout_s,
+        );
+        let crossing = Crossing::new(c.crossing_m);
+        let filter = LaneFilter::new(ProcessNoise::default());
         Controller {
             mode: c.mode,
             kinematics: Kinematics::new(k),
             pid: Pid::new(c.kp, c.ki, c.kd, c.integral_limit_radps, k.omega_max_radps),
-            memory: DirectionMemory::new(
-                c.straight_band_deg.to_radians(),
-                c.lost_line_speed_fraction,
-                c.lost_line_omega_radps,
-                c.lost_line_timeout_s,
-            ),
+            memory,
             base_speed_mps: c.base_speed_mps,
             min_speed_mps: c.min_speed_mps,
             speed_error_gain: c.speed_error_gain,
@@ -171,22 +190,39 @@ impl Controller {
             coast_ns: (c.coast_s * 1e9) as u64,
             min_confidence: c.min_confidence as f32,
             lookahead_m: config.control.lookahead_m,
-            filter: LaneFilter::new(ProcessNoise::default()),
+            filter,
             filter_ns: 0,
             measured_ns: 0,
             last_pid_ns: None,
             history: History::new(capacity),
-            crossing: Crossing::new(c.crossing_m),
+            crossing,
             last_update_ns: None,
-            last: Command {
-                v_mps: 0.0,
-                omega_radps: 0.0,
-                duty: WheelDuty::STOP,
-                state: ControlState::Stopped,
-                offset_m: 0.0,
-                heading_rad: 0.0,
-            },
+            last: STOPPED,
+            initial: (memory, crossing, filter),
         }
+    }
+
+    /// Forget everything seen and commanded, as a new controller with the current settings
+    /// (after the wheels were held stopped). No allocation.
+    pub fn restart(&mut self) {
+        (self.memory, self.crossing, self.filter) = self.initial;
+        (self.filter_ns, self.measured_ns) = (0, 0);
+        self.last_pid_ns = None;
+        self.last_update_ns = None;
+        self.history.clear();
+        self.pid.reset();
+        self.last = STOPPED;
+    }
+
+    /// Take a live-tuning change ([`crate::tuning`]): speeds, PID gains and the look-ahead.
+    /// The filter, the memory and the history keep their state. Field stores only.
+    pub fn retune(&mut self, c: &crate::config::ControlConfig) {
+        self.base_speed_mps = c.base_speed_mps;
+        self.min_speed_mps = c.min_speed_mps;
+        self.speed_error_gain = c.speed_error_gain;
+        self.speed_curvature_gain_m = c.speed_curvature_gain_m;
+        self.lookahead_m = c.lookahead_m;
+        (self.pid.kp, self.pid.ki, self.pid.kd) = (c.kp, c.ki, c.kd);
     }
 
     /// The last command computed.
@@ -457,6 +493,14 @@ impl Controller {
 impl crate::executor::Decide for Controller {
     fn decide(&mut self, input: &crate::executor::ControlInput) -> WheelDuty {
         self.update(input.estimate.as_ref(), input.now_ns)
+    }
+
+    fn retune(&mut self, change: &mut crate::tuning::Retune) {
+        Controller::retune(self, &change.config.control);
+    }
+
+    fn restart(&mut self) {
+        Controller::restart(self);
     }
 }
 

@@ -221,7 +221,13 @@ fn run_once(
     let clock = MonotonicClock;
     let observed = std::mem::take(&mut tally.observed);
     let devices = World::external(camera, NullDrive, clock);
-    let mut ex = compose::assemble(&cfg, devices, PerceptionStage::Blind, observed);
+    let mut ex = compose::assemble(
+        &cfg,
+        devices,
+        PerceptionStage::Blind,
+        observed,
+        crate::view::Live::default(),
+    );
     clock.sleep_until_ns(start(clock.now_ns()));
     let cpu0 = process_cpu_ns();
     let t0 = clock.now_ns();
@@ -239,7 +245,7 @@ fn run_once(
     if report.reason != StopReason::TimeLimit && tally.ended_early.is_none() {
         tally.ended_early = Some(report.reason.to_string());
     }
-    tally.observed = ex.into_observer();
+    tally.observed = ex.into_observer().0;
     Ok(())
 }
 

@@ -72,6 +72,7 @@ use ducklane_hal::{Camera, Clock, Drive, EmergencyStop, FaultKind, Frame, HalErr
 
 use crate::config::{Config, ExecutorConfig};
 use crate::lane::LaneEstimate;
+use crate::tuning::{Retune, TuningExchange};
 
 pub use monitor::{Counters, Monitor, StageTimes};
 pub use realtime::RealtimeStatus;
@@ -87,6 +88,12 @@ use schedule::Schedule;
 /// `found.any() == false`, not an error.
 pub trait Perceive {
     fn perceive(&mut self, frame: &Frame<'_>, now_ns: u64) -> LaneEstimate;
+
+    /// Take a live-tuning change before this cycle's frame ([`crate::tuning`]): field stores
+    /// and swaps only. The default ignores it.
+    fn retune(&mut self, change: &mut Retune) {
+        let _ = change;
+    }
 }
 
 impl<F: FnMut(&Frame<'_>, u64) -> LaneEstimate> Perceive for F {
@@ -113,6 +120,15 @@ pub struct ControlInput {
 /// without a new estimate. Budget: a few microseconds; must not allocate or block.
 pub trait Decide {
     fn decide(&mut self, input: &ControlInput) -> WheelDuty;
+
+    /// Take a live-tuning change ([`crate::tuning`]); the default ignores it.
+    fn retune(&mut self, change: &mut Retune) {
+        let _ = change;
+    }
+
+    /// Start afresh, forgetting the past (the wheels were held stopped meanwhile). No
+    /// allocation. The default keeps the state.
+    fn restart(&mut self) {}
 }
 
 impl<F: FnMut(&ControlInput) -> WheelDuty> Decide for F {
@@ -134,6 +150,10 @@ pub struct CycleRecord<'a> {
     pub input: &'a ControlInput,
     /// What was sent to the wheels.
     pub duty: WheelDuty,
+    /// The live-tuning overlay applied at the start of this cycle, as text ([`crate::tuning`]).
+    pub retuned: Option<&'a str>,
+    /// The wheels are held stopped ([`Executor::with_hold`]); `duty` is stop.
+    pub held: bool,
     /// `Drive::set` succeeded (if not, the run ends with a fault after this record).
     pub actuated: bool,
     pub times: StageTimes,
@@ -151,6 +171,14 @@ pub trait Observer {
 
 /// No observer.
 impl Observer for () {}
+
+/// Two observers, in order.
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    fn on_cycle(&mut self, record: &CycleRecord<'_>) {
+        self.0.on_cycle(record);
+        self.1.on_cycle(record);
+    }
+}
 
 /// An observer that may be absent (e.g. the recorder, when `--record` was not given).
 impl<O: Observer> Observer for Option<O> {
@@ -179,6 +207,39 @@ fn recoverable(error: &HalError) -> bool {
         error.kind,
         FaultKind::Disconnected | FaultKind::Io | FaultKind::Timeout
     )
+}
+
+/// This cycle's live-tuning change from `tuning`, applied to both stages. None while an earlier
+/// one is still waiting in `returned` to be handed back (so the loop never holds two, and never
+/// frees one). Budget: one `try_lock`, and the stages' field stores when there is a change.
+fn take_retune(
+    tuning: &Option<Arc<TuningExchange>>,
+    returned: &mut Option<Box<Retune>>,
+    perceive: &mut impl Perceive,
+    decide: &mut impl Decide,
+) -> Option<Box<Retune>> {
+    if let Some(r) = returned.take() {
+        hand_back(tuning, returned, r);
+    }
+    if returned.is_some() {
+        return None;
+    }
+    let mut change = tuning.as_ref()?.take()?;
+    perceive.retune(&mut change);
+    decide.retune(&mut change);
+    Some(change)
+}
+
+/// Hand an applied change back to be freed off the loop; keep it in `returned` when the
+/// exchange is busy.
+fn hand_back(
+    tuning: &Option<Arc<TuningExchange>>,
+    returned: &mut Option<Box<Retune>>,
+    applied: Box<Retune>,
+) {
+    if let Some(exchange) = tuning {
+        *returned = exchange.give_back(applied).err();
+    }
 }
 
 /// When the watchdog watches.
@@ -309,6 +370,14 @@ pub struct Executor<Cam, Drv, Clk, Per, Dec, Obs = ()> {
     heartbeat: Arc<Heartbeat>,
     watchdog: WatchdogMode,
     exit: ExitAction,
+    /// Live-tuning changes arrive here ([`Executor::with_tuning`]).
+    tuning: Option<Arc<TuningExchange>>,
+    /// An applied change not yet handed back (the exchange was busy).
+    returned: Option<Box<Retune>>,
+    /// While set, the wheels are held stopped ([`Executor::with_hold`]).
+    hold: Option<Arc<AtomicBool>>,
+    /// The hold was on last cycle (the controller restarts when it is released).
+    was_held: bool,
 }
 
 impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide>
@@ -350,6 +419,10 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide>
             snapshot: Arc::new(Mutex::new(Monitor::default())),
             heartbeat: Arc::new(Heartbeat::default()),
             exit: process_exit(),
+            tuning: None,
+            returned: None,
+            hold: None,
+            was_held: false,
         }
     }
 }
@@ -381,7 +454,25 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             heartbeat: self.heartbeat,
             watchdog: self.watchdog,
             exit: self.exit,
+            tuning: self.tuning,
+            returned: self.returned,
+            hold: self.hold,
+            was_held: self.was_held,
         }
+    }
+
+    /// Take live-tuning changes from `exchange`, each applied after a cycle's capture and
+    /// before its perception ([`crate::tuning`]).
+    pub fn with_tuning(mut self, exchange: Arc<TuningExchange>) -> Self {
+        self.tuning = Some(exchange);
+        self
+    }
+
+    /// While `hold` is set, perceive as usual but command stop instead of asking the
+    /// controller (the live view's stop button). The controller starts afresh on release.
+    pub fn with_hold(mut self, hold: Arc<AtomicBool>) -> Self {
+        self.hold = Some(hold);
+        self
     }
 
     /// Choose the watchdog (default: wall clock, `watchdog_periods` periods).
@@ -431,6 +522,11 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             ),
             _alloc: alloc_guard::register(self.emergency_stop()),
         })
+    }
+
+    /// The perception stage.
+    pub fn perception(&self) -> &Per {
+        &self.perceive
     }
 
     /// What the loop measured so far.
@@ -521,6 +617,13 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             return Err(StopReason::Watchdog);
         }
 
+        let retuned = take_retune(
+            &self.tuning,
+            &mut self.returned,
+            &mut self.perceive,
+            &mut self.decide,
+        );
+        self.monitor.counters.retunes += u64::from(retuned.is_some());
         let last_frame_ns = self.last_frame_ns;
         let counters = &mut self.monitor.counters;
         let frame = frame.filter(|f| {
@@ -540,7 +643,19 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             frame_age_ns: self.last_frame_ns.map(|ts| t2.saturating_sub(ts)),
             period_ns: self.period_ns,
         };
-        let duty = self.decide.decide(&input);
+        let held = self
+            .hold
+            .as_ref()
+            .is_some_and(|h| h.load(Ordering::Acquire));
+        if self.was_held && !held {
+            self.decide.restart();
+        }
+        let duty = if held {
+            WheelDuty::STOP
+        } else {
+            self.decide.decide(&input)
+        };
+        self.was_held = held;
         let t3 = self.clock.now_ns();
         let actuated = self.drive.set(duty);
         let t4 = self.clock.now_ns();
@@ -575,9 +690,14 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             input: &input,
             duty,
             actuated: actuated.is_ok(),
+            retuned: retuned.as_deref().map(|r| r.overlay_text.as_str()),
+            held,
             times,
             counters: c,
         });
+        if let Some(r) = retuned {
+            hand_back(&self.tuning, &mut self.returned, r);
+        }
         // The frame's borrow of the camera ends here.
         self.copy_device_counters();
         if let Err(error) = actuated {

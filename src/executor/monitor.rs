@@ -54,6 +54,8 @@ pub struct Counters {
     /// Frames not used because their timestamp was in the future, more than a second old or
     /// before the last frame's (see `executor::MAX_FRAME_AGE_NS`).
     pub bad_frame_times: u64,
+    /// Live-tuning changes applied ([`crate::tuning`]).
+    pub retunes: u64,
 }
 
 /// Histograms of one run.

@@ -14,7 +14,16 @@ use anyhow::{Context, anyhow};
 use crate::exit::{self, Failure, OrExit, Outcome};
 use crate::hal::{Frame, PixelFormat, WheelDuty};
 use crate::lockstep::{CommandSink, Item, ItemSource};
-use crate::record::{LogError, LogReader, Truncation};
+use crate::record::{LogError, LogReader, Record, Truncation};
+use crate::tuning::{Overlay, Retune, TuningExchange};
+
+/// Where a replay sends the live-tuning changes its log recorded: rebuilt over the replay's
+/// configuration and offered to the loop, which applies them in the cycle they were applied in.
+pub struct ReplayTuning {
+    pub exchange: std::sync::Arc<TuningExchange>,
+    pub base: crate::config::Config,
+    pub roi_width: usize,
+}
 
 /// The cycles of a log as lockstep items.
 pub struct LogSource {
@@ -27,6 +36,10 @@ pub struct LogSource {
     pub cycles: u64,
     /// Cycles whose frame was logged without pixels (decimated), replayed without a frame.
     pub frames_without_pixels: u64,
+    /// Settings records are replayed through this (without it they are skipped).
+    pub tuning: Option<ReplayTuning>,
+    /// Settings records replayed.
+    pub settings_applied: u64,
 }
 
 impl LogSource {
@@ -38,6 +51,8 @@ impl LogSource {
             geometry: None,
             cycles: 0,
             frames_without_pixels: 0,
+            tuning: None,
+            settings_applied: 0,
         })
     }
 
@@ -54,8 +69,20 @@ impl LogSource {
 
 impl ItemSource for LogSource {
     fn advance(&mut self) -> Result<Option<Item>, String> {
-        let Some(c) = self.reader.next_cycle().map_err(|e| e.to_string())? else {
-            return Ok(None);
+        let c = loop {
+            match self.reader.next_record().map_err(|e| e.to_string())? {
+                None => return Ok(None),
+                Some(Record::Cycle(c)) => break c,
+                Some(Record::Settings { cycle, overlay }) => {
+                    let Some(t) = &self.tuning else { continue };
+                    // Off the real-time path: a replay is paced by its log.
+                    let change = Overlay::from_text(overlay)
+                        .and_then(|o| Retune::prepare(&t.base, &o, t.roi_width))
+                        .map_err(|e| format!("cycle {cycle}: the settings recorded: {e}"))?;
+                    t.exchange.offer(Box::new(change));
+                    self.settings_applied += 1;
+                }
+            }
         };
         self.cycles += 1;
         self.frame = None;
@@ -170,6 +197,8 @@ pub struct ReplayReport {
     pub config: String,
     pub cycles_read: u64,
     pub frames_without_pixels: u64,
+    /// Live-tuning changes the log recorded, applied where they were.
+    pub settings_applied: u64,
     /// Byte offset where the log was cut short, if it was.
     pub truncated_at: Option<u64>,
     pub comparison: Comparison,
@@ -178,7 +207,12 @@ pub struct ReplayReport {
 /// `ducklane replay FILE [--config F] [--json OUT]`: returns the exit code (0 when replayed,
 /// whether or not commands differ: the report says; `exit::INPUT` for an unreadable log,
 /// `exit::USAGE` for a bad configuration).
-pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
+pub fn run(
+    file: &Path,
+    config: Option<&Path>,
+    json: Option<&Path>,
+    view: &crate::view::ViewArgs,
+) -> Outcome {
     use crate::compose::{self, FrameShape, PerceptionSource, World};
     use crate::config::Config;
     use crate::executor::RunLimits;
@@ -209,21 +243,39 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
     };
     let pipeline = compose::perception(&c, PerceptionSource::Vision(shape))
         .map_err(|e| Failure::usage(anyhow!(e).context(format!("frames of {w}x{h}"))))?;
+    let mut source = source;
+    let exchange = std::sync::Arc::new(TuningExchange::default());
+    source.tuning = pipeline.pipeline().map(|p| ReplayTuning {
+        exchange: std::sync::Arc::clone(&exchange),
+        base: c.clone(),
+        roi_width: p.roi().width as usize,
+    });
+    let session = crate::robot::cli::start_view(&c, view, crate::view::WorldKind::Replay)?;
+    let mut live = crate::robot::cli::live(&session);
+    live.tuning = Some(exchange);
     let world = Lockstep::new(source, CompareSink::default());
     let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);
     let devices = World::external(camera, drive, clock);
-    let mut ex = compose::assemble(&c, devices, pipeline, ());
+    let mut ex = compose::assemble(&c, devices, pipeline, (), live);
     let run = ex.run(RunLimits::forever());
     if !matches!(run.reason, crate::executor::StopReason::EndOfStream) {
         tracing::warn!("the replay ended early: {}", run.reason);
     }
-    let (cycles_read, frames_without_pixels, truncated) =
-        world.with_source(|s| (s.cycles, s.frames_without_pixels, s.truncated()));
+    let (cycles_read, frames_without_pixels, truncated, settings_applied) =
+        world.with_source(|s| {
+            (
+                s.cycles,
+                s.frames_without_pixels,
+                s.truncated(),
+                s.settings_applied,
+            )
+        });
     let report = ReplayReport {
         log: file.display().to_string(),
         config: config_name,
         cycles_read,
         frames_without_pixels,
+        settings_applied,
         truncated_at: truncated.map(|t| t.offset),
         comparison: world.with_sink(|s| s.comparison.clone()),
     };
@@ -242,6 +294,12 @@ pub fn run(file: &Path, config: Option<&Path>, json: Option<&Path>) -> Outcome {
         println!(
             "  {} frames were logged without pixels (decimated): replayed as cycles without a frame",
             report.frames_without_pixels
+        );
+    }
+    if report.settings_applied > 0 {
+        println!(
+            "  {} live-tuning changes replayed in the cycles they were made",
+            report.settings_applied
         );
     }
     if let Some(at) = report.truncated_at {

@@ -1,5 +1,5 @@
-//! The ducklane log format, version 3 (version 2 had no stop line in the estimate and is still
-//! read; version 1 had no standard deviations).
+//! The ducklane log format, version 4 (version 3 had no settings records, version 2 no stop
+//! line in the estimate; both are still read; version 1 had no standard deviations).
 //!
 //! A log is a file header followed by records. All integers and floats are little-endian.
 //!
@@ -8,7 +8,7 @@
 //! | bytes | field |
 //! |---|---|
 //! | 0..8 | magic `DUCKLOG\0` |
-//! | 8..12 | u32 format version (3) |
+//! | 8..12 | u32 format version (4) |
 //! | 12..16 | u32 length N of the configuration text |
 //! | 16..16+N | the configuration overrides the run used (TOML, UTF-8; empty = the defaults) |
 //!
@@ -28,15 +28,23 @@
 //! | estimate | f32 heading_rad, f32 offset_m, f32 curvature_per_m (NaN = none), f32 paper_angle_rad (NaN = none), f32 confidence, f32 × 3 standard deviations of offset, heading and curvature (0 = not estimated), f32 stop line distance, f32 stop line heading (NaN = none; neither in version 2), u8 found (bit 0 yellow, bit 1 white), u64 frame_seq, u64 frame_timestamp_ns, u64 frame_age_ns |
 //! | command | f32 left, f32 right |
 //! | counters | u64 × [`COUNTERS`]: deadline misses, frames dropped, cycles without a frame, cycles without a line, I/O errors, records dropped from the log |
+//!
+//! **Settings body** (kind 2), just before the cycle record of the cycle a live-tuning change
+//! was applied in ([`crate::tuning`]): u8 kind = 2, u64 cycle, u32 length T, T bytes of TOML
+//! (UTF-8, at most [`MAX_SETTINGS_TEXT`]): every key tuned since the run started, laid over the
+//! header's configuration.
 
 use crate::hal::{PixelFormat, WheelDuty};
 use crate::lane::{LaneEstimate, LaneStd, LinesFound, StopLine};
 
 pub const MAGIC: [u8; 8] = *b"DUCKLOG\0";
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 /// The oldest version this ducklane reads.
 pub const OLDEST_READABLE_VERSION: u32 = 2;
 pub const KIND_CYCLE: u8 = 1;
+pub const KIND_SETTINGS: u8 = 2;
+/// Longest settings text a record carries \[bytes\].
+pub const MAX_SETTINGS_TEXT: usize = crate::tuning::MAX_OVERLAY_BYTES;
 /// Largest frame side the format allows (the pipe protocol's limit too) \[px\].
 pub const MAX_FRAME_SIDE: u32 = 4096;
 /// Largest frame the format allows: 4096 × 4096 at 3 bytes per pixel (RGB).
@@ -112,6 +120,34 @@ pub fn encode_file_header(config_text: &str, out: &mut Vec<u8>) {
     out.extend_from_slice(config_text.as_bytes());
 }
 
+/// Append the body of a settings record (cycle `cycle`, overlay `text`) to `out`. Does not
+/// allocate when `out` has room for 13 bytes plus the text.
+pub fn encode_settings(cycle: u64, text: &str, out: &mut Vec<u8>) {
+    out.push(KIND_SETTINGS);
+    out.extend_from_slice(&cycle.to_le_bytes());
+    out.extend_from_slice(&(text.len() as u32).to_le_bytes());
+    out.extend_from_slice(text.as_bytes());
+}
+
+/// Decode a settings body: (cycle, overlay text).
+pub fn decode_settings(body: &[u8]) -> Result<(u64, &str), BodyError> {
+    let mut c = Cursor { b: body, at: 0 };
+    let kind = c.u8()?;
+    if kind != KIND_SETTINGS {
+        return Err(BodyError::UnknownKind(kind));
+    }
+    let cycle = c.u64()?;
+    let len = c.u32()? as usize;
+    if len > MAX_SETTINGS_TEXT {
+        return Err(BodyError::SettingsLength(len));
+    }
+    let text = std::str::from_utf8(c.take(len)?).map_err(|_| BodyError::SettingsText)?;
+    if c.at != body.len() {
+        return Err(BodyError::Trailing(body.len() - c.at));
+    }
+    Ok((cycle, text))
+}
+
 /// Append the body of `c` to `out`. Does not allocate when `out` has room for
 /// [`CYCLE_FIXED_LEN`] plus the frame's pixels.
 pub fn encode_cycle(c: &CycleLog<'_>, out: &mut Vec<u8>) {
@@ -173,6 +209,10 @@ pub enum BodyError {
     UnknownFormat([u8; 4]),
     #[error("{0} trailing bytes after the record")]
     Trailing(usize),
+    #[error("settings text of {0} bytes; at most {MAX_SETTINGS_TEXT}")]
+    SettingsLength(usize),
+    #[error("settings text that is not UTF-8")]
+    SettingsText,
     #[error(
         "frame of {width}x{height} with {bytes} bytes of pixels (sides 1..=4096, pixels 0 or one whole frame)"
     )]

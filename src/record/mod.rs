@@ -15,7 +15,7 @@ pub mod writer;
 
 pub use format::{CycleLog, LogCounters, LoggedFrame};
 pub use observer::RecordingObserver;
-pub use reader::{LogError, LogReader, Truncation};
+pub use reader::{LogError, LogReader, Record, Truncation};
 pub use writer::{LogSink, Recorder, RecorderOptions, RecorderStats};
 
 /// A recorder for a run with `config` (written whole into the log's header, command-line

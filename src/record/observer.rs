@@ -28,6 +28,9 @@ impl RecordingObserver {
 
 impl Observer for RecordingObserver {
     fn on_cycle(&mut self, r: &CycleRecord<'_>) {
+        if let Some(overlay) = r.retuned {
+            self.recorder.record_settings(r.cycle, overlay);
+        }
         let frame = r.frame.map(|f| {
             let packed = f.stride() == f.format().min_stride(f.width());
             if !packed {

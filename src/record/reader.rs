@@ -14,9 +14,20 @@ use std::path::{Path, PathBuf};
 use crate::stream::read_full;
 
 use super::format::{
-    BodyError, CYCLE_FIXED_LEN, CycleLog, MAGIC, MAX_FRAME_BYTES, OLDEST_READABLE_VERSION, VERSION,
-    decode_cycle_of_version,
+    BodyError, CYCLE_FIXED_LEN, CycleLog, KIND_SETTINGS, MAGIC, MAX_FRAME_BYTES,
+    OLDEST_READABLE_VERSION, VERSION, decode_cycle_of_version, decode_settings,
 };
+
+/// One record of a log.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Record<'a> {
+    Cycle(CycleLog<'a>),
+    /// A live-tuning change applied in cycle `cycle`: the overlay of every key tuned so far.
+    Settings {
+        cycle: u64,
+        overlay: &'a str,
+    },
+}
 
 /// Longest configuration text a header may carry.
 pub const MAX_CONFIG_TEXT: usize = 1 << 20;
@@ -141,6 +152,48 @@ impl LogReader {
     /// damaged one followed only by zeros, ends the log there (see [`LogReader::truncated`]); a
     /// damaged record followed by more data is [`LogError::Corrupt`].
     pub fn next_cycle(&mut self) -> Result<Option<CycleLog<'_>>, LogError> {
+        loop {
+            let Some(at) = self.read_body()? else {
+                return Ok(None);
+            };
+            if self.body[0] != KIND_SETTINGS {
+                return self.decode_cycle(at).map(Some);
+            }
+        }
+    }
+
+    /// The next whole record of any kind (see [`LogReader::next_cycle`] for the end).
+    pub fn next_record(&mut self) -> Result<Option<Record<'_>>, LogError> {
+        let Some((index, offset)) = self.read_body()? else {
+            return Ok(None);
+        };
+        if self.body[0] != KIND_SETTINGS {
+            return self
+                .decode_cycle((index, offset))
+                .map(|c| Some(Record::Cycle(c)));
+        }
+        decode_settings(&self.body)
+            .map(|(cycle, overlay)| Some(Record::Settings { cycle, overlay }))
+            .map_err(|source| LogError::Body {
+                path: self.path.clone(),
+                index,
+                offset,
+                source,
+            })
+    }
+
+    fn decode_cycle(&self, (index, offset): (u64, u64)) -> Result<CycleLog<'_>, LogError> {
+        decode_cycle_of_version(&self.body, self.version).map_err(|source| LogError::Body {
+            path: self.path.clone(),
+            index,
+            offset,
+            source,
+        })
+    }
+
+    /// Read the next whole record's body into `self.body`; its (index, byte offset), or `None`
+    /// at the end.
+    fn read_body(&mut self) -> Result<Option<(u64, u64)>, LogError> {
         if self.truncated.is_some() {
             return Ok(None);
         }
@@ -198,14 +251,7 @@ impl LogReader {
         let (index, offset) = (self.index, self.offset);
         self.index += 1;
         self.offset += 8 + len as u64;
-        decode_cycle_of_version(&self.body, self.version)
-            .map(Some)
-            .map_err(|source| LogError::Body {
-                path: self.path.clone(),
-                index,
-                offset,
-                source,
-            })
+        Ok(Some((index, offset)))
     }
 
     /// Bytes of the log read so far: the header and every whole record returned (for progress).

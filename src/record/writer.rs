@@ -13,7 +13,10 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 
-use super::format::{CYCLE_FIXED_LEN, CycleLog, LoggedFrame, encode_cycle, encode_file_header};
+use super::format::{
+    CYCLE_FIXED_LEN, CycleLog, LoggedFrame, MAX_SETTINGS_TEXT, encode_cycle, encode_file_header,
+    encode_settings,
+};
 
 /// How the recorder is sized.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,7 +86,7 @@ impl Recorder {
         for _ in 0..slots {
             free_tx
                 .send(Vec::with_capacity(
-                    CYCLE_FIXED_LEN + options.max_frame_bytes,
+                    (CYCLE_FIXED_LEN + options.max_frame_bytes).max(13 + MAX_SETTINGS_TEXT),
                 ))
                 .expect("receiver alive");
         }
@@ -137,6 +140,31 @@ impl Recorder {
             Ok(()) => {}
             // Unreachable while slots == channel capacity, but never block the loop.
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.dropped += 1,
+        }
+    }
+
+    /// Queue a settings record (a live-tuning change applied in cycle `cycle`, the overlay
+    /// `text`, at most [`MAX_SETTINGS_TEXT`] bytes). Never blocks, never allocates; a record
+    /// that finds no free slot is dropped and counted, as a cycle's is.
+    pub fn record_settings(&mut self, cycle: u64, text: &str) {
+        if text.len() > MAX_SETTINGS_TEXT {
+            self.dropped += 1;
+            return;
+        }
+        let Ok(mut slot) = self.free.try_recv() else {
+            self.dropped += 1;
+            return;
+        };
+        slot.clear();
+        encode_settings(cycle, text, &mut slot);
+        if self
+            .filled
+            .as_ref()
+            .expect("not finished")
+            .try_send(slot)
+            .is_err()
+        {
+            self.dropped += 1;
         }
     }
 

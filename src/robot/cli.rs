@@ -8,6 +8,7 @@ use clap::{Args, Subcommand};
 use crate::cli::in_range;
 use crate::config::Config;
 use crate::exit::{self, Failure, OrExit, Outcome};
+use crate::view::WorldKind as ViewWorld;
 
 /// What `ducklane run` drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -39,6 +40,8 @@ pub struct RunArgs {
     /// With --record: keep the pixels of every Nth frame only (metadata of all).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub record_every: u32,
+    #[command(flatten)]
+    pub view: crate::view::ViewArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -108,7 +111,8 @@ pub fn run(args: &RunArgs) -> Outcome {
                     "--record is for the robot and the simulator"
                 )));
             }
-            crate::lockstep::pipe::run(&c, args.report.as_deref())
+            let view = start_view(&c, &args.view, ViewWorld::Pipe)?;
+            crate::lockstep::pipe::run(&c, args.report.as_deref(), live(&view))
         }
         (World::Robot, false) => {
             let recorder = match &args.record {
@@ -118,9 +122,29 @@ pub fn run(args: &RunArgs) -> Outcome {
                 ),
                 None => None,
             };
-            super::drive::drive(&c, args.report.as_deref(), recorder).or_exit(exit::HARDWARE)
+            let view = start_view(&c, &args.view, ViewWorld::Robot)?;
+            super::drive::drive(&c, args.report.as_deref(), recorder, live(&view))
+                .or_exit(exit::HARDWARE)
         }
     }
+}
+
+/// The live view `--view` asks for, started (a bad address is a usage error).
+pub fn start_view(
+    c: &Config,
+    args: &crate::view::ViewArgs,
+    world: ViewWorld,
+) -> Result<Option<crate::view::Session>, Failure> {
+    args.view
+        .as_deref()
+        .map(|addr| crate::view::Session::start(c, addr, world))
+        .transpose()
+        .or_exit(exit::USAGE)
+}
+
+/// What the loop gets of a view, if there is one.
+pub fn live(view: &Option<crate::view::Session>) -> crate::view::Live {
+    view.as_ref().map(|v| v.live()).unwrap_or_default()
 }
 
 /// `ducklane hw ...`.

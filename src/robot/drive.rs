@@ -44,6 +44,7 @@ pub fn drive(
     c: &Config,
     report: Option<&Path>,
     recorder: Option<RecordingObserver>,
+    live: crate::view::Live,
 ) -> Result<i32> {
     let robot = bring_up(c)?;
     for line in &robot.report {
@@ -64,12 +65,12 @@ pub fn drive(
         pace: Pace::Wall,
         stop: None,
     };
-    let mut ex = compose::assemble(c, world, perceive, observer);
+    let mut ex = compose::assemble(c, world, perceive, observer, live);
     let _handlers = ex
         .install_process_handlers()
         .context("installing the stop-signal handlers")?;
     let r = ex.run(RunLimits::forever());
-    let observer = ex.into_observer();
+    let (observer, _) = ex.into_observer();
     observer.leds.finish(match r.reason {
         StopReason::Fault { .. } | StopReason::Watchdog => Status::Fault,
         _ => Status::Off,

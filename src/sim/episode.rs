@@ -28,12 +28,18 @@ struct EpisodeObserver<'a> {
     next_tick_ns: u64,
     progress: &'a mut dyn FnMut(),
     recorder: Option<RecordingObserver>,
+    /// The live view's tap, to show the robot on the map.
+    tap: Option<Arc<crate::view::Tap>>,
 }
 
 impl Observer for EpisodeObserver<'_> {
     fn on_cycle(&mut self, r: &CycleRecord<'_>) {
         if let Some(rec) = &mut self.recorder {
             rec.on_cycle(r);
+        }
+        if let Some(tap) = &self.tap {
+            let p = self.world.pose();
+            tap.offer_pose(p.x_m, p.y_m, p.yaw_rad);
         }
         while r.input.now_ns >= self.next_tick_ns {
             (self.progress)();
@@ -244,6 +250,7 @@ pub fn run_episode(
     config: &Config,
     seconds: f64,
     recorder: Option<RecordingObserver>,
+    live: crate::view::Live,
     progress: &mut dyn FnMut(),
 ) -> Result<EpisodeOutcome> {
     let (camera, source) = match perception {
@@ -265,6 +272,7 @@ pub fn run_episode(
         next_tick_ns: START_NS + 1_000_000_000,
         progress,
         recorder,
+        tap: live.tap.clone(),
     };
     // Virtual time: the watchdog (a wall-clock guard for the robot) has nothing to watch.
     let devices = World {
@@ -274,7 +282,7 @@ pub fn run_episode(
         pace: Pace::External,
         stop: Some(stop),
     };
-    let mut ex = compose::assemble(config, devices, perceive, observer);
+    let mut ex = compose::assemble(config, devices, perceive, observer, live);
     let end_ns = START_NS + (seconds * 1e9).round() as u64;
     let report = ex.run(RunLimits::until_ns(end_ns));
     if let crate::executor::StopReason::Fault { .. } = report.reason {
@@ -286,7 +294,7 @@ pub fn run_episode(
         // Survived until time ran out (the per-step sum may differ from it by rounding).
         metrics.survival_s = seconds;
     }
-    let recorder = ex.into_observer().recorder;
+    let recorder = ex.into_observer().0.recorder;
     Ok(EpisodeOutcome {
         metrics,
         report,
@@ -316,6 +324,7 @@ pub fn run_series(
     spec: &SeriesSpec,
     perception: Perception,
     record: Option<&std::path::Path>,
+    live: &crate::view::Live,
     progress: &mut dyn FnMut(),
 ) -> Result<Vec<RunResult>> {
     let starts = start_poses(
@@ -338,7 +347,15 @@ pub fn run_series(
             )?),
             None => None,
         };
-        let outcome = run_episode(&world, perception, config, spec.seconds, recorder, progress)?;
+        let outcome = run_episode(
+            &world,
+            perception,
+            config,
+            spec.seconds,
+            recorder,
+            live.clone(),
+            progress,
+        )?;
         if let Some(rec) = outcome.recorder {
             rec.into_recorder().finish().context("finishing the log")?;
         }

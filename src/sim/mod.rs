@@ -107,6 +107,9 @@ pub struct SimArgs {
     /// Perception used to drive.
     #[arg(long, value_enum, default_value = "vision")]
     pub perception: Perception,
+    /// With --realtime.
+    #[command(flatten)]
+    pub view: crate::view::ViewArgs,
 }
 
 /// Run `ducklane sim`; returns the process exit code: 0 when every run lasted its full time,
@@ -166,6 +169,19 @@ fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
         );
     }
     let perception = args.perception;
+    let view = match &args.view.view {
+        Some(_) if !args.realtime => bail!(
+            "--view watches a run in real time: add --realtime (virtual time runs as fast as \
+             the CPU allows)"
+        ),
+        Some(addr) => {
+            let v = crate::view::Session::start(&config, addr, crate::view::WorldKind::Sim)?;
+            v.set_map(&track.map);
+            Some(v)
+        }
+        None => None,
+    };
+    let live = view.as_ref().map(|v| v.live()).unwrap_or_default();
     let bar = if std::io::stdout().is_terminal() && args.seconds * f64::from(args.runs) > 5.0 {
         indicatif::ProgressBar::new((args.seconds * f64::from(args.runs)) as u64)
     } else {
@@ -178,6 +194,7 @@ fn drive_series(args: &SimArgs) -> Result<report::SeriesRecord> {
         &spec,
         perception,
         args.record.as_deref(),
+        &live,
         &mut || bar.inc(1),
     )?;
     bar.finish_and_clear();

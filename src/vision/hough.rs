@@ -139,6 +139,14 @@ pub struct Hough {
 
 impl Hough {
     /// Buffers for images up to `max_width`×`max_height`.
+    /// Change the vote threshold, the shortest segment and the longest gap (live tuning); the
+    /// resolution, which sizes the tables, stays.
+    pub fn set_thresholds(&mut self, threshold: i32, min_line_length: i32, max_line_gap: i32) {
+        self.params.threshold = threshold;
+        self.params.min_line_length = min_line_length;
+        self.params.max_line_gap = max_line_gap;
+    }
+
     pub fn new(params: HoughParams, max_width: usize, max_height: usize) -> Hough {
         // OpenCV passes ρ and θ on as `float`.
         let irho = 1.0f32 / params.rho_px as f32;

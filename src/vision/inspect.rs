@@ -129,12 +129,31 @@ pub(crate) fn write_png(
     data: &[u8],
 ) -> anyhow::Result<()> {
     let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut enc = png::Encoder::new(BufWriter::new(file), width as u32, height as u32);
+    encode_png(
+        BufWriter::new(file),
+        width,
+        height,
+        colour,
+        data,
+        png::Compression::Balanced,
+    )
+    .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Encode `data` (rows top first, tightly packed) as an 8-bit PNG of `colour` into `out`.
+pub(crate) fn encode_png(
+    out: impl std::io::Write,
+    width: usize,
+    height: usize,
+    colour: png::ColorType,
+    data: &[u8],
+    compression: png::Compression,
+) -> anyhow::Result<()> {
+    let mut enc = png::Encoder::new(out, width as u32, height as u32);
     enc.set_color(colour);
     enc.set_depth(png::BitDepth::Eight);
-    enc.write_header()?
-        .write_image_data(data)
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    enc.set_compression(compression);
+    enc.write_header()?.write_image_data(data)?;
     Ok(())
 }
 

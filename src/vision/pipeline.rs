@@ -155,23 +155,7 @@ impl Pipeline {
             });
         }
         let (w, h) = (roi.width as usize, roi.height as usize);
-        let columns = |f: [f64; 2]| {
-            let x0 = (f[0] * w as f64).round() as usize;
-            let x1 = ((f[1] * w as f64).round() as usize).min(w);
-            x0..x1.max(x0)
-        };
-        let regions = [columns(v.yellow_region), columns(v.white_region)];
-        for kind in LineKind::BOTH {
-            let width = regions[kind.index()].len() as u32;
-            if width < MIN_SIDE_PX {
-                return Err(VisionError::RegionTooNarrow {
-                    marking: kind.name(),
-                    width,
-                    min: MIN_SIDE_PX,
-                });
-            }
-        }
-        let widest = regions.iter().map(|r| r.len()).max().unwrap_or(w);
+        let regions = regions(v, w)?;
         let params = HoughParams {
             rho_px: v.hough_rho_px,
             theta_rad: v.hough_theta_deg.to_radians(),
@@ -205,9 +189,10 @@ impl Pipeline {
             blurred: [vec![0; w * h], vec![0; w * h]],
             blurred_spans: [vec![Span::EMPTY; h], vec![Span::EMPTY; h]],
             edges: [vec![0; w * h], vec![0; w * h]],
-            blur: Blur5::new(widest * h),
-            canny: Canny::new(widest, h),
-            hough: Hough::new(params, widest, h),
+            // Sized for the whole ROI width, so that live tuning may move the regions.
+            blur: Blur5::new(w * h),
+            canny: Canny::new(w, h),
+            hough: Hough::new(params, w, h),
             segments: [Segments::new(), Segments::new()],
             fitter: LaneFitter::new(v, camera, floor, roi),
             fits: [LineFit::default(); 2],
@@ -312,6 +297,15 @@ impl Pipeline {
         Ok(est)
     }
 
+    /// The frames this pipeline is built for.
+    pub fn frame_shape(&self) -> crate::compose::FrameShape {
+        crate::compose::FrameShape {
+            width: self.frame_width,
+            height: self.frame_height,
+            format: self.format,
+        }
+    }
+
     /// Where the ROI is in the frame.
     pub fn roi(&self) -> &RoiGeometry {
         &self.roi
@@ -349,6 +343,50 @@ impl Pipeline {
     pub fn fitter(&self) -> &LaneFitter {
         &self.fitter
     }
+
+    /// Take a live-tuning change ([`crate::tuning`]): swaps in its colour classifier (the old
+    /// one goes back in `change`, to be freed off the loop) and stores its thresholds and
+    /// regions. Budget: field stores; no allocation. `change` was validated for this ROI width
+    /// by [`Retune::prepare`](crate::tuning::Retune::prepare).
+    pub fn retune(&mut self, change: &mut crate::tuning::Retune) {
+        let v = &change.config.vision;
+        if let Ok(regions) = regions(v, self.roi.width as usize) {
+            self.regions = regions;
+        }
+        std::mem::swap(&mut self.colour, &mut change.colour);
+        self.canny_low = v.canny_low as i32;
+        self.canny_high = v.canny_high as i32;
+        self.hough.set_thresholds(
+            v.hough_threshold as i32,
+            v.hough_min_line_length_px as i32,
+            v.hough_max_line_gap_px as i32,
+        );
+    }
+}
+
+/// The ROI columns of each marking (by [`LineKind::index`]) for a ROI `w` pixels wide; an error
+/// when one is narrower than [`MIN_SIDE_PX`].
+pub fn regions(
+    v: &crate::config::VisionConfig,
+    w: usize,
+) -> Result<[Range<usize>; 2], VisionError> {
+    let columns = |f: [f64; 2]| {
+        let x0 = (f[0] * w as f64).round() as usize;
+        let x1 = ((f[1] * w as f64).round() as usize).min(w);
+        x0..x1.max(x0)
+    };
+    let regions = [columns(v.yellow_region), columns(v.white_region)];
+    for kind in LineKind::BOTH {
+        let width = regions[kind.index()].len() as u32;
+        if width < MIN_SIDE_PX {
+            return Err(VisionError::RegionTooNarrow {
+                marking: kind.name(),
+                width,
+                min: MIN_SIDE_PX,
+            });
+        }
+    }
+    Ok(regions)
 }
 
 /// The `cols` of a `w`×`h` buffer as an image.

@@ -29,7 +29,16 @@ fn series_with(
     perception: Perception,
 ) -> Vec<ducklane::sim::RunResult> {
     let track = Arc::new(Track::new(load_map(map).unwrap()));
-    run_series(&track, config, spec, perception, None, &mut || {}).unwrap()
+    run_series(
+        &track,
+        config,
+        spec,
+        perception,
+        None,
+        &Default::default(),
+        &mut || {},
+    )
+    .unwrap()
 }
 
 fn spec(runs: usize, seconds: f64) -> SeriesSpec {

@@ -21,7 +21,7 @@ use stdio::{PipeSink, PipeSource};
 
 /// `ducklane run --world pipe`: 0 at EOF, `exit::INPUT` on bad input. The report goes to
 /// stderr (and to `report` as JSON when given).
-pub fn run(config: &Config, report: Option<&std::path::Path>) -> Outcome {
+pub fn run(config: &Config, report: Option<&std::path::Path>, live: crate::view::Live) -> Outcome {
     let stdin = BufReader::with_capacity(1 << 20, std::io::stdin());
     let stdout = BufWriter::new(std::io::stdout());
     let mut source = PipeSource::new(stdin);
@@ -54,7 +54,7 @@ pub fn run(config: &Config, report: Option<&std::path::Path>) -> Outcome {
     let (camera, clock, drive) = world.parts(first.payload_len as usize);
     // The external simulator sets the pace; a stalled simulator is not a stalled loop.
     let devices = World::external(camera, drive, clock);
-    let mut ex = compose::assemble(config, devices, pipeline, ());
+    let mut ex = compose::assemble(config, devices, pipeline, (), live);
     let mut r = ex.run(RunLimits::forever());
     let outcome = match (r.reason, world.error()) {
         (_, Some(message)) => Err(Failure::input(anyhow!(message))),
