@@ -166,7 +166,7 @@ fn the_log_reader_never_panics_or_hangs() {
     fuzz("log", corpus, 2, |input| {
         std::fs::write(&path, input).unwrap();
         if let Ok(mut r) = LogReader::open(&path) {
-            while let Ok(Some(_)) = r.next_cycle() {}
+            while let Ok(Some(_)) = r.next_record() {}
         }
     });
     std::fs::remove_dir_all(&dir).unwrap();
@@ -201,6 +201,9 @@ fn write_seed_log(path: &Path) {
             command: ducklane::hal::WheelDuty::new(0.1, 0.2),
             counters: Default::default(),
         });
+        if i == 2 {
+            rec.record_settings(i, "[vision]\ncanny_low = 40\n");
+        }
     }
     rec.finish().unwrap();
 }

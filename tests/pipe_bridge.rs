@@ -54,8 +54,13 @@ fn frame_bytes(
 
 /// Run the bridge on `input`; returns (exit code, commands, stderr).
 fn bridge(input: Vec<u8>) -> (i32, Vec<(u32, u64, WheelDuty)>, String) {
+    bridge_with(&[], input)
+}
+
+/// [`bridge`] with `extra` arguments.
+fn bridge_with(extra: &[&str], input: Vec<u8>) -> (i32, Vec<(u32, u64, WheelDuty)>, String) {
     let mut cmd = common::ducklane();
-    cmd.args(["run", "--world", "pipe"]);
+    cmd.args(["run", "--world", "pipe"]).args(extra);
     let output = common::finish(cmd, input);
     let out = output.stdout;
     let err = String::from_utf8_lossy(&output.stderr).into_owned();
@@ -119,6 +124,28 @@ fn one_command_per_frame_in_lockstep_and_exit_0_at_eof() {
             "report on stderr: {err}"
         );
     }
+}
+
+#[test]
+fn a_live_view_watches_the_pipe_without_changing_a_command() {
+    let (w, h, turned) = road_frame(PixelFormat::Rgb24, -0.2);
+    let input: Vec<u8> = (0..20u32)
+        .flat_map(|i| {
+            frame_bytes(
+                i,
+                1_000_000_000 + i as u64 * P,
+                w,
+                h,
+                PixelFormat::Rgb24,
+                &turned,
+            )
+        })
+        .collect();
+    let (code, viewed, err) = bridge_with(&["--view", "127.0.0.1:0"], input.clone());
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("view: http://127.0.0.1:"), "{err}");
+    let (_, plain, _) = bridge(input);
+    assert_eq!(viewed, plain);
 }
 
 #[test]

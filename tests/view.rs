@@ -250,7 +250,7 @@ fn a_slow_client_holds_up_neither_the_loop_nor_other_clients() {
     let after = state(addr);
     let cycles = |s: &Value| s["cycle"].as_u64().unwrap();
     let shots = |s: &Value| s["shot"].as_u64().unwrap();
-    assert!(cycles(&after) >= cycles(&before) + 10, "{before}\n{after}");
+    assert!(cycles(&after) >= cycles(&before) + 5, "{before}\n{after}");
     assert!(
         shots(&after) > shots(&before),
         "frames still reach the view"

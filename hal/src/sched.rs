@@ -19,6 +19,41 @@ use std::sync::OnceLock;
 /// The CPUs the process could use before the loop thread was pinned.
 static PROCESS_CPUS: OnceLock<libc::cpu_set_t> = OnceLock::new();
 
+/// The core the loop thread is pinned to (-1: not pinned).
+static LOOP_CPU: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(-1);
+
+/// Record that the loop thread runs on `cpu` alone (for [`leave_loop_cpu`]).
+pub fn remember_loop_cpu(cpu: u32) {
+    LOOP_CPU.store(cpu as i32, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Take the loop's core out of the calling thread's CPUs, when the loop is pinned and others
+/// remain: for helpers whose work comes in bursts (the live view's encoding), which the normal
+/// scheduler would otherwise place on the loop's core, idle between cycles, where a burst that
+/// just woke delays the loop's own wake-up.
+pub fn leave_loop_cpu() -> io::Result<()> {
+    let cpu = LOOP_CPU.load(std::sync::atomic::Ordering::Relaxed);
+    if cpu < 0 || cpu as usize >= libc::CPU_SETSIZE as usize {
+        return Ok(());
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set; the calls read and write only `set`, and
+    // the bit index is within CPU_SETSIZE (checked above); 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        if !libc::CPU_ISSET(cpu as usize, &set) || libc::CPU_COUNT(&set) < 2 {
+            return Ok(());
+        }
+        libc::CPU_CLR(cpu as usize, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return Err(io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
 /// Record the calling thread's CPU affinity as the process's, once (later calls keep the
 /// first). Call it before pinning the thread.
 pub fn remember_process_cpus() {
@@ -93,6 +128,22 @@ pub fn start_helper(name: &str) {
     }
 }
 
+/// Lower the calling thread's weight under the normal scheduler to `nice` (1..=19; Linux
+/// keeps a nice value per thread). For helpers whose work is bulk (the live view's encoding):
+/// when the loop runs under the normal scheduler too, a wake-up of the loop preempts them
+/// sooner. Raising the weight back needs privilege; lowering it does not.
+pub fn set_nice(nice: i32) -> io::Result<()> {
+    // SAFETY: gettid has no preconditions; setpriority on our own thread id.
+    let rc = unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, nice)
+    };
+    if rc != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// The calling thread's policy and priority, and the CPUs it may run on (none if the kernel
 /// refuses to say).
 pub fn current() -> (i32, i32, Vec<usize>) {
@@ -143,6 +194,28 @@ mod tests {
             .join()
             .unwrap();
             assert_eq!(helper, (libc::SCHED_OTHER, 0, process_cpus));
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn a_bursty_helper_leaves_the_loops_core_and_keeps_the_others() {
+        std::thread::spawn(|| {
+            let cpus = current().2;
+            if cpus.len() < 2 {
+                return; // one CPU: nothing to leave it for
+            }
+            remember_loop_cpu(cpus[0] as u32);
+            leave_loop_cpu().unwrap();
+            assert_eq!(current().2, cpus[1..]);
+            set_nice(10).unwrap();
+            // SAFETY: getpriority of our own thread id.
+            let nice = unsafe {
+                libc::getpriority(libc::PRIO_PROCESS, libc::syscall(libc::SYS_gettid) as u32)
+            };
+            assert_eq!(nice, 10);
+            LOOP_CPU.store(-1, std::sync::atomic::Ordering::Relaxed);
         })
         .join()
         .unwrap();

@@ -34,7 +34,10 @@ pub fn apply(cfg: &ExecutorConfig) -> RealtimeStatus {
     if cfg.cpu_core >= 0 {
         let core = cfg.cpu_core as u32;
         match sched::pin_to_cpu(core) {
-            Ok(()) => status.cpu_core = Some(core),
+            Ok(()) => {
+                sched::remember_loop_cpu(core);
+                status.cpu_core = Some(core);
+            }
             Err(e) => status.warnings.push(format!(
                 "executor.cpu_core = {core} not applied: {e}; this machine has {} CPUs \
                  (0..={}). The loop runs unpinned; set cpu_core to an existing core or -1.",

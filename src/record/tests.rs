@@ -214,7 +214,7 @@ fn not_a_log_and_wrong_version_are_clear_errors() {
     std::fs::write(&path, &v1).unwrap();
     let e = LogReader::open(&path).err().unwrap().to_string();
     assert!(
-        e.ends_with("log format version 1; this ducklane reads versions 2 to 3"),
+        e.ends_with("log format version 1; this ducklane reads versions 2 to 4"),
         "{e}"
     );
     std::fs::remove_file(&path).unwrap();
@@ -259,4 +259,63 @@ fn a_version_2_log_reads_with_no_stop_line() {
     assert_eq!(read.estimate, Some(expected));
     assert_eq!(read.command, c.command);
     std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn settings_records_read_back_in_place_and_cycles_skip_them() {
+    let path = temp_log("settings");
+    let px = [7u8; 8];
+    let mut rec = Recorder::create(&path, "", options(8, 1)).unwrap();
+    rec.record(&cycle(1, &px));
+    rec.record_settings(2, "[vision]\ncanny_low = 40\n");
+    rec.record(&cycle(2, &px));
+    // Longer than a record may carry: dropped and counted, never cut.
+    rec.record_settings(3, &"x".repeat(format::MAX_SETTINGS_TEXT + 1));
+    let stats = rec.finish().unwrap();
+    assert_eq!((stats.records_written, stats.records_dropped), (3, 1));
+
+    let mut r = LogReader::open(&path).unwrap();
+    assert_eq!(r.next_record().unwrap(), Some(Record::Cycle(cycle(1, &px))));
+    assert_eq!(
+        r.next_record().unwrap(),
+        Some(Record::Settings {
+            cycle: 2,
+            overlay: "[vision]\ncanny_low = 40\n"
+        })
+    );
+    assert_eq!(r.next_record().unwrap(), Some(Record::Cycle(cycle(2, &px))));
+    assert_eq!(r.next_record().unwrap(), None);
+    let mut r = LogReader::open(&path).unwrap();
+    let mut cycles = 0;
+    while r.next_cycle().unwrap().is_some() {
+        cycles += 1;
+    }
+    assert_eq!(cycles, 2);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn a_malformed_settings_body_is_an_error_that_says_so() {
+    let mut body = Vec::new();
+    format::encode_settings(5, "abc", &mut body);
+    assert_eq!(format::decode_settings(&body).unwrap(), (5, "abc"));
+    let mut long = body.clone();
+    long.push(0);
+    assert!(matches!(
+        format::decode_settings(&long),
+        Err(format::BodyError::Trailing(1))
+    ));
+    let mut bad = body.clone();
+    bad[13] = 0xff;
+    assert!(matches!(
+        format::decode_settings(&bad),
+        Err(format::BodyError::SettingsText)
+    ));
+    let mut huge = body[..9].to_vec();
+    huge.extend_from_slice(&u32::MAX.to_le_bytes());
+    assert!(matches!(
+        format::decode_settings(&huge),
+        Err(format::BodyError::SettingsLength(_))
+    ));
+    assert!(format::decode_settings(&body[..10]).is_err());
 }

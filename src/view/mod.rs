@@ -97,7 +97,10 @@ pub(crate) struct Shared {
     pub map: Mutex<Option<serde_json::Value>>,
     pub clients: std::sync::atomic::AtomicUsize,
     pub max_clients: usize,
+    /// The latest shot, encoded.
     pub cache: Mutex<Option<Arc<encode::Encoded>>>,
+    /// The shot being encoded, copied out of the tap (one for all connections).
+    pub scratch: Mutex<tap::Shot>,
     /// Requests answered (for the benchmark's report).
     pub requests: std::sync::atomic::AtomicU64,
     pub bytes_sent: std::sync::atomic::AtomicU64,
@@ -146,6 +149,7 @@ impl Session {
             clients: Default::default(),
             max_clients: config.view.max_clients as usize,
             cache: Mutex::new(None),
+            scratch: Mutex::new(tap::Shot::default()),
             requests: Default::default(),
             bytes_sent: Default::default(),
         });

@@ -24,8 +24,11 @@ use serde_json::{Value, json};
 use super::Shared;
 use super::encode::{self, Encoded};
 use super::http::{HttpError, Request, Response, read_request};
-use super::tap::Shot;
 use crate::tuning::{Retune, TUNABLE_KEYS};
+
+/// The server's threads' nice value: below the loop's weight when both run under the normal
+/// scheduler (`executor_realtime` measures the difference).
+const NICE: i32 = 10;
 
 /// A connection idle this long between requests, or this slow inside one, is closed.
 const READ_TIMEOUT: Duration = Duration::from_secs(10);
@@ -41,13 +44,23 @@ pub(super) fn spawn(listener: TcpListener, shared: Arc<Shared>) -> std::io::Resu
     std::thread::Builder::new()
         .name("ducklane-view".into())
         .spawn(move || {
-            crate::hal::sched::start_helper("view");
+            start_thread("view");
             for stream in listener.incoming() {
                 let Ok(stream) = stream else { continue };
                 accept(stream, &shared);
             }
         })?;
     Ok(())
+}
+
+/// Leave the loop's scheduling, and its core when it is pinned, and take the view's lower
+/// weight.
+fn start_thread(name: &str) {
+    use crate::hal::sched;
+    sched::start_helper(name);
+    if let Err(e) = sched::set_nice(NICE).and_then(|()| sched::leave_loop_cpu()) {
+        tracing::debug!("{name} thread: scheduling not lowered ({e})");
+    }
 }
 
 fn accept(stream: TcpStream, shared: &Arc<Shared>) {
@@ -62,7 +75,7 @@ fn accept(stream: TcpStream, shared: &Arc<Shared>) {
         .name("ducklane-view-conn".into())
         .stack_size(256 * 1024)
         .spawn(move || {
-            crate::hal::sched::start_helper("view connection");
+            start_thread("view connection");
             connection(stream, &shared);
             shared.clients.fetch_sub(1, Ordering::AcqRel);
         });
@@ -88,7 +101,6 @@ fn connection(stream: TcpStream, shared: &Shared) {
     let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
     let mut reader = BufReader::new(&stream);
     let mut writer = BufWriter::with_capacity(64 * 1024, &stream);
-    let mut shot = Shot::default();
     loop {
         let request = match read_request(&mut reader) {
             Ok(Some(r)) => r,
@@ -99,7 +111,7 @@ fn connection(stream: TcpStream, shared: &Shared) {
             }
             Err(HttpError::Io(_)) => return,
         };
-        let response = route(&request, shared, &mut shot);
+        let response = route(&request, shared);
         let keep_alive = !request.wants_close();
         shared.requests.fetch_add(1, Ordering::Relaxed);
         shared
@@ -111,7 +123,7 @@ fn connection(stream: TcpStream, shared: &Shared) {
     }
 }
 
-fn route(r: &Request, shared: &Shared, shot: &mut Shot) -> Response {
+fn route(r: &Request, shared: &Shared) -> Response {
     let authorised = r
         .header("x-ducklane-token")
         .is_some_and(|t| constant_time_eq(t.as_bytes(), shared.token.as_bytes()));
@@ -119,12 +131,12 @@ fn route(r: &Request, shared: &Shared, shot: &mut Shot) -> Response {
     match (r.method.as_str(), r.path.as_str()) {
         ("GET", "/") => Response::new(200, "text/html; charset=utf-8", PAGE),
         ("GET", "/api/state") => state(r, shared),
-        ("GET", "/api/shot") => match latest(shared, shot) {
+        ("GET", "/api/shot") => match latest(shared) {
             Some(e) => Response::json(200, &e.overlay),
             None => Response::error(404, "no frame yet"),
         },
         ("GET", "/api/frame.png" | "/api/mask/yellow.png" | "/api/mask/white.png") => {
-            let Some(e) = latest(shared, shot) else {
+            let Some(e) = latest(shared) else {
                 return Response::error(404, "no frame yet");
             };
             let png = match r.path.as_str() {
@@ -184,20 +196,28 @@ fn stop(shared: &Shared) -> Response {
     Response::json(200, &json!({ "held": true }))
 }
 
-/// The encoded latest shot: from the cache when it is current, else encoded here.
-fn latest(shared: &Shared, shot: &mut Shot) -> Option<Arc<Encoded>> {
-    shared.tap.copy_shot(shot);
-    shot.shape?;
-    {
+/// The encoded latest shot: from the cache when it is current, else copied out of the tap and
+/// encoded here, once for every connection (one copy of the frame whatever their number).
+fn latest(shared: &Shared) -> Option<Arc<Encoded>> {
+    let cached = || {
         let cache = shared.cache.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(e) = &*cache
-            && e.number == shot.number
-        {
-            return Some(Arc::clone(e));
-        }
+        cache
+            .as_ref()
+            .filter(|e| e.number == shared.tap.shot_number())
+            .cloned()
+    };
+    if let Some(e) = cached() {
+        return Some(e);
     }
+    let mut shot = shared.scratch.lock().unwrap_or_else(|p| p.into_inner());
+    // Another connection may have encoded it while this one waited for the scratch shot.
+    if let Some(e) = cached() {
+        return Some(e);
+    }
+    shared.tap.copy_shot(&mut shot);
+    shot.shape?;
     let (camera, _) = shared.tap.geometry()?;
-    let encoded = Arc::new(encode::encode(shot, &camera).ok()?);
+    let encoded = Arc::new(encode::encode(&shot, &camera).ok()?);
     *shared.cache.lock().unwrap_or_else(|p| p.into_inner()) = Some(Arc::clone(&encoded));
     Some(encoded)
 }

@@ -87,3 +87,35 @@ fn a_malformed_map_file_is_a_usage_error_naming_row_and_column() {
         "{err}"
     );
 }
+
+#[test]
+fn a_view_needs_real_time_and_loopback_unless_allowed() {
+    let (code, _, err) = ducklane(&["sim", "--seconds", "1", "--view", "127.0.0.1:0"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--realtime"), "{err}");
+    let args = ["sim", "--realtime", "--seconds", "1", "--view", "0.0.0.0:0"];
+    let (code, _, err) = ducklane(&args);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("allow_remote = true"), "{err}");
+    let (code, _, err) = ducklane(&["sim", "--realtime", "--seconds", "1", "--view", "nowhere"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("expected IP:PORT"), "{err}");
+    // Allowed by the config, it binds to every address and drives.
+    let allowed = temp("remote.toml");
+    std::fs::write(&allowed, "[view]\nallow_remote = true\n").unwrap();
+    let (code, _, err) = ducklane(&[
+        "sim",
+        "--realtime",
+        "--seconds",
+        "1",
+        "--runs",
+        "1",
+        "--config",
+        allowed.to_str().unwrap(),
+        "--view",
+        "0.0.0.0:0",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("view: http://0.0.0.0:"), "{err}");
+    std::fs::remove_file(allowed).unwrap();
+}

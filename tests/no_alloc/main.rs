@@ -11,6 +11,7 @@ mod executor;
 mod fast_image_resize;
 mod record;
 mod sim;
+mod view;
 mod vision;
 
 use std::sync::{Mutex, MutexGuard};
