@@ -203,6 +203,7 @@ fn write_seed_log(path: &Path) {
         });
         if i == 2 {
             rec.record_settings(i, "[vision]\ncanny_low = 40\n");
+            rec.record_hold(i, true);
         }
     }
     rec.finish().unwrap();

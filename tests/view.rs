@@ -260,8 +260,13 @@ fn a_slow_client_holds_up_neither_the_loop_nor_other_clients() {
 }
 
 /// A virtual-time run of 300 cycles, recorded to `log`, with `changes` (cycle, key, TOML
-/// value) offered to the loop just before those cycles; the commands it sent.
-fn tuned_run(log: &std::path::Path, changes: &[(u64, &str, toml::Value)]) -> Vec<[f32; 2]> {
+/// value) offered to the loop just before those cycles, and the wheels held stopped over
+/// `held` (the stop and start buttons); the commands it sent.
+fn tuned_run(
+    log: &std::path::Path,
+    changes: &[(u64, &str, toml::Value)],
+    held: std::ops::Range<u64>,
+) -> Vec<[f32; 2]> {
     let mut config = Config::default();
     config.camera.pixel_format = ducklane::hal::PixelFormat::Yuyv;
     let w = world(&config, false);
@@ -280,8 +285,10 @@ fn tuned_run(log: &std::path::Path, changes: &[(u64, &str, toml::Value)]) -> Vec
         pace: Pace::External,
         stop: None,
     };
+    let hold = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let live = Live {
         tuning: Some(Arc::clone(&exchange)),
+        hold: Some(Arc::clone(&hold)),
         ..Live::default()
     };
     let mut ex = compose::assemble(&config, devices, perceive, recorder, live);
@@ -293,6 +300,7 @@ fn tuned_run(log: &std::path::Path, changes: &[(u64, &str, toml::Value)]) -> Vec
                 Retune::prepare(&config, &overlay, roi_width).unwrap(),
             ));
         }
+        hold.store(held.contains(&cycle), std::sync::atomic::Ordering::Relaxed);
         ex.step().unwrap();
     }
     // Changes offered before the same cycle arrive as one (the overlay holds them all).
@@ -323,8 +331,8 @@ fn a_recorded_tuning_session_replays_bit_for_bit() {
         (40, "control.kp", toml::Value::Float(2.5)),
         (150, "control.base_speed_mps", toml::Value::Float(0.2)),
     ];
-    let with = tuned_run(&tuned, &changes);
-    let without = tuned_run(&plain, &[]);
+    let with = tuned_run(&tuned, &changes, 200..230);
+    let without = tuned_run(&plain, &[], 0..0);
     assert_eq!(with.len(), 300);
     assert_eq!(
         with[..40],
@@ -332,6 +340,15 @@ fn a_recorded_tuning_session_replays_bit_for_bit() {
         "the same run until the first change"
     );
     assert_ne!(with[40..], without[40..], "the changes change the commands");
+    assert!(
+        with[200..230].iter().all(|c| *c == [0.0, 0.0]),
+        "held stopped"
+    );
+    assert!(
+        with[235][0] > 0.05,
+        "driving again after the hold: {:?}",
+        with[235]
+    );
 
     let code = ducklane::lockstep::replay::run(
         &tuned,
@@ -342,6 +359,7 @@ fn a_recorded_tuning_session_replays_bit_for_bit() {
     .unwrap_or_else(|f| panic!("{}", f.message()));
     assert_eq!(code, 0);
     let r = json(&std::fs::read_to_string(&report).unwrap());
+    // Both changes, and the hold with its release (the controller restarts there), replayed.
     assert_eq!(r["settings_applied"], 2, "{r}");
     assert_eq!(r["comparison"]["cycles"], 300, "{r}");
     assert_eq!(r["comparison"]["differing"], 0, "{r}");

@@ -40,6 +40,8 @@ pub struct LogSource {
     pub tuning: Option<ReplayTuning>,
     /// Settings records replayed.
     pub settings_applied: u64,
+    /// Held stopped as the log's hold records say (the loop's hold flag in a replay).
+    pub hold: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl LogSource {
@@ -53,6 +55,7 @@ impl LogSource {
             frames_without_pixels: 0,
             tuning: None,
             settings_applied: 0,
+            hold: Default::default(),
         })
     }
 
@@ -81,6 +84,9 @@ impl ItemSource for LogSource {
                         .map_err(|e| format!("cycle {cycle}: the settings recorded: {e}"))?;
                     t.exchange.offer(Box::new(change));
                     self.settings_applied += 1;
+                }
+                Some(Record::Hold { held, .. }) => {
+                    self.hold.store(held, std::sync::atomic::Ordering::Release);
                 }
             }
         };
@@ -253,6 +259,7 @@ pub fn run(
     let session = crate::robot::cli::start_view(&c, view, crate::view::WorldKind::Replay)?;
     let mut live = crate::robot::cli::live(&session);
     live.tuning = Some(exchange);
+    live.hold = Some(std::sync::Arc::clone(&source.hold));
     let world = Lockstep::new(source, CompareSink::default());
     let (camera, clock, drive) = world.parts(format.min_stride(w) * h as usize);
     let devices = World::external(camera, drive, clock);

@@ -33,6 +33,10 @@
 //! was applied in ([`crate::tuning`]): u8 kind = 2, u64 cycle, u32 length T, T bytes of TOML
 //! (UTF-8, at most [`MAX_SETTINGS_TEXT`]): every key tuned since the run started, laid over the
 //! header's configuration.
+//!
+//! **Hold body** (kind 3), just before the cycle record of a cycle in which the wheels were
+//! first held stopped or first released again (the live view's stop and start): u8 kind = 3,
+//! u64 cycle, u8 held (1 = held).
 
 use crate::hal::{PixelFormat, WheelDuty};
 use crate::lane::{LaneEstimate, LaneStd, LinesFound, StopLine};
@@ -43,6 +47,7 @@ pub const VERSION: u32 = 4;
 pub const OLDEST_READABLE_VERSION: u32 = 2;
 pub const KIND_CYCLE: u8 = 1;
 pub const KIND_SETTINGS: u8 = 2;
+pub const KIND_HOLD: u8 = 3;
 /// Longest settings text a record carries \[bytes\].
 pub const MAX_SETTINGS_TEXT: usize = crate::tuning::MAX_OVERLAY_BYTES;
 /// Largest frame side the format allows (the pipe protocol's limit too) \[px\].
@@ -146,6 +151,28 @@ pub fn decode_settings(body: &[u8]) -> Result<(u64, &str), BodyError> {
         return Err(BodyError::Trailing(body.len() - c.at));
     }
     Ok((cycle, text))
+}
+
+/// Append the body of a hold record (from cycle `cycle` the wheels are `held` or not).
+pub fn encode_hold(cycle: u64, held: bool, out: &mut Vec<u8>) {
+    out.push(KIND_HOLD);
+    out.extend_from_slice(&cycle.to_le_bytes());
+    out.push(u8::from(held));
+}
+
+/// Decode a hold body: (cycle, held).
+pub fn decode_hold(body: &[u8]) -> Result<(u64, bool), BodyError> {
+    let mut c = Cursor { b: body, at: 0 };
+    let kind = c.u8()?;
+    if kind != KIND_HOLD {
+        return Err(BodyError::UnknownKind(kind));
+    }
+    let cycle = c.u64()?;
+    let held = c.u8()? != 0;
+    if c.at != body.len() {
+        return Err(BodyError::Trailing(body.len() - c.at));
+    }
+    Ok((cycle, held))
 }
 
 /// Append the body of `c` to `out`. Does not allocate when `out` has room for

@@ -10,6 +10,8 @@ pub struct RecordingObserver {
     /// Frames whose rows are padded (stride > row length) are logged without pixels: the log
     /// stores tightly packed rows and repacking would cost a second copy in the loop.
     pub padded_frames_skipped: u64,
+    /// Whether the wheels were held stopped in the last cycle recorded.
+    held: bool,
 }
 
 impl RecordingObserver {
@@ -17,6 +19,7 @@ impl RecordingObserver {
         RecordingObserver {
             recorder,
             padded_frames_skipped: 0,
+            held: false,
         }
     }
 
@@ -30,6 +33,10 @@ impl Observer for RecordingObserver {
     fn on_cycle(&mut self, r: &CycleRecord<'_>) {
         if let Some(overlay) = r.retuned {
             self.recorder.record_settings(r.cycle, overlay);
+        }
+        if r.held != self.held {
+            self.held = r.held;
+            self.recorder.record_hold(r.cycle, r.held);
         }
         let frame = r.frame.map(|f| {
             let packed = f.stride() == f.format().min_stride(f.width());

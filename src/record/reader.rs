@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use crate::stream::read_full;
 
 use super::format::{
-    BodyError, CYCLE_FIXED_LEN, CycleLog, KIND_SETTINGS, MAGIC, MAX_FRAME_BYTES,
-    OLDEST_READABLE_VERSION, VERSION, decode_cycle_of_version, decode_settings,
+    BodyError, CYCLE_FIXED_LEN, CycleLog, KIND_HOLD, KIND_SETTINGS, MAGIC, MAX_FRAME_BYTES,
+    OLDEST_READABLE_VERSION, VERSION, decode_cycle_of_version, decode_hold, decode_settings,
 };
 
 /// One record of a log.
@@ -26,6 +26,11 @@ pub enum Record<'a> {
     Settings {
         cycle: u64,
         overlay: &'a str,
+    },
+    /// From cycle `cycle` on the wheels are held stopped (or released, `held == false`).
+    Hold {
+        cycle: u64,
+        held: bool,
     },
 }
 
@@ -156,7 +161,7 @@ impl LogReader {
             let Some(at) = self.read_body()? else {
                 return Ok(None);
             };
-            if self.body[0] != KIND_SETTINGS {
+            if ![KIND_SETTINGS, KIND_HOLD].contains(&self.body[0]) {
                 return self.decode_cycle(at).map(Some);
             }
         }
@@ -167,19 +172,22 @@ impl LogReader {
         let Some((index, offset)) = self.read_body()? else {
             return Ok(None);
         };
-        if self.body[0] != KIND_SETTINGS {
-            return self
-                .decode_cycle((index, offset))
-                .map(|c| Some(Record::Cycle(c)));
-        }
-        decode_settings(&self.body)
-            .map(|(cycle, overlay)| Some(Record::Settings { cycle, overlay }))
-            .map_err(|source| LogError::Body {
-                path: self.path.clone(),
-                index,
-                offset,
-                source,
-            })
+        let record = match self.body[0] {
+            KIND_SETTINGS => decode_settings(&self.body)
+                .map(|(cycle, overlay)| Record::Settings { cycle, overlay }),
+            KIND_HOLD => decode_hold(&self.body).map(|(cycle, held)| Record::Hold { cycle, held }),
+            _ => {
+                return self
+                    .decode_cycle((index, offset))
+                    .map(|c| Some(Record::Cycle(c)));
+            }
+        };
+        record.map(Some).map_err(|source| LogError::Body {
+            path: self.path.clone(),
+            index,
+            offset,
+            source,
+        })
     }
 
     fn decode_cycle(&self, (index, offset): (u64, u64)) -> Result<CycleLog<'_>, LogError> {

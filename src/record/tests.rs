@@ -268,11 +268,12 @@ fn settings_records_read_back_in_place_and_cycles_skip_them() {
     let mut rec = Recorder::create(&path, "", options(8, 1)).unwrap();
     rec.record(&cycle(1, &px));
     rec.record_settings(2, "[vision]\ncanny_low = 40\n");
+    rec.record_hold(2, true);
     rec.record(&cycle(2, &px));
     // Longer than a record may carry: dropped and counted, never cut.
     rec.record_settings(3, &"x".repeat(format::MAX_SETTINGS_TEXT + 1));
     let stats = rec.finish().unwrap();
-    assert_eq!((stats.records_written, stats.records_dropped), (3, 1));
+    assert_eq!((stats.records_written, stats.records_dropped), (4, 1));
 
     let mut r = LogReader::open(&path).unwrap();
     assert_eq!(r.next_record().unwrap(), Some(Record::Cycle(cycle(1, &px))));
@@ -281,6 +282,13 @@ fn settings_records_read_back_in_place_and_cycles_skip_them() {
         Some(Record::Settings {
             cycle: 2,
             overlay: "[vision]\ncanny_low = 40\n"
+        })
+    );
+    assert_eq!(
+        r.next_record().unwrap(),
+        Some(Record::Hold {
+            cycle: 2,
+            held: true
         })
     );
     assert_eq!(r.next_record().unwrap(), Some(Record::Cycle(cycle(2, &px))));
@@ -318,4 +326,9 @@ fn a_malformed_settings_body_is_an_error_that_says_so() {
         Err(format::BodyError::SettingsLength(_))
     ));
     assert!(format::decode_settings(&body[..10]).is_err());
+    let mut hold = Vec::new();
+    format::encode_hold(9, true, &mut hold);
+    assert_eq!(format::decode_hold(&hold).unwrap(), (9, true));
+    assert!(format::decode_hold(&hold[..9]).is_err());
+    assert!(format::decode_settings(&hold).is_err());
 }

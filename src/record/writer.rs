@@ -15,7 +15,7 @@ use std::thread::JoinHandle;
 
 use super::format::{
     CYCLE_FIXED_LEN, CycleLog, LoggedFrame, MAX_SETTINGS_TEXT, encode_cycle, encode_file_header,
-    encode_settings,
+    encode_hold, encode_settings,
 };
 
 /// How the recorder is sized.
@@ -151,12 +151,23 @@ impl Recorder {
             self.dropped += 1;
             return;
         }
+        self.record_body(|slot| encode_settings(cycle, text, slot));
+    }
+
+    /// Queue a hold record (from cycle `cycle` the wheels are `held`, or released). Never
+    /// blocks, never allocates; dropped and counted when no slot is free.
+    pub fn record_hold(&mut self, cycle: u64, held: bool) {
+        self.record_body(|slot| encode_hold(cycle, held, slot));
+    }
+
+    /// Encode a small record into a free slot and queue it.
+    fn record_body(&mut self, encode: impl FnOnce(&mut Vec<u8>)) {
         let Ok(mut slot) = self.free.try_recv() else {
             self.dropped += 1;
             return;
         };
         slot.clear();
-        encode_settings(cycle, text, &mut slot);
+        encode(&mut slot);
         if self
             .filled
             .as_ref()
