@@ -96,15 +96,22 @@ fn state(addr: SocketAddr) -> Value {
     json(&body)
 }
 
-/// Poll the state until `ok` holds (at most 30 s: the aarch64 suite runs under emulation).
+/// Poll the state until `ok` holds (at most 30 s: the aarch64 suite runs under emulation). A
+/// refusal while connection slots are still being freed is polled again.
 fn wait_for(addr: SocketAddr, what: &str, ok: impl Fn(&Value) -> bool) -> Value {
     let t0 = Instant::now();
     loop {
-        let s = state(addr);
-        if ok(&s) {
-            return s;
+        let (status, body) = request(addr, "GET", "/api/state", None, "");
+        if status == 200 {
+            let s = json(&body);
+            if ok(&s) {
+                return s;
+            }
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "{what}: {s}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "{what}: {status} {body}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }

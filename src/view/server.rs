@@ -274,7 +274,7 @@ fn state(r: &Request, shared: &Shared) -> Response {
     Response::json(200, &body)
 }
 
-/// The robot's speed the duties command \[m/s\] (the kinematics' inverse).
+/// The robot's speed the duties command \[m/s\] (forward kinematics).
 fn speed(c: &crate::config::Config, duty: crate::hal::WheelDuty) -> f64 {
     let k = crate::control::kinematics::Kinematics::new(&c.kinematics);
     k.forward(duty).0
