@@ -193,11 +193,6 @@ impl Session {
         }));
     }
 
-    /// The stop button was pressed (or the run was told to end otherwise).
-    pub fn stop_requested(&self) -> bool {
-        self.shared.stop.load(Ordering::Acquire)
-    }
-
     /// Requests answered and bytes sent so far.
     pub fn traffic(&self) -> (u64, u64) {
         (
