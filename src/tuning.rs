@@ -162,6 +162,9 @@ pub struct Retune {
     pub overlay_text: String,
     /// The colour classifier for `config.vision` (the loop swaps it with its own).
     pub colour: ColourMasks,
+    /// The ROI columns of each marking for `config.vision`'s regions, checked for the
+    /// pipeline's ROI width.
+    pub regions: [std::ops::Range<usize>; 2],
 }
 
 impl Retune {
@@ -173,11 +176,12 @@ impl Retune {
         roi_width_px: usize,
     ) -> Result<Retune, TuningError> {
         let config = overlay.apply_to(base)?;
-        crate::vision::pipeline::regions(&config.vision, roi_width_px).map_err(|e| {
-            TuningError::Invalid {
-                problems: vec![format!("vision.yellow_region/white_region: {e}")],
-            }
-        })?;
+        let regions =
+            crate::vision::pipeline::regions(&config.vision, roi_width_px).map_err(|e| {
+                TuningError::Invalid {
+                    problems: vec![format!("vision.yellow_region/white_region: {e}")],
+                }
+            })?;
         let overlay_text = overlay.to_text();
         if overlay_text.len() > MAX_OVERLAY_BYTES {
             return Err(TuningError::BadValue {
@@ -192,6 +196,7 @@ impl Retune {
             colour: ColourMasks::new(&config.vision),
             config,
             overlay_text,
+            regions,
         })
     }
 }

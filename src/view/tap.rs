@@ -4,8 +4,8 @@
 //! * [`Shot`]: a camera frame with what perception made of it (masks, segments, fits), copied at
 //!   most `[view] frame_hz` times a second. Budget: one copy of the frame (≈0.9 MB at 640×480
 //!   RGB) and of both masks, when it is due.
-//! * [`Status`]: every cycle's estimate, command and stage times, and a ring of the last
-//!   [`HISTORY`] cycles for the page's plot. Budget: a ~150-byte copy per cycle.
+//! * The status: every cycle's estimate, command and stage times ([`StatusCore`]), and a ring
+//!   of the last [`HISTORY`] cycles for the page's plot. Budget: a ~150-byte copy per cycle.
 //!
 //! When the view's thread holds a lock, the loop skips that copy (a frame shown later, a gap
 //! in the plot); the view copies out under the lock and encodes after releasing it.
@@ -96,8 +96,9 @@ pub struct Sample {
     pub flags: u8,
 }
 
-/// The loop's state after the latest cycle.
-pub struct Status {
+/// The loop's state after the latest cycle, as the view copies it out.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StatusCore {
     pub cycle: u64,
     pub now_ns: u64,
     /// The latest estimate of a new frame.
@@ -108,39 +109,15 @@ pub struct Status {
     pub counters: Counters,
     /// Cycles seen (the number of the newest sample).
     pub samples: u64,
-    pub history: HistoryBuf<Sample, HISTORY>,
+}
+
+/// The status slot: the latest state and the plot's ring.
+#[derive(Default)]
+struct Status {
+    core: StatusCore,
+    history: HistoryBuf<Sample, HISTORY>,
     /// Loop time of the first cycle seen \[ns\].
     start_ns: Option<u64>,
-}
-
-impl Default for Status {
-    fn default() -> Self {
-        Status {
-            cycle: 0,
-            now_ns: 0,
-            estimate: LaneEstimate::default(),
-            duty: WheelDuty::STOP,
-            held: false,
-            times: StageTimes::default(),
-            counters: Counters::default(),
-            samples: 0,
-            history: HistoryBuf::new(),
-            start_ns: None,
-        }
-    }
-}
-
-/// The status without its history, as the view copies it out.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct StatusCore {
-    pub cycle: u64,
-    pub now_ns: u64,
-    pub estimate: LaneEstimate,
-    pub duty: WheelDuty,
-    pub held: bool,
-    pub times: StageTimes,
-    pub counters: Counters,
-    pub samples: u64,
 }
 
 /// The slots between the loop and the view. See the module docs.
@@ -230,17 +207,18 @@ impl Tap {
         };
         let now = r.input.now_ns;
         let start = *s.start_ns.get_or_insert(now);
-        s.cycle = r.cycle;
-        s.now_ns = now;
+        let c = &mut s.core;
+        c.cycle = r.cycle;
+        c.now_ns = now;
         if let Some(e) = r.input.estimate {
-            s.estimate = e;
+            c.estimate = e;
         }
-        s.duty = r.duty;
-        s.held = r.held;
-        s.times = r.times;
-        s.counters = *r.counters;
-        s.samples += 1;
-        let e = s.estimate;
+        c.duty = r.duty;
+        c.held = r.held;
+        c.times = r.times;
+        c.counters = *r.counters;
+        c.samples += 1;
+        let e = c.estimate;
         let sample = Sample {
             cycle: r.cycle,
             t_s: (now.saturating_sub(start) as f64 * 1e-9) as f32,
@@ -273,33 +251,26 @@ impl Tap {
         self.shots.load(Ordering::Relaxed)
     }
 
-    /// The view's side: the latest shot into `out` if it is newer than `out` (reuses `out`'s
-    /// buffers). Returns whether it copied.
-    pub fn copy_shot(&self, out: &mut Shot) -> bool {
+    /// The view's side: the latest shot into `out`, unless `out` already holds it (reuses
+    /// `out`'s buffers).
+    pub fn copy_shot(&self, out: &mut Shot) {
         let s = self.shot.lock().unwrap_or_else(|p| p.into_inner());
-        if s.number == out.number && s.shape == out.shape {
-            return false;
+        if s.number != out.number || s.shape != out.shape {
+            out.clone_from(&s);
         }
-        out.clone_from(&s);
-        true
     }
 
     /// The view's side: the status, and the samples newer than `since` appended to `out`.
     pub fn copy_status(&self, since: u64, out: &mut Vec<Sample>) -> StatusCore {
         let s = self.status.lock().unwrap_or_else(|p| p.into_inner());
-        let newer = s.samples.saturating_sub(since).min(s.history.len() as u64) as usize;
+        let newer = s
+            .core
+            .samples
+            .saturating_sub(since)
+            .min(s.history.len() as u64) as usize;
         let skip = s.history.len() - newer;
         out.extend(s.history.oldest_ordered().skip(skip).copied());
-        StatusCore {
-            cycle: s.cycle,
-            now_ns: s.now_ns,
-            estimate: s.estimate,
-            duty: s.duty,
-            held: s.held,
-            times: s.times,
-            counters: s.counters,
-            samples: s.samples,
-        }
+        s.core
     }
 
     /// The view's side: the camera of the overlays and the ROI width, once a loop is assembled.

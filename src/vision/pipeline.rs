@@ -347,11 +347,17 @@ impl Pipeline {
     /// Take a live-tuning change ([`crate::tuning`]): swaps in its colour classifier (the old
     /// one goes back in `change`, to be freed off the loop) and stores its thresholds and
     /// regions. Budget: field stores; no allocation. `change` was validated for this ROI width
-    /// by [`Retune::prepare`](crate::tuning::Retune::prepare).
+    /// by [`Retune::prepare`](crate::tuning::Retune::prepare), its regions for this ROI.
     pub fn retune(&mut self, change: &mut crate::tuning::Retune) {
         let v = &change.config.vision;
-        if let Ok(regions) = regions(v, self.roi.width as usize) {
-            self.regions = regions;
+        // A change prepared for another ROI width (a bug upstream) must not move the regions
+        // past this ROI's columns.
+        if change
+            .regions
+            .iter()
+            .all(|r| r.end <= self.roi.width as usize)
+        {
+            self.regions.clone_from(&change.regions);
         }
         std::mem::swap(&mut self.colour, &mut change.colour);
         self.canny_low = v.canny_low as i32;
