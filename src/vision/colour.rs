@@ -298,8 +298,9 @@ impl ColourMasks {
 /// channel, a gain that makes the road's median colour grey (a coloured light tints the road as
 /// much as the tape; the road is most of the region of interest), unless those gains would take
 /// the frame's brightest pale samples (white tape, glare; yellow tape is bright but saturated
-/// under any light), neutral as they are, out of white: then the light casts nothing and the
-/// road is coloured paint (a dark blue, green or purple mat), so the gains keep those brights
+/// under any light) out of white while they are neutral or only faintly tinted and not yellow:
+/// then the road is coloured paint (a dark blue, green or purple mat), or the camera sees it far
+/// more coloured than the tape (a cool lamp on a blue-grey mat), so the gains keep those brights
 /// white instead. Then one contrast stretch of all channels that puts the road at
 /// [`Balance::ROAD_LEVEL`] and the frame's brightest percentile at [`Balance::BRIGHT_LEVEL`]
 /// (a dark room's white tape becomes as bright as a lit one's). The bands then hold in any
@@ -336,6 +337,11 @@ impl Balance {
     /// Road gains that would raise neutral brights to this saturation are taken for coloured
     /// paint, not light: the white band ends at 100 of 255 (0.39).
     pub const WHITE_SATURATION: f32 = 0.35;
+    /// Pale brights up to this saturation, not yellow, are taken for white tape under a tinted
+    /// light when the road's gains would take them out of white (a cool lamp on a blue-grey
+    /// mat: the road reads far bluer than the tape, and its gains tint the tape yellow). More
+    /// strongly tinted brights are left to the road's gains: a coloured light tints both alike.
+    pub const TINTED_WHITE_SATURATION: f32 = 0.25;
     /// The fewest pale bright samples that tell the light's colour (of ~2400 at the default
     /// config; the brightest percentile is ~24).
     pub const MIN_PALE_BRIGHTS: u32 = 8;
@@ -415,8 +421,9 @@ impl Balance {
         let brights = self.pale_mean_at_least(pale_bright);
         let gains = match brights {
             Some(brights)
-                if saturation(brights) < Self::NEUTRAL_SATURATION
-                    && !self.whitens([0, 1, 2].map(|c| brights[c] * road_gains[c])) =>
+                if !self.whitens([0, 1, 2].map(|c| brights[c] * road_gains[c]))
+                    && (saturation(brights) < Self::NEUTRAL_SATURATION
+                        || self.tinted_white(brights)) =>
             {
                 gains_to_grey(brights)
             }
@@ -438,6 +445,13 @@ impl Balance {
     fn whitens(&self, colour: [f32; 3]) -> bool {
         let s = saturation(colour);
         s < Self::WHITE_SATURATION && !is_yellowish(self.yellow_hue, hue(colour), s * 255.0)
+    }
+
+    /// Whether pale brights of `colour` are white tape under a tinted light: not yellow, and at
+    /// most [`Balance::TINTED_WHITE_SATURATION`] saturated.
+    fn tinted_white(&self, colour: [f32; 3]) -> bool {
+        let s = saturation(colour);
+        s < Self::TINTED_WHITE_SATURATION && !is_yellowish(self.yellow_hue, hue(colour), s * 255.0)
     }
 
     /// Mean colour of the pale samples of [`Balance::estimate`] whose brightest channel
@@ -633,6 +647,14 @@ mod tests {
         // A pale purple mat (simulator seed 2, run 5): its gains would only tint the tape
         // (saturation ~0.2, within the white band) but towards yellow, which is never white.
         let (white, yellow) = balanced_tape([95, 92, 126], [220, 221, 221], [210, 200, 40]);
+        assert_eq!((white, yellow), (0b10, 0b01));
+    }
+
+    #[test]
+    fn white_tape_under_a_cool_light_on_a_bluer_road_stays_white() {
+        // A cool lamp on a blue-grey mat (the real frame lx_03): the tape is faintly blue
+        // (saturation 0.22), the road far bluer. The road's gains would tint the tape yellow.
+        let (white, yellow) = balanced_tape([61, 65, 100], [180, 180, 232], [205, 180, 70]);
         assert_eq!((white, yellow), (0b10, 0b01));
     }
 
