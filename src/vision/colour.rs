@@ -423,7 +423,7 @@ impl Balance {
             Some(brights)
                 if !self.whitens([0, 1, 2].map(|c| brights[c] * road_gains[c]))
                     && (saturation(brights) < Self::NEUTRAL_SATURATION
-                        || self.tinted_white(brights)) =>
+                        || self.whitish(brights, Self::TINTED_WHITE_SATURATION)) =>
             {
                 gains_to_grey(brights)
             }
@@ -443,15 +443,13 @@ impl Balance {
     /// saturation, and not tinted towards yellow (which [`ColourMasks::classify`] never takes
     /// for white).
     fn whitens(&self, colour: [f32; 3]) -> bool {
-        let s = saturation(colour);
-        s < Self::WHITE_SATURATION && !is_yellowish(self.yellow_hue, hue(colour), s * 255.0)
+        self.whitish(colour, Self::WHITE_SATURATION)
     }
 
-    /// Whether pale brights of `colour` are white tape under a tinted light: not yellow, and at
-    /// most [`Balance::TINTED_WHITE_SATURATION`] saturated.
-    fn tinted_white(&self, colour: [f32; 3]) -> bool {
+    /// Whether `colour` is below `max_saturation` and not tinted towards yellow.
+    fn whitish(&self, colour: [f32; 3], max_saturation: f32) -> bool {
         let s = saturation(colour);
-        s < Self::TINTED_WHITE_SATURATION && !is_yellowish(self.yellow_hue, hue(colour), s * 255.0)
+        s < max_saturation && !is_yellowish(self.yellow_hue, hue(colour), s * 255.0)
     }
 
     /// Mean colour of the pale samples of [`Balance::estimate`] whose brightest channel
