@@ -159,20 +159,26 @@ def main():
         assert b[0] > a[0] and b[2] != a[2], f"the numbers did not change: {a} -> {b}"
         checks.append(f"numbers change: cycle {a[0]} -> {b[0]}, offset {a[1]} -> {b[1]} cm")
 
-        # 3. An overlay switch changes the picture (within one script: the same frame).
-        toggled = wd.js("""
-            const hash = () => { %s };
-            const box = document.querySelector('[data-layer="segments"]');
-            const on = hash(); box.click(); const off = hash(); box.click(); const again = hash();
-            return [on, off, again];""" % CANVAS_HASH)
-        assert toggled[0] != toggled[1] and toggled[0] == toggled[2], f"segments switch: {toggled}"
-        masks = wd.js("""
-            const hash = () => { %s };
-            const box = document.querySelector('[data-layer="mask_yellow"]');
-            const on = hash(); box.click(); const off = hash(); box.click();
-            return [on, off];""" % CANVAS_HASH)
-        assert masks[0] != masks[1], f"yellow mask switch: {masks}"
-        checks.append("overlay switches change the picture: segments, yellow mask")
+        # 3. An overlay switch changes the picture (within one script: the same frame), on a
+        #    frame where that overlay has something to show (in a bend the yellow mask can be
+        #    empty; switching it then changes nothing, rightly).
+        def toggled():
+            return wd.js("""
+                const hash = () => { %s };
+                const m = window.ducklane.shot.markings;
+                const segments = ["yellow", "white"].some((k) => m[k] && m[k].segments.length > 0);
+                const yellowPx = Number(document.getElementById('mask-yellow-px').textContent);
+                if (!segments || !(yellowPx > 0)) return null;
+                const flip = (layer) => {
+                    const box = document.querySelector('[data-layer="' + layer + '"]');
+                    const on = hash(); box.click(); const off = hash(); box.click();
+                    return [on, off, hash()];
+                };
+                return [flip("segments"), flip("mask_yellow"), window.ducklane.shot.number];""" % CANVAS_HASH)
+        segments, yellow, number = wait("a frame with segments and a yellow mask", toggled)
+        for name, (on, off, again) in (("segments", segments), ("yellow mask", yellow)):
+            assert on != off and on == again, f"{name} switch on frame {number}: {[on, off, again]}"
+        checks.append(f"overlay switches change the picture: segments, yellow mask (frame {number})")
 
         # 4. A threshold changed through the page changes the mask within a few frames.
         count = lambda: int(wd.js("return document.getElementById('mask-yellow-px').textContent") or 0)
