@@ -261,22 +261,24 @@ impl Sums {
             weighted_square: 0.0,
             rho: 0.0,
         };
-        for p in points {
-            let distance = here.distance(p.x, p.y);
-            let e = distance - p.expected(width);
-            let u = e / c;
-            if u.abs() >= 1.0 {
-                sums.rho += p.weight * c * c / 6.0;
-                continue;
+        let mut r = Residuals::default();
+        for chunk in points.chunks(CHUNK) {
+            r.compute(chunk, &here, &nudged, width, c, fit_curvature);
+            for (i, p) in chunk.iter().enumerate() {
+                let (e, u) = (r.e[i], r.u[i]);
+                if u.abs() >= 1.0 {
+                    sums.rho += p.weight * c * c / 6.0;
+                    continue;
+                }
+                let w = p.weight * (1.0 - u * u).powi(2);
+                let j = Vector4::new(r.j[0][i], r.j[1][i], r.j[2][i], -0.5 * p.side);
+                sums.information += w * j * j.transpose();
+                sums.gradient += w * j * e;
+                sums.inliers[(p.side < 0.0) as usize] += 1;
+                sums.weight += w;
+                sums.weighted_square += w * e * e;
+                sums.rho += p.weight * c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
             }
-            let w = p.weight * (1.0 - u * u).powi(2);
-            let j = jacobian(&nudged, p, distance, fit_curvature);
-            sums.information += w * j * j.transpose();
-            sums.gradient += w * j * e;
-            sums.inliers[(p.side < 0.0) as usize] += 1;
-            sums.weight += w;
-            sums.weighted_square += w * e * e;
-            sums.rho += p.weight * c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
         }
         sums
     }
@@ -295,20 +297,64 @@ fn nudged(arc: &LaneArc) -> [ArcEval; 3] {
     ]
 }
 
-/// ∂e/∂(d, θ, κ, Δw) of point `p`, whose distance from the arc is `distance`.
-#[inline]
-fn jacobian(
-    nudged: &[ArcEval; 3],
-    p: &ArcPoint,
-    distance: f64,
-    fit_curvature: bool,
-) -> Vector4<f64> {
-    let mut j = Vector4::zeros();
-    for k in 0..if fit_curvature { 3 } else { 2 } {
-        j[k] = (nudged[k].distance(p.x, p.y) - distance) / H[k];
+/// Points whose residuals [`Residuals::compute`] takes in one pass.
+const CHUNK: usize = 32;
+
+/// Residuals of up to [`CHUNK`] points and their finite-difference Jacobian in (d, θ, κ):
+/// computed apart from the weighted sums, with no branch, so that the square roots and
+/// divisions of many points are in flight (in SIMD lanes) at once instead of one chain per
+/// point. Each lane does the scalar code's operations in its order: the same bits.
+struct Residuals {
+    e: [f64; CHUNK],
+    /// `e / c`: Tukey's argument.
+    u: [f64; CHUNK],
+    /// ∂e/∂d, ∂e/∂θ, ∂e/∂κ (0 when the curvature is held).
+    j: [[f64; CHUNK]; 3],
+}
+
+impl Default for Residuals {
+    fn default() -> Self {
+        Residuals {
+            e: [0.0; CHUNK],
+            u: [0.0; CHUNK],
+            j: [[0.0; CHUNK]; 3],
+        }
     }
-    j[3] = -0.5 * p.side;
-    j
+}
+
+impl Residuals {
+    /// Fills the first `chunk.len()` entries for `chunk` at the arc `here` (and its `nudged`
+    /// copies), lane `width` delta and Tukey constant `c`.
+    #[inline]
+    fn compute(
+        &mut self,
+        chunk: &[ArcPoint],
+        here: &ArcEval,
+        nudged: &[ArcEval; 3],
+        width: f64,
+        c: f64,
+        fit_curvature: bool,
+    ) {
+        let (mut x, mut y, mut expected) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+        for (i, p) in chunk.iter().enumerate() {
+            (x[i], y[i], expected[i]) = (p.x, p.y, p.expected(width));
+        }
+        let mut distance = [0.0; CHUNK];
+        for i in 0..CHUNK {
+            distance[i] = here.distance(x[i], y[i]);
+            self.e[i] = distance[i] - expected[i];
+            self.u[i] = self.e[i] / c;
+        }
+        for k in 0..3 {
+            if k == 2 && !fit_curvature {
+                self.j[k] = [0.0; CHUNK];
+                continue;
+            }
+            for i in 0..CHUNK {
+                self.j[k][i] = (nudged[k].distance(x[i], y[i]) - distance[i]) / H[k];
+            }
+        }
+    }
 }
 
 /// A Gauss-Newton step this small in every parameter (0.1 mm, 0.1 mrad, 10⁻⁴ m⁻¹) ends the fit.
