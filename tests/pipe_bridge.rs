@@ -149,6 +149,37 @@ fn a_live_view_watches_the_pipe_without_changing_a_command() {
 }
 
 #[test]
+fn a_recorded_pipe_run_replays_bit_exact_with_the_frames_own_format() {
+    // YUYV frames, while the configuration says RGB: the log's header must describe the frames.
+    let log = std::env::temp_dir().join(format!("ducklane-pipe-{}.dlog", std::process::id()));
+    let json = log.with_extension("json");
+    let input: Vec<u8> = (0..30u32)
+        .flat_map(|i| {
+            let (w, h, frame) = road_frame(PixelFormat::Yuyv, -0.2 + 0.01 * i as f64);
+            frame_bytes(i, i as u64 * P, w, h, PixelFormat::Yuyv, &frame)
+        })
+        .collect();
+    let (code, cmds, err) = bridge_with(&["--record", log.to_str().unwrap()], input);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(cmds.len(), 30);
+    assert!(err.contains("log: 30 records written, 0 dropped"), "{err}");
+
+    let (code, out, err) = common::run(&[
+        "replay",
+        log.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}\n{err}");
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(c["comparison"]["cycles"].as_u64(), Some(30), "{out}");
+    assert_eq!(c["comparison"]["identical"].as_u64(), Some(30), "{out}");
+    let _ = std::fs::remove_file(&log);
+    let _ = std::fs::remove_file(&json);
+}
+
+#[test]
 fn the_robot_turned_right_of_the_lane_is_steered_back_left() {
     // Yaw -0.25 rad: the robot points right of the lane, so it must turn left (right wheel faster).
     let (w, h, frame) = road_frame(PixelFormat::Rgb24, -0.25);

@@ -106,13 +106,15 @@ pub fn run(args: &RunArgs) -> Outcome {
             "--dry-run checks the robot's devices; the pipe has none"
         ))),
         (World::Pipe, false) => {
-            if args.record.is_some() {
-                return Err(Failure::usage(anyhow!(
-                    "--record is for the robot and the simulator"
-                )));
-            }
             let view = start_view(&c, &args.view, ViewWorld::Pipe)?;
-            crate::lockstep::pipe::run(&c, args.report.as_deref(), live(&view))
+            let record = args
+                .record
+                .as_deref()
+                .map(|path| crate::lockstep::pipe::Recording {
+                    path,
+                    keep_every_nth: args.record_every,
+                });
+            crate::lockstep::pipe::run(&c, args.report.as_deref(), record, live(&view))
         }
         (World::Robot, false) => {
             let recorder = match &args.record {

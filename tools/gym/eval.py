@@ -5,7 +5,8 @@ Figure 2. See tools/gym/README.md.
 
 usage: tools/gym/eval.py [--maps loop_empty,udem1] [--runs 5] [--seconds 60] [--seed 1]
                          [--domain-rand] [--binary PATH] [--config FILE] [--json OUT]
-                         [--trace DIR] [--controller ducklane|purepursuit] [--jobs 1]
+                         [--trace DIR [--record-every N]] [--controller ducklane|purepursuit]
+                         [--jobs 1]
        tools/gym/eval.py --list-maps [--json OUT]
 
 Exit code: 0 when every run lasted its full time, 1 when one ended early, 2 for a bad argument
@@ -35,7 +36,7 @@ def run_seed(seed, map_name, run):
 def make_controller(args):
     from ducklane_gym.controllers import DucklaneController, PurePursuitController
     if args.controller == "ducklane":
-        return DucklaneController(args.binary, args.config)
+        return DucklaneController(args.binary, args.config, args.record_every)
     return PurePursuitController(speed_mps=args.pp_speed, lookahead_m=args.pp_lookahead)
 
 
@@ -121,6 +122,9 @@ def main():
     ap.add_argument("--config", help="ducklane configuration passed through (e.g. config/gym.toml)")
     ap.add_argument("--json", help="write everything as JSON to this file")
     ap.add_argument("--trace", help="write a per-step CSV (and ducklane's log) per episode here")
+    ap.add_argument("--record-every", type=int, metavar="N",
+                    help="with --trace: record ducklane's cycles to ducklane.dlog per episode "
+                         "(for `ducklane replay` and `export`), every Nth frame's pixels")
     ap.add_argument("--controller", choices=["ducklane", "purepursuit"], default="ducklane")
     ap.add_argument("--jobs", type=int, default=1, help="episodes in parallel (processes)")
     ap.add_argument("--pp-speed", type=float, default=0.3, help="purepursuit speed [m/s]")
@@ -143,6 +147,11 @@ def main():
             print(f"eval.py: ducklane binary not found: {args.binary} (build it with "
                   f"`cargo build --release` or pass --binary)", file=sys.stderr)
             return 2
+    if args.record_every is not None and (not args.trace or args.record_every < 1
+                                          or args.controller != "ducklane"):
+        print("eval.py: --record-every N (N >= 1) needs --trace DIR and the ducklane controller",
+              file=sys.stderr)
+        return 2
     if args.trace:
         args.trace = os.path.abspath(args.trace)
         os.makedirs(args.trace, exist_ok=True)

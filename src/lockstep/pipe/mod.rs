@@ -3,14 +3,16 @@
 //!
 //! The same executor, pipeline and controller as on the robot run against a
 //! [`Lockstep`] world whose items are the frames on stdin; time is
-//! the frames' timestamps. Logs go to stderr; stdout carries only commands.
+//! the frames' timestamps. Logs go to stderr; stdout carries only commands. `--record` logs the
+//! cycles as on the robot, so a simulator's episode can be replayed and exported.
 
 pub mod protocol;
 pub mod stdio;
 
 use std::io::{BufReader, BufWriter};
+use std::path::Path;
 
-use anyhow::anyhow;
+use anyhow::{Context, anyhow};
 
 use crate::compose::{self, FrameShape, PerceptionSource, World};
 use crate::config::Config;
@@ -19,9 +21,22 @@ use crate::exit::{self, Failure, Outcome};
 use crate::lockstep::Lockstep;
 use stdio::{PipeSink, PipeSource};
 
+/// Where `ducklane run --world pipe --record` logs the cycles, keeping every `keep_every_nth`
+/// frame's pixels.
+#[derive(Clone, Copy, Debug)]
+pub struct Recording<'a> {
+    pub path: &'a Path,
+    pub keep_every_nth: u32,
+}
+
 /// `ducklane run --world pipe`: 0 at EOF, `exit::INPUT` on bad input. The report goes to
 /// stderr (and to `report` as JSON when given).
-pub fn run(config: &Config, report: Option<&std::path::Path>, live: crate::view::Live) -> Outcome {
+pub fn run(
+    config: &Config,
+    report: Option<&Path>,
+    record: Option<Recording<'_>>,
+    live: crate::view::Live,
+) -> Outcome {
     let stdin = BufReader::with_capacity(1 << 20, std::io::stdin());
     let stdout = BufWriter::new(std::io::stdout());
     let mut source = PipeSource::new(stdin);
@@ -50,12 +65,23 @@ pub fn run(config: &Config, report: Option<&std::path::Path>, live: crate::view:
             return Err(Failure::input(e));
         }
     };
+    let recorder = match record
+        .map(|rec| open_recorder(config, shape, rec))
+        .transpose()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            crate::lockstep::CommandSink::abort(&mut sink);
+            return Err(Failure::usage(e));
+        }
+    };
     let world = Lockstep::new(source, sink);
     let (camera, clock, drive) = world.parts(first.payload_len as usize);
     // The external simulator sets the pace; a stalled simulator is not a stalled loop.
     let devices = World::external(camera, drive, clock);
-    let mut ex = compose::assemble(config, devices, pipeline, (), live);
+    let mut ex = compose::assemble(config, devices, pipeline, recorder, live);
     let mut r = ex.run(RunLimits::forever());
+    let (recorder, _) = ex.into_observer();
     let outcome = match (r.reason, world.error()) {
         (_, Some(message)) => Err(Failure::input(anyhow!(message))),
         (StopReason::EndOfStream, None) => Ok(exit::OK),
@@ -69,5 +95,29 @@ pub fn run(config: &Config, report: Option<&std::path::Path>, live: crate::view:
     {
         tracing::error!("{e:#}");
     }
+    if let Some(rec) = recorder {
+        match rec.into_recorder().finish() {
+            Ok(stats) => eprintln!(
+                "log: {} records written, {} dropped (writer behind)",
+                stats.records_written, stats.records_dropped
+            ),
+            Err(e) => tracing::error!("finishing the log: {e:#}"),
+        }
+    }
     outcome
+}
+
+/// The recorder of a pipe run, sized for its frames: the log's header holds the configuration
+/// with the camera's size and pixel format set to those of the frames, as a replay needs them.
+fn open_recorder(
+    config: &Config,
+    shape: FrameShape,
+    rec: Recording<'_>,
+) -> anyhow::Result<crate::record::RecordingObserver> {
+    let mut recorded = config.clone();
+    recorded.camera.width = shape.width;
+    recorded.camera.height = shape.height;
+    recorded.camera.pixel_format = shape.format;
+    crate::record::open_recorder(rec.path, &recorded, rec.keep_every_nth)
+        .with_context(|| format!("--record {}", rec.path.display()))
 }

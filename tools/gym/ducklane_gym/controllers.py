@@ -20,19 +20,25 @@ GYM_W_PER_DIFF = 3.75
 class DucklaneController:
     name = "ducklane"
 
-    def __init__(self, binary, config=None):
+    def __init__(self, binary, config=None, record_every=None):
+        """`record_every`: with a trace folder, record each episode's cycles to
+        `ducklane.dlog` there, keeping every Nth frame's pixels."""
         if not os.path.isfile(binary) or not os.access(binary, os.X_OK):
             raise FileNotFoundError(f"ducklane binary not found or not executable: {binary}")
         self.binary = binary
         self.config = config
+        self.record_every = record_every
         self.pipe = None
 
     def start(self, env, lanemap, start, episode_dir=None):
-        log = report = None
+        log = report = record = None
         if episode_dir:
             log = os.path.join(episode_dir, "ducklane.log")
             report = os.path.join(episode_dir, "ducklane-report.json")
-        self.pipe = DucklanePipe(self.binary, self.config, log_path=log, report_path=report)
+            if self.record_every:
+                record = (os.path.join(episode_dir, "ducklane.dlog"), self.record_every)
+        self.pipe = DucklanePipe(self.binary, self.config, log_path=log, report_path=report,
+                                 record=record)
 
     def act(self, env, obs, step):
         return self.pipe.command(step, round(step * FRAME_NS), obs)

@@ -24,11 +24,14 @@ class DucklaneError(RuntimeError):
 
 
 class DucklanePipe:
-    def __init__(self, binary, config=None, log_path=None, report_path=None):
+    def __init__(self, binary, config=None, log_path=None, report_path=None, record=None):
+        """`record`: (log path, keep every Nth frame's pixels) for ducklane's `--record`."""
         self.binary = binary
         self.cmd = [binary, "run", "--world", "pipe"]
         if config:
             self.cmd += ["--config", str(config)]
+        if record:
+            self.cmd += ["--record", str(record[0]), "--record-every", str(record[1])]
         self._tmp = None
         if log_path is None or report_path is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="ducklane-gym-")
