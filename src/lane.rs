@@ -25,6 +25,9 @@ pub struct StopLine {
     /// square to the lane) \[rad\], positive = pointing left; `None` if the edge was not traced
     /// out to both sides or its points scatter.
     pub heading_rad: Option<f32>,
+    /// A white line across the path this far ahead \[m\], past the stop line: the road does
+    /// not go straight on (a three-way junction met from its stem); `None` if none is seen.
+    pub road_end_m: Option<f32>,
 }
 
 /// Which markings perception found in this frame.

@@ -32,6 +32,7 @@ fn estimate(i: u64) -> Option<LaneEstimate> {
         stop_line: (i != 2).then_some(StopLine {
             distance_m: 0.25,
             heading_rad: Some(-0.0625),
+            road_end_m: None,
         }),
         frame_seq: 100 + i,
         frame_timestamp_ns: i * 1_000_000,
@@ -200,6 +201,21 @@ fn an_rgb_log_exports_every_frame_with_its_labels() {
     assert_eq!(f32_field(&r[14]), command(4).left);
     std::fs::remove_dir_all(&out).unwrap();
     std::fs::remove_file(&log).unwrap();
+}
+
+#[test]
+fn the_readme_shows_the_labels_header_export_writes() {
+    let (log, _) = rgb_log("readme");
+    let out = temp("readme-out");
+    export(&log, &out, &[]);
+    let labels = std::fs::read_to_string(out.join("labels.csv")).unwrap();
+    let header = labels.lines().next().unwrap();
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    assert!(
+        readme.lines().any(|l| l == header),
+        "README.md's labels.csv header is not `{header}`"
+    );
 }
 
 #[test]

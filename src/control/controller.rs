@@ -21,13 +21,14 @@
 //! measurements the filter's prediction drives for `coast_s` (a gap in the dashes); then the
 //! direction memory takes over. From the moment a red stop line across the path passes out of
 //! view until `crossing_m` past it ([`Crossing`]), the prediction drives straight on, taking the
-//! estimates the gate admits but never their curvature, and never restarting from the others.
+//! estimates the gate admits but never their curvature, and never restarting from the others;
+//! where perception saw the road end past the line, it turns right along the lane instead.
 //!
 //! `update` never allocates: the command history is a ring buffer sized in `new`.
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::crossing::Crossing;
+use super::crossing::{Crossing, ROAD_END_PAST_LINE_M};
 use super::direction::{DirectionMemory, Turn};
 use super::kinematics::Kinematics;
 use super::lane_filter::{Gate, LaneFilter, ProcessNoise};
@@ -175,7 +176,8 @@ impl Controller {
             c.lost_line_omega_radps,
             c.lost_line_timeout_s,
         );
-        let crossing = Crossing::new(c.crossing_m);
+        // A junction's right turn follows the lane centre's right bend.
+        let crossing = Crossing::new(c.crossing_m, config.vision.curve_radii_m[1]);
         let filter = LaneFilter::new(ProcessNoise::default());
         Controller {
             mode: c.mode,
@@ -316,18 +318,28 @@ impl Controller {
         self.advance_crossing(now_ns);
         if let Some(e) = estimate
             && self.filter.started()
-            && self
-                .crossing
-                .observe(e.stop_line.map(|l| l.distance_m), fresh.is_some())
         {
-            // Straight on through the intersection.
-            self.filter.x[2] = 0.0;
+            let road_ends = e.stop_line.is_some_and(|l| {
+                l.road_end_m
+                    .is_some_and(|r| ROAD_END_PAST_LINE_M.contains(&(r - l.distance_m)))
+            });
+            self.crossing.observe(
+                e.stop_line.map(|l| l.distance_m),
+                road_ends,
+                fresh.is_some(),
+            );
         }
         if self.crossing.inside() {
-            // The prediction drives, corrected by the estimates the gate admits: carried to
-            // now, and counted as fresh for the coast timeout (which restarts when the crossing
-            // ends).
-            if let Some(e) = fresh {
+            // The prediction drives on the lane the crossing gives (straight on, or the turn
+            // where the road ends, from where the command computed now will act), corrected
+            // while straight by the estimates the gate admits: carried to now, and counted as
+            // fresh for the coast timeout (which restarts when the crossing ends).
+            let lead_m = self.last.v_mps * self.actuation_delay_ns as f64 * 1e-9;
+            let kappa = self.crossing.curvature(lead_m);
+            self.filter.hold_curvature(kappa);
+            if let Some(e) = fresh
+                && kappa == 0.0
+            {
                 self.measure_in_crossing(&e);
             }
             self.predict_filter_to(now_ns);
@@ -393,11 +405,13 @@ impl Controller {
     }
 
     /// Inside an intersection the filter takes estimate `e` through its gate, but never restarts
-    /// from estimates it refuses, and never takes their curvature: the dead reckoning's drift
-    /// (a wheel trim off by 0.03 turns the robot by ~0.2 rad/s) is corrected by the lines that
-    /// continue, and a side road's corner, refused, cannot become the lane.
+    /// from estimates it refuses, and the lane stays straight: the dead reckoning's drift (a
+    /// wheel trim off by 0.03 turns the robot by ~0.2 rad/s) is corrected by the lines that
+    /// continue, and neither a side road's corner, refused, nor a heading taken through the
+    /// curvature's covariance can bend it into a side road.
     fn measure_in_crossing(&mut self, e: &LaneEstimate) {
         let (z, r) = self.measurement(e, None);
+        self.filter.hold_curvature(0.0);
         self.filter.update_without_restart(z, r);
     }
 
@@ -665,18 +679,25 @@ mod tests {
         t_ns
     }
 
+    /// [`approach`] from 1 s, centred on a straight lane, the last five frames with a stop line
+    /// ahead (the lane measured up to it), the last at 0.2 m, and a road end `road_end_past_m`
+    /// past it.
+    fn approach_line(c: &mut Controller, road_end_past_m: Option<f32>) -> u64 {
+        approach(c, 1_000_000_000, |i| {
+            let distance_m = 0.2 + 0.01 * (29 - i) as f32;
+            (i >= 25).then_some(StopLine {
+                distance_m,
+                heading_rad: Some(0.0),
+                road_end_m: road_end_past_m.map(|r| distance_m + r),
+            })
+        })
+    }
+
     #[test]
     fn fused_crosses_an_intersection_on_its_prediction_refusing_a_corner() {
         let cfg = config(ControlMode::Fused);
         let mut c = Controller::new(&cfg);
-        // Centred on a straight lane, the last frames with a stop line ahead (the lane
-        // measured up to it), the last at 0.2 m.
-        let mut t = approach(&mut c, 1_000_000_000, |i| {
-            (i >= 25).then_some(StopLine {
-                distance_m: 0.2 + 0.01 * (29 - i) as f32,
-                heading_rad: Some(0.0),
-            })
-        });
+        let mut t = approach_line(&mut c, None);
         // In the intersection the lines read a sharp right bend far off the lane (a side
         // road's corner): refused at first (the robot drives straight on), never a restart,
         // and the robot keeps driving past the coast timeout.
@@ -716,6 +737,7 @@ mod tests {
             (i >= 28).then_some(StopLine {
                 distance_m: 0.15,
                 heading_rad: None,
+                road_end_m: None,
             })
         });
         // Inside: the lane seen 3 cm to the right, consistently (the robot drifted left).
@@ -726,6 +748,50 @@ mod tests {
         let cmd = c.last_command();
         assert!(cmd.offset_m > 0.02, "{cmd:?}");
         assert!(cmd.omega_radps < -0.1, "steers back right: {cmd:?}");
+    }
+
+    #[test]
+    fn inside_an_intersection_a_heading_seen_off_does_not_bend_the_lane() {
+        let mut c = Controller::new(&config(ControlMode::Fused));
+        let mut t = approach_line(&mut c, None);
+        // Inside, 0.3 m on: the lines read the robot pointing 8° left of the lane (a corner's
+        // edge), which the gate admits. The robot turns right to the lane's direction, and
+        // then drives straight: the lane does not become a right bend.
+        t += 30 * PERIOD_NS;
+        c.update(None, t);
+        for _ in 0..45 {
+            c.update(Some(&estimate(0.0, 0.14, t)), t);
+            t += PERIOD_NS;
+        }
+        let cmd = c.last_command();
+        assert!(c.filter.x[2] == 0.0, "{:?}", c.filter.x);
+        assert!(cmd.omega_radps.abs() < 0.5, "{cmd:?}");
+    }
+
+    #[test]
+    fn where_the_road_ends_past_the_line_the_robot_turns_right_along_its_lane() {
+        let cfg = config(ControlMode::Fused);
+        let mut c = Controller::new(&cfg);
+        // A white line across the path 0.55 m past the stop line.
+        let mut t = approach_line(&mut c, Some(0.55));
+        // Inside, the lines read straight ahead: not taken while turning.
+        let (mut driven, mut turned) = (0.0, 0.0);
+        while driven < 0.2 + std::f64::consts::FRAC_PI_2 * 0.17 + 0.1 {
+            c.update(Some(&estimate(0.0, 0.0, t)), t);
+            let cmd = c.last_command();
+            assert_eq!(cmd.state, ControlState::Tracking, "{cmd:?}");
+            let dt = PERIOD_NS as f64 * 1e-9;
+            if driven < 0.1 {
+                assert!(cmd.omega_radps.abs() < 0.1, "{driven:.2} m: {cmd:?}");
+            }
+            driven += cmd.v_mps * dt;
+            turned += cmd.omega_radps * dt;
+            t += PERIOD_NS;
+        }
+        assert!(
+            (turned + std::f64::consts::FRAC_PI_2).abs() < 0.35,
+            "a quarter turn right: {turned:.2} rad"
+        );
     }
 
     /// A frame in which nothing was found.

@@ -156,6 +156,17 @@ impl LaneFilter {
         true
     }
 
+    /// Hold the curvature at `kappa_per_m`, known exactly: its variance and its covariances
+    /// with d and θ are zeroed, so no update moves it until the prediction's process noise
+    /// makes it uncertain again. For a stretch whose shape is known (straight across an
+    /// intersection): a measurement without curvature still moves κ through its covariance
+    /// with θ (θ̇ = ω − v·κ), and a heading seen off by a few degrees becomes a bend.
+    pub fn hold_curvature(&mut self, kappa_per_m: f64) {
+        self.x[2] = kappa_per_m;
+        self.p.row_mut(2).fill(0.0);
+        self.p.column_mut(2).fill(0.0);
+    }
+
     /// A measurement of the heading alone, `heading_rad` with variance `var`, gated at
     /// [`HEADING_GATE_CHI2`]. A refusal is not counted towards a restart: the full
     /// measurements decide that. Returns whether it was taken.
@@ -249,5 +260,28 @@ mod tests {
             "a curve after a blind stretch is plausible"
         );
         assert!(f.x[2] < -3.0, "{}", f.x);
+    }
+
+    #[test]
+    fn a_held_curvature_is_not_moved_by_measurements_without_one() {
+        let mut f = LaneFilter::new(ProcessNoise::default());
+        f.update(Vector3::zeros(), r());
+        // Driven 0.3 m: κ's variance and its covariance with θ have grown.
+        for _ in 0..30 {
+            f.predict(0.3, 0.0, 1.0 / 30.0);
+        }
+        assert!(f.p[(1, 2)].abs() > 1e-3, "{}", f.p);
+        // A heading 0.1 rad off, its curvature not measured (z's κ is the state's, with a
+        // large variance).
+        let mut r_no_kappa = r();
+        r_no_kappa[(2, 2)] = 100.0;
+        let z = Vector3::new(0.0, 0.1, f.x[2]);
+        let mut free = f;
+        assert!(free.update_without_restart(z, r_no_kappa));
+        assert!(free.x[2].abs() > 0.1, "the covariance moves κ: {}", free.x);
+        f.hold_curvature(0.0);
+        assert!(f.update_without_restart(z, r_no_kappa));
+        assert_eq!(f.x[2], 0.0);
+        assert!(f.x[1] > 0.05, "the heading is taken: {}", f.x);
     }
 }

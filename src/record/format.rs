@@ -352,6 +352,7 @@ pub fn decode_cycle_of_version(body: &[u8], version: u32) -> Result<CycleLog<'_>
                 distance.map(|distance_m| StopLine {
                     distance_m,
                     heading_rad,
+                    road_end_m: None,
                 })
             } else {
                 None
@@ -430,6 +431,7 @@ mod tests {
                 stop_line: Some(StopLine {
                     distance_m: 0.3,
                     heading_rad: None,
+                    road_end_m: None,
                 }),
                 frame_seq: 9,
                 frame_timestamp_ns: 90_000_000,

@@ -227,6 +227,7 @@ fn a_version_2_log_reads_with_no_stop_line() {
         stop_line: Some(crate::lane::StopLine {
             distance_m: 0.3,
             heading_rad: Some(0.1),
+            road_end_m: None,
         }),
         ..Default::default()
     };

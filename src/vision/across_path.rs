@@ -104,10 +104,11 @@ impl PathStrip {
             let p = &rgb[(y * width + x) * 3..][..3];
             is_red(balance.apply(p[0], p[1], p[2]))
         };
-        let near_row = self.nearest_line(|y, columns| columns.filter(|&x| red(x, y)).count())?;
+        let (distance_m, heading_rad) = self.line_across(red)?;
         Some(StopLine {
-            distance_m: self.rows[near_row].2,
-            heading_rad: self.trace_heading(near_row, &red),
+            distance_m,
+            heading_rad,
+            road_end_m: None,
         })
     }
 
@@ -142,6 +143,14 @@ impl PathStrip {
         // lens the calibration does not know scatters, and says nothing of the heading.
         (fit.slope_std(slope) / (1.0 + slope * slope) <= MAX_TRACE_HEADING_STD_RAD)
             .then_some(slope.atan() as f32)
+    }
+
+    /// The floor distance ahead of the nearest line across the strip whose pixels `on(x, y)`
+    /// holds for, and the heading its near edge gives (see [`PathStrip::stop_line`], which
+    /// finds red ones).
+    pub fn line_across(&self, on: impl Fn(usize, usize) -> bool) -> Option<(f32, Option<f32>)> {
+        let row = self.nearest_line(|y, columns| columns.filter(|&x| on(x, y)).count())?;
+        Some((self.rows[row].2, self.trace_heading(row, &on)))
     }
 
     /// The nearest row of the nearest run of [`MIN_ROWS`] rows, from the bottom of the ROI up,

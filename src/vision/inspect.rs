@@ -326,6 +326,7 @@ pub fn estimate_json(e: &LaneEstimate) -> serde_json::Value {
         "found": { "yellow": e.found.yellow, "white": e.found.white },
         "stop_line_m": e.stop_line.map(|l| l.distance_m),
         "stop_line_heading_rad": e.stop_line.and_then(|l| l.heading_rad),
+        "road_end_m": e.stop_line.and_then(|l| l.road_end_m),
         "frame_seq": e.frame_seq,
         "frame_timestamp_ns": e.frame_timestamp_ns,
         "frame_age_ns": e.frame_age_ns,

@@ -22,6 +22,7 @@ use super::floor_table::FloorTable;
 use super::hough::{Hough, HoughParams, Segments};
 use super::lines::{LaneFitter, LineFit};
 use super::nearest_white::NearestWhite;
+use super::road_end::RoadEnd;
 use super::roi::RoiGeometry;
 use super::spans::Span;
 use super::white_contrast::WhiteContrast;
@@ -102,6 +103,8 @@ pub struct Pipeline {
     nearest_white: Option<NearestWhite>,
     /// The stop line across the path.
     path: PathStrip,
+    /// Where the road ends past a stop line (`None`: the camera does not see that far).
+    road_end: Option<RoadEnd>,
     /// The floor point of every ROI pixel corner (shared with `fitter` and `path`).
     floor: Arc<FloorTable>,
     /// Whether the lane fit stops at a stop line (what the controller's crossing needs; the
@@ -178,6 +181,7 @@ impl Pipeline {
                 .nearest_white_only
                 .then(|| NearestWhite::new(&camera, &roi, v.white_width_m)),
             path: PathStrip::new(&camera, Arc::clone(&floor), &roi),
+            road_end: RoadEnd::new(&camera, &roi),
             floor: Arc::clone(&floor),
             fit_to_stop_line: config.control.crossing_m > 0.0,
             canny_low: v.canny_low as i32,
@@ -248,7 +252,12 @@ impl Pipeline {
         if let Some(nearest) = &self.nearest_white {
             nearest.apply(white, w, &self.regions, white_spans, yellow_spans);
         }
-        let stop_line = self.path.stop_line(&self.rgb, w, self.colour.balance());
+        let mut stop_line = self.path.stop_line(&self.rgb, w, self.colour.balance());
+        if let (Some(line), Some(road_end)) = (&mut stop_line, &mut self.road_end)
+            && let Some(heading) = line.heading_rad
+        {
+            line.road_end_m = road_end.find(frame, &self.colour, heading);
+        }
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
             let i = kind.index();
