@@ -26,7 +26,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 /// A road end this far past the stop line's near edge is the far side of the crossing road
-/// \[m\]: a Duckietown tile (0.585 m) less the line's place on it (gym-duckietown: 0.52-0.57).
+/// \[m\]: a Duckietown tile (0.585 m) less the line's place on it (gym-duckietown: 0.52-0.56).
 pub const ROAD_END_PAST_LINE_M: std::ops::Range<f32> = 0.4..0.7;
 /// Sightings of a road end past the line that commit the approach to the turn: one frame can
 /// be a glint.
