@@ -37,6 +37,17 @@ pub struct RecorderStats {
     pub bytes_written: u64,
 }
 
+impl std::fmt::Display for RecorderStats {
+    /// The line `run` prints when a recording ends.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "log: {} records written, {} dropped (writer behind)",
+            self.records_written, self.records_dropped
+        )
+    }
+}
+
 /// Where the writer thread puts the log: a file, or any byte sink that can make what it was
 /// given durable.
 pub trait LogSink: Write + Send + 'static {

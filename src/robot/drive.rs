@@ -81,10 +81,7 @@ pub fn drive(
     }
     if let Some(rec) = observer.recorder {
         let stats = rec.into_recorder().finish().context("finishing the log")?;
-        println!(
-            "log: {} records written, {} dropped (writer behind)",
-            stats.records_written, stats.records_dropped
-        );
+        println!("{stats}");
     }
     Ok(r.exit_code)
 }

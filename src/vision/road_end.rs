@@ -18,7 +18,7 @@ use super::across_path::PathStrip;
 use super::colour::ColourMasks;
 use super::floor_table::FloorTable;
 use super::roi::RoiGeometry;
-use crate::hal::{Frame, PixelFormat, Projection};
+use crate::hal::{Frame, Projection};
 
 /// The nearest floor ahead that the band sees \[m\]: past a stop line seen at its nearest.
 pub const NEAR_M: f64 = 0.35;
@@ -50,21 +50,8 @@ impl RoadEnd {
         if !(0.0..bottom).contains(&top) || top >= frame_rows {
             return None;
         }
-        // Full resolution (a Bayer cell per pixel): a far tape is two or three rows high.
-        let bayer = matches!(
-            roi.format,
-            PixelFormat::BayerRggb8 | PixelFormat::BayerRggb10
-        );
-        let decimation = if bayer { 2 } else { 1 };
-        let top_row = top.floor() as u32 & if bayer { !1 } else { !0 };
-        let bottom_row = (bottom.ceil() as u32).min(frame_rows as u32);
-        let band = RoiGeometry {
-            top_row,
-            decimation,
-            width: roi.width * roi.decimation / decimation,
-            height: (bottom_row - top_row) / decimation,
-            ..*roi
-        };
+        // Full resolution: a far tape is two or three rows high.
+        let band = roi.band(top.floor() as u32..(bottom.ceil() as u32).min(frame_rows as u32));
         if band.height < 2 {
             return None;
         }
@@ -104,6 +91,7 @@ impl RoadEnd {
 mod tests {
     use super::*;
     use crate::config::Config;
+    use crate::hal::PixelFormat;
 
     /// A 640×480 RGB frame of grey road with the floor points (x ahead, y left) for which
     /// `white` holds painted white, seen through `camera`.

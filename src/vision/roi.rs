@@ -23,6 +23,8 @@
 //! RGB at full resolution first, the very copy this stage exists to avoid. Integer nearest
 //! decimation is a strided read, which is what this stage does.
 
+use std::ops::Range;
+
 use crate::hal::{Frame, PixelFormat};
 
 /// Where the ROI lies in the frame and how it is sampled.
@@ -57,6 +59,21 @@ impl RoiGeometry {
             decimation: d,
             width: frame_width / d,
             height: (frame_height - top_row) / d,
+        }
+    }
+
+    /// The frame rows `rows` of this ROI's frame, in its format, at full resolution (a Bayer
+    /// cell per pixel, so the first row is rounded down to a cell's): a band of the frame read
+    /// apart from the ROI.
+    pub fn band(&self, rows: Range<u32>) -> RoiGeometry {
+        let decimation = if self.is_bayer() { 2 } else { 1 };
+        let top_row = rows.start - rows.start % decimation;
+        RoiGeometry {
+            format: self.format,
+            top_row,
+            decimation,
+            width: self.width * self.decimation / decimation,
+            height: rows.end.saturating_sub(top_row) / decimation,
         }
     }
 
@@ -270,6 +287,22 @@ pub fn ycbcr_limited_to_rgb(y: u8, cb: u8, cr: u8) -> [u8; 3] {
 mod tests {
     use super::*;
     use crate::sim::world::scene::{encode, frame_len, rgb_to_ycbcr_limited};
+
+    #[test]
+    fn a_band_is_at_full_resolution_and_starts_on_a_bayer_cell() {
+        let roi = RoiGeometry::new(640, 480, PixelFormat::Rgb24, 0.5, 2);
+        let band = roi.band(171..233);
+        assert_eq!(
+            (band.top_row, band.decimation, band.width, band.height),
+            (171, 1, 640, 62)
+        );
+        let roi = RoiGeometry::new(640, 480, PixelFormat::BayerRggb10, 0.5, 2);
+        let band = roi.band(171..233);
+        assert_eq!(
+            (band.top_row, band.decimation, band.width, band.height),
+            (170, 2, 320, 31)
+        );
+    }
 
     #[test]
     fn ycbcr_inverts_the_hal_encoder_within_two_levels() {

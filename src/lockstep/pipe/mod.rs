@@ -97,10 +97,7 @@ pub fn run(
     }
     if let Some(rec) = recorder {
         match rec.into_recorder().finish() {
-            Ok(stats) => eprintln!(
-                "log: {} records written, {} dropped (writer behind)",
-                stats.records_written, stats.records_dropped
-            ),
+            Ok(stats) => eprintln!("{stats}"),
             Err(e) => tracing::error!("finishing the log: {e:#}"),
         }
     }
