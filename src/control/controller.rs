@@ -21,7 +21,8 @@
 //! measurements the filter's prediction drives for `coast_s` (a gap in the dashes); then the
 //! direction memory takes over. From the moment a red stop line across the path passes out of
 //! view until `crossing_m` past it ([`Crossing`]), the prediction drives straight on, taking the
-//! estimates the gate admits but never their curvature, and never restarting from the others;
+//! estimates the gate admits (if as certain of the heading as the prediction) but never their
+//! curvature, and never restarting from the others;
 //! where perception saw the road end past the line, it turns right along the lane instead.
 //!
 //! `update` never allocates: the command history is a ring buffer sized in `new`.
@@ -409,8 +410,16 @@ impl Controller {
     /// wheel trim off by 0.03 turns the robot by ~0.2 rad/s) is corrected by the lines that
     /// continue, and neither a side road's corner, refused, nor a heading taken through the
     /// curvature's covariance can bend it into a side road.
+    ///
+    /// Nor is an estimate taken whose heading is less certain than the prediction's: a line
+    /// that continues across is measured that sharply, a corner's or a side road's fragment is
+    /// not, and many such fragments, each a small step through the gate, would add up to a
+    /// turn off the road.
     fn measure_in_crossing(&mut self, e: &LaneEstimate) {
         let (z, r) = self.measurement(e, None);
+        if r[(1, 1)] > self.filter.p[(1, 1)] {
+            return;
+        }
         self.filter.hold_curvature(0.0);
         self.filter.update_without_restart(z, r);
     }
@@ -748,6 +757,31 @@ mod tests {
         let cmd = c.last_command();
         assert!(cmd.offset_m > 0.02, "{cmd:?}");
         assert!(cmd.omega_radps < -0.1, "steers back right: {cmd:?}");
+    }
+
+    #[test]
+    fn inside_an_intersection_estimates_less_certain_than_the_prediction_are_not_taken() {
+        let mut c = Controller::new(&config(ControlMode::Fused));
+        let mut t = approach_line(&mut c, None);
+        // Inside, 1 s on: a corner's fragments read the robot pointing 9° right, each within
+        // the grown gate but with a heading 0.25 rad uncertain, on every frame for 0.7 s.
+        t += 30 * PERIOD_NS;
+        c.update(None, t);
+        let mut fragment = estimate(0.0, -0.16, t);
+        fragment.std.heading_rad = 0.25;
+        fragment.confidence = 0.5;
+        for _ in 0..20 {
+            fragment.frame_timestamp_ns = t;
+            c.update(Some(&fragment), t);
+            t += PERIOD_NS;
+        }
+        assert!(c.filter.x[1].abs() < 0.02, "{:?}", c.filter.x);
+        // A line that continues across, measured sharply, is taken.
+        for _ in 0..5 {
+            c.update(Some(&estimate(0.0, -0.16, t)), t);
+            t += PERIOD_NS;
+        }
+        assert!(c.filter.x[1] < -0.1, "{:?}", c.filter.x);
     }
 
     #[test]

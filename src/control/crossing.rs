@@ -2,7 +2,8 @@
 //! floor before it (perception cuts its fit there); once the line is too near for that (no lane
 //! found) or has passed out of view, the fused controller drives on its lane filter's
 //! prediction, straight on, until `crossing_m` past the line, taking the estimates its gate
-//! admits but never restarting from the others, the lane held straight.
+//! admits that are as certain of the heading as the prediction, but never restarting from the
+//! others, the lane held straight.
 //!
 //! Why: inside an intersection tile the lane has no markings of its own; what the camera
 //! sees there are the white corners that turn into the side roads and the other lanes' lines,
@@ -33,6 +34,9 @@ pub const ROAD_END_PAST_LINE_M: std::ops::Range<f32> = 0.4..0.7;
 pub const ROAD_END_SIGHTINGS: u32 = 3;
 /// Lane following resumes this far past the turn's end \[m\].
 const TURN_EXIT_M: f64 = 0.05;
+/// A stop line seen from inside an intersection, before the robot reached it, within this of
+/// where it was is the same line (the next ones are a lane or a tile further) \[m\].
+const SAME_LINE_M: f64 = 0.1;
 
 /// Where the robot is with respect to the next intersection.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -53,8 +57,9 @@ enum Phase {
     /// A stop line in view, its near edge at `line_at_m` of `travelled_m`; the road seen to
     /// end past it `road_ends` times.
     Approach { line_at_m: f64, road_ends: u32 },
-    /// The line passed out of view: inside the intersection (turning if `turn`).
-    Inside { line_at_m: f64, turn: bool },
+    /// The line passed out of view, or the lane before it did: inside the intersection,
+    /// turning if the road was seen to end [`ROAD_END_SIGHTINGS`] times.
+    Inside { line_at_m: f64, road_ends: u32 },
 }
 
 impl Crossing {
@@ -82,16 +87,19 @@ impl Crossing {
     fn ends_at_m(&self) -> Option<f64> {
         match self.phase {
             Phase::Lane => None,
-            Phase::Approach { line_at_m, .. }
-            | Phase::Inside {
-                line_at_m,
-                turn: false,
-            } => Some(line_at_m + self.length_m),
-            Phase::Inside {
-                line_at_m,
-                turn: true,
-            } => Some(line_at_m + self.turn_length_m() + TURN_EXIT_M),
+            Phase::Inside { line_at_m, .. } if self.turns() => {
+                Some(line_at_m + self.turn_length_m() + TURN_EXIT_M)
+            }
+            Phase::Approach { line_at_m, .. } | Phase::Inside { line_at_m, .. } => {
+                Some(line_at_m + self.length_m)
+            }
         }
+    }
+
+    /// Whether the robot is inside an intersection where the road ends, turning along its
+    /// lane.
+    fn turns(&self) -> bool {
+        matches!(self.phase, Phase::Inside { road_ends, .. } if road_ends >= ROAD_END_SIGHTINGS)
     }
 
     fn turn_length_m(&self) -> f64 {
@@ -101,45 +109,53 @@ impl Crossing {
     /// A new frame saw a stop line's near edge `stop_line_m` ahead (and, with `road_ends`, a
     /// road end past it), or none, and a usable lane (`lane`) or not. The robot enters the
     /// intersection when the line was in view and is not any more, or is and the lane before it
-    /// is not.
+    /// is not; the line, while still in view before the robot, goes on counting the road's end
+    /// (the lane before it is lost first when the robot meets the line at an angle).
     pub fn observe(&mut self, stop_line_m: Option<f32>, road_ends: bool, lane: bool) {
         if self.length_m <= 0.0 {
             return;
         }
-        let enter = |line_at_m, road_ends| Phase::Inside {
-            line_at_m,
-            turn: road_ends >= ROAD_END_SIGHTINGS,
-        };
-        match (self.phase, stop_line_m) {
-            (Phase::Lane | Phase::Approach { .. }, Some(d)) => {
-                let line_at_m = self.travelled_m + (d as f64).max(0.0);
-                let seen = match self.phase {
-                    Phase::Approach { road_ends: n, .. } => n,
-                    _ => 0,
-                } + road_ends as u32;
-                let inside = !lane && matches!(self.phase, Phase::Approach { .. });
-                self.phase = if inside {
-                    enter(line_at_m, seen)
-                } else {
-                    Phase::Approach {
-                        line_at_m,
-                        road_ends: seen,
-                    }
-                };
-            }
-            (
-                Phase::Approach {
+        let Some(d) = stop_line_m else {
+            if let Phase::Approach {
+                line_at_m,
+                road_ends,
+            } = self.phase
+            {
+                self.phase = Phase::Inside {
                     line_at_m,
                     road_ends,
-                },
-                None,
-            ) => {
-                self.phase = enter(line_at_m, road_ends);
+                };
             }
-            // Inside the intersection a stop line seen ahead is another lane's (of a side road
-            // met at an angle) or the next intersection's, past this one.
-            (Phase::Inside { .. }, _) | (Phase::Lane, None) => {}
-        }
+            return;
+        };
+        let seen_at_m = self.travelled_m + (d as f64).max(0.0);
+        let seen = road_ends as u32;
+        self.phase = match self.phase {
+            Phase::Lane => Phase::Approach {
+                line_at_m: seen_at_m,
+                road_ends: seen,
+            },
+            Phase::Approach { road_ends, .. } if lane => Phase::Approach {
+                line_at_m: seen_at_m,
+                road_ends: road_ends + seen,
+            },
+            Phase::Approach { road_ends, .. } => Phase::Inside {
+                line_at_m: seen_at_m,
+                road_ends: road_ends + seen,
+            },
+            Phase::Inside {
+                line_at_m,
+                road_ends,
+            } if self.travelled_m < line_at_m && (seen_at_m - line_at_m).abs() <= SAME_LINE_M => {
+                Phase::Inside {
+                    line_at_m: seen_at_m,
+                    road_ends: road_ends + seen,
+                }
+            }
+            // Any other stop line seen ahead inside the intersection is another lane's (of a
+            // side road met at an angle) or the next intersection's, past this one.
+            inside @ Phase::Inside { .. } => inside,
+        };
     }
 
     /// Whether the robot is inside an intersection (on the prediction, not the estimates).
@@ -152,10 +168,11 @@ impl Crossing {
     /// ends, else straight (0).
     pub fn curvature(&self, lead_m: f64) -> f64 {
         match self.phase {
-            Phase::Inside {
-                line_at_m,
-                turn: true,
-            } if (0.0..self.turn_length_m()).contains(&(self.travelled_m + lead_m - line_at_m)) => {
+            Phase::Inside { line_at_m, .. }
+                if self.turns()
+                    && (0.0..self.turn_length_m())
+                        .contains(&(self.travelled_m + lead_m - line_at_m)) =>
+            {
                 -1.0 / self.turn_radius_m
             }
             _ => 0.0,
@@ -204,6 +221,38 @@ mod tests {
         let mut c = Crossing::new(0.6, 0.17);
         c.observe(Some(0.15), false, false);
         assert!(!c.inside());
+    }
+
+    #[test]
+    fn the_line_still_in_view_inside_goes_on_counting_the_road_end() {
+        // Met at an angle, the lane before the line is lost first (0.25 m before it); the road
+        // end comes into view only then.
+        let mut c = Crossing::new(0.6, 0.2);
+        c.observe(Some(0.35), false, true);
+        c.advance(0.1);
+        c.observe(Some(0.25), false, false);
+        assert!(c.inside());
+        for _ in 0..ROAD_END_SIGHTINGS {
+            c.advance(0.03);
+            c.observe(Some(0.22), true, false);
+        }
+        // The nearest sighting: the line 0.22 m ahead after 0.19 m.
+        assert_eq!(c.curvature(0.0), 0.0, "before the line");
+        c.advance(0.25);
+        assert_eq!(c.curvature(0.0), -5.0, "turning past the line");
+        // A line seen past this one, or once the robot is past it, is not this one.
+        let mut c = Crossing::new(0.6, 0.2);
+        c.observe(Some(0.35), false, true);
+        c.observe(None, false, true);
+        for d in [0.5, 0.5, 0.5] {
+            c.observe(Some(d), true, true);
+        }
+        c.advance(0.4);
+        for d in [0.0, 0.0, 0.0] {
+            c.observe(Some(d), true, true);
+        }
+        assert_eq!(c.curvature(0.0), 0.0);
+        assert!(c.inside());
     }
 
     #[test]
