@@ -702,6 +702,14 @@ mod tests {
         })
     }
 
+    /// The stop line approached, then 30 cycles (1 s, 0.3 m) into the crossing without an
+    /// estimate, so that the prediction's heading variance has grown: the time now.
+    fn a_second_inside(c: &mut Controller) -> u64 {
+        let t = approach_line(c, None) + 30 * PERIOD_NS;
+        c.update(None, t);
+        t
+    }
+
     #[test]
     fn fused_crosses_an_intersection_on_its_prediction_refusing_a_corner() {
         let cfg = config(ControlMode::Fused);
@@ -762,11 +770,9 @@ mod tests {
     #[test]
     fn inside_an_intersection_estimates_less_certain_than_the_prediction_are_not_taken() {
         let mut c = Controller::new(&config(ControlMode::Fused));
-        let mut t = approach_line(&mut c, None);
         // Inside, 1 s on: a corner's fragments read the robot pointing 9° right, each within
         // the grown gate but with a heading 0.25 rad uncertain, on every frame for 0.7 s.
-        t += 30 * PERIOD_NS;
-        c.update(None, t);
+        let mut t = a_second_inside(&mut c);
         let mut fragment = estimate(0.0, -0.16, t);
         fragment.std.heading_rad = 0.25;
         fragment.confidence = 0.5;
@@ -787,12 +793,10 @@ mod tests {
     #[test]
     fn inside_an_intersection_a_heading_seen_off_does_not_bend_the_lane() {
         let mut c = Controller::new(&config(ControlMode::Fused));
-        let mut t = approach_line(&mut c, None);
         // Inside, 0.3 m on: the lines read the robot pointing 8° left of the lane (a corner's
         // edge), which the gate admits. The robot turns right to the lane's direction, and
         // then drives straight: the lane does not become a right bend.
-        t += 30 * PERIOD_NS;
-        c.update(None, t);
+        let mut t = a_second_inside(&mut c);
         for _ in 0..45 {
             c.update(Some(&estimate(0.0, 0.14, t)), t);
             t += PERIOD_NS;
