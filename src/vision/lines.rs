@@ -307,12 +307,20 @@ impl LaneFitter {
         // Evenly thinned to at most MAX_ARC_POINTS per marking: the arc fit's cost is linear in
         // its points, and samples along one segment share its errors anyway.
         let stride = self.points.len().div_ceil(MAX_ARC_POINTS);
+        let (shift, side) = (-shift_m, -shift_m.signum());
+        // A white point may be a pale yellow dash (see `ArcPoint::alt_shift`).
+        let (alt_shift, alt_side) = match kind {
+            LineKind::Yellow => (shift, side),
+            LineKind::White => (-self.centre_shift_m[LineKind::Yellow.index()], 1.0),
+        };
         self.arc_points
             .extend(self.points.iter().step_by(stride).map(|&(x, y)| ArcPoint {
                 x,
                 y,
-                shift: -shift_m,
-                side: -shift_m.signum(),
+                shift,
+                side,
+                alt_shift,
+                alt_side,
                 weight: 1.0,
             }));
         fit.points = self.points.len();
