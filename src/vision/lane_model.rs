@@ -112,7 +112,7 @@ pub struct ArcPoint {
     /// tile lose the saturation that tells them from white, and on a tight right bend, where
     /// the near white edge is out of view, such dashes taken for the edge make a straight lane
     /// that explains more points than the bend. Equal to `shift` and `side` for a point with
-    /// one place (yellow).
+    /// one place (a yellow point, or a white one nearer than the farthest yellow).
     pub alt_shift: f64,
     pub alt_side: f64,
     /// How much the point counts (1 = one sample).
