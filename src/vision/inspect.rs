@@ -4,7 +4,9 @@
 //! `[vision]` in a config file, run it again with `--config`.
 //!
 //! Files written:
-//! * `roi.png`: the converted region of interest (what the masks see);
+//! * `roi.png`: the converted region of interest;
+//! * `balanced.png`: the region of interest in the colours the HSV bands classify (`adaptive`
+//!   masks: balanced against the frame's road; the same as `roi.png` in the other modes);
 //! * `mask-yellow.png`, `mask-white.png`: the colour masks (each only over its region);
 //! * `blurred-*.png`, `edges-*.png`: after the Gaussian blur and Canny;
 //! * `segments.png`: the frame with the Hough segments (blue over yellow, red over white);
@@ -219,6 +221,15 @@ pub fn write_stage_images(
     let roi_path = dir.join("roi.png");
     write_png(&roi_path, rw, rh, png::ColorType::Rgb, pipeline.roi_rgb())?;
     written.push(roi_path);
+    let balance = pipeline.balance();
+    let balanced: Vec<u8> = pipeline
+        .roi_rgb()
+        .chunks_exact(3)
+        .flat_map(|p| balance.apply(p[0], p[1], p[2]))
+        .collect();
+    let balanced_path = dir.join("balanced.png");
+    write_png(&balanced_path, rw, rh, png::ColorType::Rgb, &balanced)?;
+    written.push(balanced_path);
 
     // ROI pixel → frame pixel, for drawing on the frame.
     let to_frame = |x: f64, y: f64| {
@@ -348,4 +359,44 @@ pub fn run(frame_png: &Path, config: Option<&Path>, out: &Path) -> anyhow::Resul
     );
     eprintln!("wrote {} images into {}", files.len(), out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn balanced_png_shows_the_colours_the_bands_classify() {
+        // A blue-tinted road with a pale blue stripe, as under a cool lamp.
+        let (w, h) = (640u32, 480u32);
+        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        for (i, p) in rgb.chunks_exact_mut(3).enumerate() {
+            let x = i as u32 % w;
+            let c = if (400..440).contains(&x) {
+                [150, 170, 230]
+            } else {
+                [40, 55, 90]
+            };
+            p.copy_from_slice(&c);
+        }
+        let config = Config::default();
+        let mut pipeline = Pipeline::for_frame(&config, w, h, PixelFormat::Rgb24).unwrap();
+        let frame = Frame::new(&rgb, w, h, w as usize * 3, PixelFormat::Rgb24, 0, 0).unwrap();
+        let estimate = pipeline.process(&frame, 0).unwrap();
+        let dir = std::env::temp_dir().join(format!("ducklane-inspect-{}", std::process::id()));
+        let files =
+            write_stage_images(&pipeline, &estimate, &rgb, w as usize, h as usize, &dir).unwrap();
+        assert!(files.contains(&dir.join("balanced.png")), "{files:?}");
+        let (bw, bh, balanced) = read_png_rgb(&dir.join("balanced.png")).unwrap();
+        let (_, _, roi) = read_png_rgb(&dir.join("roi.png")).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        let r = pipeline.roi();
+        assert_eq!((bw, bh), (r.width, r.height));
+        // The road, blue in the ROI, is grey after the balance.
+        let road = |img: &[u8]| [0, 1, 2].map(|c| img[c] as i32);
+        let [rr, _, rb] = road(&roi);
+        let [br, _, bb] = road(&balanced);
+        assert!(rb - rr > 40, "{:?}", road(&roi));
+        assert!((bb - br).abs() <= 4, "{:?}", road(&balanced));
+    }
 }

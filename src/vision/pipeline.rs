@@ -331,6 +331,10 @@ impl Pipeline {
     pub fn roi_rgb(&self) -> &[u8] {
         &self.rgb
     }
+    /// The last frame's colour balance (`adaptive` masks; the identity in the other modes).
+    pub fn balance(&self) -> &super::colour::Balance {
+        self.colour.balance()
+    }
     /// The last frame's mask of `kind` (ROI size; 0 outside the marking's region).
     pub fn mask(&self, kind: LineKind) -> &[u8] {
         &self.masks[kind.index()]
