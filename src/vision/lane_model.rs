@@ -107,14 +107,6 @@ pub struct ArcPoint {
     /// +1 for a marking left of the lane centre, −1 right of it: a lane wider by `Δw` moves the
     /// point's expected distance by `side·Δw/2`.
     pub side: f64,
-    /// A second place the point may have come from, and its `side`; the point is fitted to
-    /// the nearer of the two. A white point may be a pale yellow dash: far dashes on a bright
-    /// tile lose the saturation that tells them from white, and on a tight right bend, where
-    /// the near white edge is out of view, such dashes taken for the edge make a straight lane
-    /// that explains more points than the bend. Equal to `shift` and `side` for a point with
-    /// one place (a yellow point, or a white one nearer than the farthest yellow).
-    pub alt_shift: f64,
-    pub alt_side: f64,
     /// How much the point counts (1 = one sample).
     pub weight: f64,
 }
@@ -125,12 +117,6 @@ impl ArcPoint {
     #[inline]
     fn expected(&self, width_delta: f64) -> f64 {
         self.shift + 0.5 * self.side * width_delta
-    }
-
-    /// [`ArcPoint::expected`] of the point's second place.
-    #[inline]
-    fn alt_expected(&self, width_delta: f64) -> f64 {
-        self.alt_shift + 0.5 * self.alt_side * width_delta
     }
 }
 
@@ -285,11 +271,10 @@ impl Sums {
                     continue;
                 }
                 let w = p.weight * (1.0 - u * u).powi(2);
-                let side = r.side[i];
-                let j = Vector4::new(r.j[0][i], r.j[1][i], r.j[2][i], -0.5 * side);
+                let j = Vector4::new(r.j[0][i], r.j[1][i], r.j[2][i], -0.5 * p.side);
                 sums.information += w * j * j.transpose();
                 sums.gradient += w * j * e;
-                sums.inliers[(side < 0.0) as usize] += 1;
+                sums.inliers[(p.side < 0.0) as usize] += 1;
                 sums.weight += w;
                 sums.weighted_square += w * e * e;
                 sums.rho += p.weight * c * c / 6.0 * (1.0 - (1.0 - u * u).powi(3));
@@ -323,8 +308,6 @@ struct Residuals {
     e: [f64; CHUNK],
     /// `e / c`: Tukey's argument.
     u: [f64; CHUNK],
-    /// The `side` of the place each point is fitted to.
-    side: [f64; CHUNK],
     /// ∂e/∂d, ∂e/∂θ, ∂e/∂κ (0 when the curvature is held).
     j: [[f64; CHUNK]; 3],
 }
@@ -334,7 +317,6 @@ impl Default for Residuals {
         Residuals {
             e: [0.0; CHUNK],
             u: [0.0; CHUNK],
-            side: [0.0; CHUNK],
             j: [[0.0; CHUNK]; 3],
         }
     }
@@ -353,21 +335,14 @@ impl Residuals {
         c: f64,
         fit_curvature: bool,
     ) {
-        let (mut x, mut y) = ([0.0; CHUNK], [0.0; CHUNK]);
-        let (mut expected, mut alt_expected) = ([0.0; CHUNK], [0.0; CHUNK]);
-        let (mut side, mut alt_side) = ([0.0; CHUNK], [0.0; CHUNK]);
+        let (mut x, mut y, mut expected) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
         for (i, p) in chunk.iter().enumerate() {
-            (x[i], y[i]) = (p.x, p.y);
-            (expected[i], alt_expected[i]) = (p.expected(width), p.alt_expected(width));
-            (side[i], alt_side[i]) = (p.side, p.alt_side);
+            (x[i], y[i], expected[i]) = (p.x, p.y, p.expected(width));
         }
         let mut distance = [0.0; CHUNK];
         for i in 0..CHUNK {
             distance[i] = here.distance(x[i], y[i]);
-            let (e, alt_e) = (distance[i] - expected[i], distance[i] - alt_expected[i]);
-            let alt = alt_e.abs() < e.abs();
-            self.e[i] = if alt { alt_e } else { e };
-            self.side[i] = if alt { alt_side[i] } else { side[i] };
+            self.e[i] = distance[i] - expected[i];
             self.u[i] = self.e[i] / c;
         }
         for k in 0..3 {
@@ -488,8 +463,6 @@ mod tests {
                     y: y + shift * tx / len,
                     shift,
                     side: shift.signum(),
-                    alt_shift: shift,
-                    alt_side: shift.signum(),
                     weight: 1.0,
                 }
             })
@@ -558,8 +531,8 @@ mod tests {
             // The far lane's white edge, labelled as this lane's: 0.42 m off.
             let mut far = marking(&truth, 0.117 + 0.21 + 0.024);
             for p in &mut far {
-                (p.shift, p.side) = (-0.129, -1.0);
-                (p.alt_shift, p.alt_side) = (p.shift, p.side);
+                p.shift = -0.129;
+                p.side = -1.0;
             }
             points.extend(far);
             // From the road's own shape nearest the truth (the fitter's bend hypotheses).
@@ -580,40 +553,6 @@ mod tests {
             let sd = fit.covariance[(0, 0)].sqrt();
             assert!(sd > 1e-4 && sd < 0.02, "offset std {sd}");
         }
-    }
-
-    #[test]
-    fn pale_dashes_taken_for_white_are_fitted_as_the_centre_line() {
-        // A tight right bend seen from its entry: the near white edge out of view, the far half
-        // of the centre line's dashes read as white.
-        let truth = LaneArc {
-            d: 0.0,
-            theta: 0.0,
-            kappa: -5.0,
-        };
-        let mut points = marking(&truth, 0.117);
-        for p in points.iter_mut().skip(12) {
-            (p.shift, p.side) = (-0.129, -1.0);
-        }
-        let fit = |points: &[ArcPoint], kappa: f64| {
-            let start = principal_line(&points[..12]).unwrap();
-            let start = LaneArc { kappa, ..start };
-            fit_arc(points, start, &ArcPrior::default(), false, 12, 10).unwrap()
-        };
-        let (bend, straight) = (fit(&points, -5.0), fit(&points, 0.0));
-        assert!(bend.cost < straight.cost, "{bend:?}\n{straight:?}");
-        assert!(
-            bend.arc.theta.abs() < 0.03 && bend.arc.d.abs() < 0.01,
-            "{bend:?}"
-        );
-        assert_eq!(bend.inliers, [30, 0], "all of them the centre line's");
-        // Were white points only ever the edge, the bend would explain the near dashes alone.
-        for p in &mut points {
-            (p.alt_shift, p.alt_side) = (p.shift, p.side);
-        }
-        let edge_only = fit(&points, -5.0);
-        assert_eq!(edge_only.inliers, [12, 0], "{edge_only:?}");
-        assert!(edge_only.cost > bend.cost);
     }
 
     #[test]

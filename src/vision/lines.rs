@@ -124,9 +124,6 @@ pub struct LaneFitter {
     last_arc: Option<LaneArc>,
     /// How many of `arc_points` are yellow.
     yellow_points: usize,
-    /// How far ahead the farthest yellow point lies \[m\]: a white point beyond it may be one
-    /// of the centre line's dashes (see `fit_marking`); infinite without a centre line in view.
-    yellow_reach_m: f64,
     /// The bends tried beside the straight lane \[1/m\]: the left one and the right one.
     bend_curvatures: [f64; 2],
     /// The image angle (as [`paper_angle`] measures it) of each marking seen by a robot on its
@@ -163,7 +160,6 @@ impl LaneFitter {
             arc_points: Vec::with_capacity(2 * MAX_SEGMENTS * MAX_SAMPLES_PER_SEGMENT),
             last_arc: None,
             yellow_points: 0,
-            yellow_reach_m: f64::INFINITY,
             bend_curvatures: [1.0 / cfg.curve_radii_m[0], -1.0 / cfg.curve_radii_m[1]],
             straight_angle_rad: [0.0; 2],
         };
@@ -254,11 +250,6 @@ impl LaneFitter {
             fits[i] = self.fit_marking(kind, segments[i], masks[i], mask_width, range_m);
             if kind == LineKind::Yellow {
                 self.yellow_points = self.arc_points.len();
-                self.yellow_reach_m = if self.yellow_points >= MIN_POINTS {
-                    self.arc_points.iter().fold(f64::MIN, |m, p| m.max(p.x))
-                } else {
-                    f64::INFINITY
-                };
             }
         }
         let est = self.estimate(&mut fits);
@@ -316,29 +307,13 @@ impl LaneFitter {
         // Evenly thinned to at most MAX_ARC_POINTS per marking: the arc fit's cost is linear in
         // its points, and samples along one segment share its errors anyway.
         let stride = self.points.len().div_ceil(MAX_ARC_POINTS);
-        let (shift, side) = (-shift_m, -shift_m.signum());
-        // A white point beyond the farthest yellow one may be a pale yellow dash (see
-        // `ArcPoint::alt_shift`): a dash far off covers few pixels, and blur and the tile's
-        // light wash its colour out. One nearer than a dash seen yellow is white: were it free
-        // to be the centre line, an edge seen with a few stray yellow pixels beyond it could be
-        // fitted as a centre line a lane to its right.
-        let yellow_place = (-self.centre_shift_m[LineKind::Yellow.index()], 1.0);
-        let reach = self.yellow_reach_m;
         self.arc_points
-            .extend(self.points.iter().step_by(stride).map(|&(x, y)| {
-                let (alt_shift, alt_side) = match kind {
-                    LineKind::White if x > reach => yellow_place,
-                    _ => (shift, side),
-                };
-                ArcPoint {
-                    x,
-                    y,
-                    shift,
-                    side,
-                    alt_shift,
-                    alt_side,
-                    weight: 1.0,
-                }
+            .extend(self.points.iter().step_by(stride).map(|&(x, y)| ArcPoint {
+                x,
+                y,
+                shift: -shift_m,
+                side: -shift_m.signum(),
+                weight: 1.0,
             }));
         fit.points = self.points.len();
         fit.found = true;
@@ -584,99 +559,57 @@ mod tests {
         LaneFitter::new(v, camera, floor, roi)
     }
 
-    /// Where a robot `offset_m` left of its lane centre, pointing `heading_rad` left of a
-    /// straight lane, sees the lane's floor.
-    struct View<'a> {
-        f: &'a LaneFitter,
-        offset_m: f64,
-        heading_rad: f64,
-    }
-
-    impl View<'_> {
-        /// The robot frame's point `s` along the lane, `lateral` left of its centre.
-        fn to_robot(&self, s: f64, lateral: f64) -> (f64, f64) {
-            let (sin, cos) = self.heading_rad.sin_cos();
-            let dy = lateral - self.offset_m;
-            (cos * s + sin * dy, -sin * s + cos * dy)
-        }
-
-        /// A tape's two edges as segments, from the nearest to the farthest of their floor
-        /// points between `cm` centimetres along the lane that the ROI shows.
-        fn tape_edges(
-            &self,
-            centre: f64,
-            half: f64,
-            cm: std::ops::RangeInclusive<u32>,
-        ) -> Vec<Segment> {
-            let (w, h) = (self.f.roi.width as i32, self.f.roi.height as i32);
-            [centre - half, centre + half]
-                .into_iter()
-                .map(|edge| {
-                    let in_view: Vec<(i32, i32)> = cm
-                        .clone()
-                        .filter_map(|cm| {
-                            let (x, y) = self.to_robot(cm as f64 / 100.0, edge);
-                            let (u, v) = self.f.ground_to_roi(x, y)?;
-                            let (u, v) = (u.round() as i32, v.round() as i32);
-                            ((0..w).contains(&u) && (0..h).contains(&v)).then_some((u, v))
-                        })
-                        .collect();
-                    let (&(xa, ya), &(xb, yb)) =
-                        (in_view.first().unwrap(), in_view.last().unwrap());
-                    seg(xa, ya, xb, yb)
-                })
-                .collect()
-        }
-
-        /// The ROI pixels whose floor point lies on a tape, along the whole lane.
-        fn tape_mask(&self, centre: f64, half: f64) -> Vec<u8> {
-            let (w, h) = (self.f.roi.width as usize, self.f.roi.height as usize);
-            let (sin, cos) = self.heading_rad.sin_cos();
-            let mut mask = vec![0u8; w * h];
-            for row in 0..h {
-                for col in 0..w {
-                    if let Some((x, y)) = self.f.roi_to_ground(col as f64 + 0.5, row as f64 + 0.5) {
-                        let lateral = sin * x + cos * y + self.offset_m;
-                        if (lateral - centre).abs() <= half {
-                            mask[row * w + col] = 255;
-                        }
-                    }
-                }
-            }
-            mask
-        }
-    }
-
-    /// Tape centre (left of the lane centre) and half width, yellow then white.
-    fn tapes() -> [(f64, f64); 2] {
-        let v = Config::default().vision;
-        let half_lane = v.lane_width_m / 2.0;
-        [
-            (half_lane + v.yellow_width_m / 2.0, v.yellow_width_m / 2.0),
-            (-(half_lane + v.white_width_m / 2.0), v.white_width_m / 2.0),
-        ]
-    }
-
-    /// A straight lane as seen from `offset_m`, `heading_rad` (see [`View`]): each tape's two
-    /// edges as segments and each tape's mask, by [`LineKind::index`].
+    /// A straight lane as seen by a robot `offset_m` left of its lane centre, pointing
+    /// `heading_rad` left of the lane: each tape's two edges as segments (from the nearest to
+    /// the farthest of their floor points that the ROI shows) and each tape's mask (the ROI
+    /// pixels whose floor point lies on the tape), by [`LineKind::index`].
     fn straight_lane_view(
         f: &LaneFitter,
         offset_m: f64,
         heading_rad: f64,
     ) -> ([Vec<Segment>; 2], [Vec<u8>; 2]) {
-        let view = View {
-            f,
-            offset_m,
-            heading_rad,
+        let v = Config::default().vision;
+        let half_lane = v.lane_width_m / 2.0;
+        // Tape centre (left of the lane centre) and half width, yellow then white.
+        let tapes = [
+            (half_lane + v.yellow_width_m / 2.0, v.yellow_width_m / 2.0),
+            (-(half_lane + v.white_width_m / 2.0), v.white_width_m / 2.0),
+        ];
+        let (sin, cos) = heading_rad.sin_cos();
+        let to_robot = |s: f64, y: f64| {
+            let dy = y - offset_m;
+            (cos * s + sin * dy, -sin * s + cos * dy)
         };
-        let [(yc, yh), (wc, wh)] = tapes();
-        (
-            [
-                view.tape_edges(yc, yh, 10..=60),
-                view.tape_edges(wc, wh, 10..=60),
-            ],
-            [view.tape_mask(yc, yh), view.tape_mask(wc, wh)],
-        )
+        let to_lane = |x: f64, y: f64| (cos * x - sin * y, sin * x + cos * y + offset_m);
+        let (w, h) = (f.roi.width as usize, f.roi.height as usize);
+        let mut segments = [Vec::new(), Vec::new()];
+        let mut masks = [vec![0u8; w * h], vec![0u8; w * h]];
+        for (k, &(centre, half)) in tapes.iter().enumerate() {
+            for edge in [centre - half, centre + half] {
+                // The edge's pixels in view, nearest to farthest, every centimetre of floor.
+                let in_view: Vec<(i32, i32)> = (10..=60)
+                    .filter_map(|cm| {
+                        let (x, y) = to_robot(cm as f64 / 100.0, edge);
+                        let (u, v) = f.ground_to_roi(x, y)?;
+                        let (u, v) = (u.round() as i32, v.round() as i32);
+                        ((0..w as i32).contains(&u) && (0..h as i32).contains(&v)).then_some((u, v))
+                    })
+                    .collect();
+                let (&(xa, ya), &(xb, yb)) = (in_view.first().unwrap(), in_view.last().unwrap());
+                segments[k].push(seg(xa, ya, xb, yb));
+            }
+            for row in 0..h {
+                for col in 0..w {
+                    if let Some((x, y)) = f.roi_to_ground(col as f64 + 0.5, row as f64 + 0.5) {
+                        let (_, lateral) = to_lane(x, y);
+                        if (lateral - centre).abs() <= half {
+                            masks[k][row * w + col] = 255;
+                        }
+                    }
+                }
+            }
+        }
+        (segments, masks)
     }
 
     fn estimate(offset_m: f64, heading_rad: f64) -> LaneEstimate {
@@ -750,27 +683,5 @@ mod tests {
         // Endpoint order does not matter.
         assert_eq!(paper_angle(&[seg(40, 0, 50, 100)]), Some(a));
         assert_eq!(paper_angle(&[seg(0, 5, 9, 5)]), None, "horizontal only");
-    }
-    #[test]
-    fn a_white_edge_with_stray_yellow_beyond_it_stays_the_edge() {
-        // Only the white edge in view, up to 0.26 m, and beyond it on the same line a stray
-        // yellow piece (a tinted floor's border): the edge is not taken for a centre line a
-        // lane to its right, which would explain the stray piece too.
-        let mut f = fitter();
-        let view = View {
-            f: &f,
-            offset_m: 0.0,
-            heading_rad: 0.0,
-        };
-        let (wc, wh) = tapes()[1];
-        let (white, stray) = (
-            view.tape_edges(wc, wh, 14..=26),
-            view.tape_edges(wc, wh, 29..=36),
-        );
-        let mask = view.tape_mask(wc, wh);
-        let w = f.roi.width as usize;
-        let (_, e) = f.run([&stray, &white], [&mask, &mask], w, None);
-        assert!(e.found.white && !e.found.yellow, "{e:?}");
-        assert!(e.offset_m.abs() < 0.015, "{e:?}");
     }
 }
