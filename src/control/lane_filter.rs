@@ -19,6 +19,13 @@ pub const RESET_AFTER_REFUSALS: u32 = 4;
 /// The gate of a heading-only measurement: χ²(1) at 0.999.
 pub const HEADING_GATE_CHI2: f64 = 10.83;
 
+/// The curvature's standard deviation before anything measured it \[1/m\]: no Duckietown lane
+/// bends tighter than the right lane's ~0.17 m radius (5.9 m⁻¹). A start from an estimate
+/// without curvature takes this, not the estimate's "unmeasured" variance: with that one a
+/// heading seen a little off, at a start's low speed (where `θ̇ = ω − v·κ` ties θ to κ weakly),
+/// became a bend of 20-30 m⁻¹.
+pub const KAPPA_PRIOR_STD: f64 = 6.0;
+
 /// Process noise of the filter: variance added per second and per metre driven.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProcessNoise {
@@ -199,6 +206,13 @@ impl LaneFilter {
     fn restart(&mut self, z: Vector3<f64>, r: Matrix3<f64>) {
         self.x = z;
         self.p = r;
+        if r[(2, 2)] > KAPPA_PRIOR_STD.powi(2) {
+            // Unmeasured: the curvature is the prior's, uncorrelated with d and θ.
+            self.x[2] = 0.0;
+            self.p.row_mut(2).fill(0.0);
+            self.p.column_mut(2).fill(0.0);
+            self.p[(2, 2)] = KAPPA_PRIOR_STD.powi(2);
+        }
         self.started = true;
         self.refusals = 0;
     }
@@ -260,6 +274,22 @@ mod tests {
             "a curve after a blind stretch is plausible"
         );
         assert!(f.x[2] < -3.0, "{}", f.x);
+    }
+
+    #[test]
+    fn a_start_without_curvature_takes_the_curvature_prior() {
+        let mut unmeasured = r();
+        unmeasured[(2, 2)] = 1e4;
+        let mut f = LaneFilter::new(ProcessNoise::default());
+        f.update(Vector3::new(0.01, 0.45, 0.0), unmeasured);
+        assert_eq!(f.p[(2, 2)], KAPPA_PRIOR_STD.powi(2));
+        // Creeping off at 5 cm/s while the heading is seen 0.1 rad lower each frame (the fit
+        // of a bend without curvature shifting): the curvature stays a Duckietown one.
+        for i in 1..=4 {
+            f.predict(0.05, 0.0, 1.0 / 30.0);
+            f.update(Vector3::new(0.01, 0.45 - 0.03 * i as f64, f.x[2]), unmeasured);
+        }
+        assert!(f.x[2].abs() < KAPPA_PRIOR_STD, "{}", f.x);
     }
 
     #[test]
