@@ -401,6 +401,13 @@ fn same_kind(user: &DeValue<'_>, default: &DeValue<'_>) -> bool {
     }
 }
 
+/// Keys that moved, and where to: an old file gets told the new place, not only "unknown".
+const MOVED_KEYS: &[(&str, &str)] = &[(
+    "control.actuation_delay_s",
+    "it moved to [kinematics] actuation_delay_s, as the delay alone; the motors' lag after it \
+     is [kinematics] motor_time_constant_s",
+)];
+
 /// Check `user` against `defaults`: every key must exist there, with a value of the same kind.
 /// Problems are reported at their position in the user's file.
 fn check_keys(
@@ -423,11 +430,15 @@ fn check_keys(
             } else {
                 format!("in [{prefix}]")
             };
+            let message = match MOVED_KEYS.iter().find(|(from, _)| *from == path) {
+                Some((_, to)) => format!("unknown key {place}: {to}"),
+                None => format!("unknown key {place}; allowed: {}", allowed.join(", ")),
+            };
             problems.push(Problem {
                 file: src.name.clone(),
                 position: Some(Position::at(src.text, key.span().start)),
                 key: path,
-                message: format!("unknown key {place}; allowed: {}", allowed.join(", ")),
+                message,
             });
             continue;
         };

@@ -83,6 +83,7 @@ impl Kinematics {
             limit: self.limit,
             v_max_mps: self.v_max.unwrap_or(base.v_max_mps),
             omega_max_radps: self.omega_max.unwrap_or(base.omega_max_radps),
+            ..base.clone()
         }
     }
 }

@@ -28,7 +28,6 @@ pub struct ControlConfig {
     pub lost_line_omega_radps: f64,
     pub lost_line_timeout_s: f64,
     pub straight_band_deg: f64,
-    pub actuation_delay_s: f64,
     pub lookahead_m: f64,
     pub speed_error_gain: f64,
     pub speed_curvature_gain_m: f64,
@@ -64,7 +63,6 @@ impl ControlConfig {
         );
         v.range("lost_line_timeout_s", self.lost_line_timeout_s, 0.1, 30.0);
         v.range("straight_band_deg", self.straight_band_deg, 0.0, 45.0);
-        v.range("actuation_delay_s", self.actuation_delay_s, 0.0, 1.0);
         v.range("lookahead_m", self.lookahead_m, 0.05, 1.0);
         v.range("speed_error_gain", self.speed_error_gain, 0.0, 20.0);
         v.range(

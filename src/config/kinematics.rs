@@ -15,6 +15,11 @@ pub struct KinematicsConfig {
     pub limit: f64,
     pub v_max_mps: f64,
     pub omega_max_radps: f64,
+    /// From a command's issue to the wheels' response \[s\]: the motor driver's and the bus's
+    /// latency, which the fused controller compensates.
+    pub actuation_delay_s: f64,
+    /// The wheels' first-order response to a command \[s\]; 0 = at once.
+    pub motor_time_constant_s: f64,
 }
 
 impl KinematicsConfig {
@@ -27,5 +32,12 @@ impl KinematicsConfig {
         v.range("limit", self.limit, 0.0, 1.0);
         v.range("v_max_mps", self.v_max_mps, 0.0, 2.0);
         v.range("omega_max_radps", self.omega_max_radps, 0.0, 20.0);
+        v.range("actuation_delay_s", self.actuation_delay_s, 0.0, 1.0);
+        v.range(
+            "motor_time_constant_s",
+            self.motor_time_constant_s,
+            0.0,
+            1.0,
+        );
     }
 }

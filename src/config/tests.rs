@@ -91,6 +91,17 @@ fn unknown_key_lists_the_allowed_keys() {
 }
 
 #[test]
+fn a_moved_key_says_where_it_went() {
+    let e = error("[control]\nactuation_delay_s = 0.15\n");
+    assert_eq!(
+        e,
+        "robot.toml:2:1: control.actuation_delay_s: unknown key in [control]: it moved to \
+         [kinematics] actuation_delay_s, as the delay alone; the motors' lag after it is \
+         [kinematics] motor_time_constant_s"
+    );
+}
+
+#[test]
 fn unknown_section_is_an_unknown_top_level_key() {
     let e = error("[motors]\nspeed = 1\n");
     assert!(

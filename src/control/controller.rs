@@ -10,10 +10,12 @@
 //! ## `fused` mode (the default)
 //! Uses both markings' lane estimate through the lane state filter ([`LaneFilter`]) and
 //! compensates the latency the paper blames for its late turns. Each estimate describes the lane
-//! at its frame's capture time: the filter is first predicted to that instant with the commands
-//! that were acting on the wheels (each acts `actuation_delay_s` after it was issued), takes the
-//! estimate as a gated measurement, and is then predicted on, in a copy, to `now +
-//! actuation_delay_s`, when the command computed now will act. The command is pure pursuit on
+//! at its frame's capture time: the filter is first predicted to that instant with what the
+//! wheels were doing (each command acts `[kinematics] actuation_delay_s` after it was issued,
+//! and the wheels follow it with the first-order lag `motor_time_constant_s`), takes the
+//! estimate as a gated measurement, and is then predicted on, in a copy, to `now + delay +
+//! time constant`, when the command computed now will have taken effect (a first-order lag
+//! turns the robot as a step one time constant late would). The command is pure pursuit on
 //! that predicted lane: the lane-centre point `lookahead_m` along the lane, and the arc through
 //! it, `ω = v·2y/(x² + y²)`, which needs no heading extrapolated to the robot and tolerates
 //! the delay of a heavy motor (a PD on offset and heading with gains `2v/L²`, `2v/L` and the
@@ -79,44 +81,91 @@ const STOP_LINE_OFFSET_STD: f64 = 0.05;
 /// A measurement without curvature: its curvature's standard deviation \[1/m\].
 const NO_CURVATURE_STD: f64 = 100.0;
 
-/// (issue time \[ns\], v [m/s], ω [rad/s]) of past commands, newest last, fixed capacity.
+/// A command as issued, and the robot's response to the commands before it when this one began
+/// to act.
+#[derive(Clone, Copy, Debug)]
+struct Issued {
+    /// Issue time \[ns\].
+    t_ns: u64,
+    /// The command: (v [m/s], ω [rad/s]) in steady state.
+    command: (f64, f64),
+    /// (v, ω) the wheels had when it began to act, lagging behind the commands before it.
+    start: (f64, f64),
+}
+
+/// Past commands, newest last, fixed capacity, and the first-order response of the wheels to
+/// them: what the robot does at a given instant, not only what it was told. Times are issue
+/// times; the caller shifts them by the actuation delay.
 #[derive(Clone, Debug)]
 struct History {
-    entries: Vec<(u64, f64, f64)>,
+    entries: Vec<Issued>,
     head: usize,
     len: usize,
+    /// The wheels' time constant \[ns\]; 0 = they follow a command at once.
+    lag_ns: f64,
 }
 
 impl History {
-    fn new(capacity: usize) -> History {
+    fn new(capacity: usize, lag_s: f64) -> History {
+        let blank = Issued {
+            t_ns: 0,
+            command: (0.0, 0.0),
+            start: (0.0, 0.0),
+        };
         History {
-            entries: vec![(0, 0.0, 0.0); capacity.max(2)],
+            entries: vec![blank; capacity.max(2)],
             head: 0,
             len: 0,
+            lag_ns: lag_s * 1e9,
         }
     }
 
     fn push(&mut self, t_ns: u64, v: f64, w: f64) {
+        let start = self.newest().map_or((0.0, 0.0), |e| self.response(e, t_ns));
         let cap = self.entries.len();
         if self.len == cap {
             self.head = (self.head + 1) % cap;
             self.len -= 1;
         }
-        self.entries[(self.head + self.len) % cap] = (t_ns, v, w);
+        self.entries[(self.head + self.len) % cap] = Issued {
+            t_ns,
+            command: (v, w),
+            start,
+        };
         self.len += 1;
     }
 
-    /// The command in force (issued last) at time `t_ns`; standing still before the first.
     fn clear(&mut self) {
         (self.head, self.len) = (0, 0);
     }
 
+    fn newest(&self) -> Option<Issued> {
+        (self.len > 0).then(|| self.entries[(self.head + self.len - 1) % self.entries.len()])
+    }
+
+    /// (v, ω) of the wheels `t_ns` into command `e`'s acting: from its start towards it.
+    fn response(&self, e: Issued, t_ns: u64) -> (f64, f64) {
+        let elapsed = t_ns.saturating_sub(e.t_ns) as f64;
+        let left = if self.lag_ns > 0.0 {
+            (-elapsed / self.lag_ns).exp()
+        } else {
+            0.0
+        };
+        let towards = |start: f64, goal: f64| goal + (start - goal) * left;
+        (
+            towards(e.start.0, e.command.0),
+            towards(e.start.1, e.command.1),
+        )
+    }
+
+    /// (v, ω) of the wheels at issue time `t_ns`, under the commands issued until then;
+    /// standing still before the first.
     fn at(&self, t_ns: u64) -> (f64, f64) {
         let cap = self.entries.len();
         for i in (0..self.len).rev() {
-            let (t, v, w) = self.entries[(self.head + i) % cap];
-            if t <= t_ns {
-                return (v, w);
+            let e = self.entries[(self.head + i) % cap];
+            if e.t_ns <= t_ns {
+                return self.response(e, t_ns);
             }
         }
         (0.0, 0.0)
@@ -134,7 +183,10 @@ pub struct Controller {
     min_speed_mps: f64,
     speed_error_gain: f64,
     speed_curvature_gain_m: f64,
+    /// From issue to the wheels' response \[ns\].
     actuation_delay_ns: u64,
+    /// From issue to the command's effect: the delay and the motors' time constant \[ns\].
+    effect_ns: u64,
     coast_ns: u64,
     min_confidence: f32,
     lookahead_m: f64,
@@ -169,7 +221,8 @@ impl Controller {
         let k = &config.kinematics;
         // Commands needed by the prediction: from (capture − delay) to now, with the frame at
         // most `coast_s` (+ a margin) old.
-        let horizon_s = c.coast_s + 2.0 * c.actuation_delay_s + 0.5;
+        let effect_s = k.actuation_delay_s + k.motor_time_constant_s;
+        let horizon_s = c.coast_s + 2.0 * effect_s + 0.5;
         let capacity = (horizon_s * config.executor.rate_hz).ceil() as usize + 4;
         let memory = DirectionMemory::new(
             c.straight_band_deg.to_radians(),
@@ -189,7 +242,8 @@ impl Controller {
             min_speed_mps: c.min_speed_mps,
             speed_error_gain: c.speed_error_gain,
             speed_curvature_gain_m: c.speed_curvature_gain_m,
-            actuation_delay_ns: (c.actuation_delay_s * 1e9) as u64,
+            actuation_delay_ns: (k.actuation_delay_s * 1e9) as u64,
+            effect_ns: (effect_s * 1e9) as u64,
             coast_ns: (c.coast_s * 1e9) as u64,
             min_confidence: c.min_confidence as f32,
             lookahead_m: config.control.lookahead_m,
@@ -197,7 +251,7 @@ impl Controller {
             filter_ns: 0,
             measured_ns: 0,
             last_pid_ns: None,
-            history: History::new(capacity),
+            history: History::new(capacity, k.motor_time_constant_s),
             crossing,
             last_update_ns: None,
             last: STOPPED,
@@ -335,7 +389,7 @@ impl Controller {
             // where the road ends, from where the command computed now will act), corrected
             // while straight by the estimates the gate admits: carried to now, and counted as
             // fresh for the coast timeout (which restarts when the crossing ends).
-            let lead_m = self.last.v_mps * self.actuation_delay_ns as f64 * 1e-9;
+            let lead_m = self.last.v_mps * self.effect_ns as f64 * 1e-9;
             let kappa = self.crossing.curvature(lead_m);
             self.filter.hold_curvature(kappa);
             if let Some(e) = fresh
@@ -362,7 +416,7 @@ impl Controller {
         self.predict(
             &mut predicted,
             self.filter_ns,
-            now_ns.saturating_add(self.actuation_delay_ns),
+            now_ns.saturating_add(self.effect_ns),
         );
         let lane = LaneArc {
             d: predicted.x[0],
@@ -478,8 +532,8 @@ impl Controller {
         self.filter_ns = self.filter_ns.max(t_ns);
     }
 
-    /// Predict `filter` from `from_ns` to `to_ns` with the commands acting on the wheels then
-    /// (each `actuation_delay` after it was issued); at most [`MAX_PREDICT_S`] of it.
+    /// Predict `filter` from `from_ns` to `to_ns` with what the wheels were doing then (the
+    /// response to commands issued `actuation_delay` before); at most [`MAX_PREDICT_S`] of it.
     fn predict(&self, filter: &mut LaneFilter, from_ns: u64, to_ns: u64) {
         let max_ns = (MAX_PREDICT_S * 1e9) as u64;
         let mut t = from_ns.max(to_ns.saturating_sub(max_ns));
@@ -613,11 +667,33 @@ mod tests {
             "predicted heading {predicted:?}"
         );
         let mut no_delay = cfg.clone();
-        no_delay.control.actuation_delay_s = 0.0;
+        no_delay.kinematics.actuation_delay_s = 0.0;
+        no_delay.kinematics.motor_time_constant_s = 0.0;
         let mut raw = Controller::new(&no_delay);
         raw.update(Some(&estimate(0.0, 0.0, t)), t);
         assert!(raw.last_command().omega_radps.abs() < 1e-9);
         assert!(predicted.omega_radps < -0.1, "{predicted:?}");
+    }
+
+    #[test]
+    fn the_history_follows_each_command_with_the_motors_lag() {
+        let mut h = History::new(8, 0.2);
+        h.push(1_000_000_000, 0.3, 2.0);
+        assert_eq!(
+            h.at(999_999_999),
+            (0.0, 0.0),
+            "standing still before the first"
+        );
+        let (v, w) = h.at(1_200_000_000);
+        let reached = 1.0 - (-1.0f64).exp();
+        assert!((v - 0.3 * reached).abs() < 1e-9 && (w - 2.0 * reached).abs() < 1e-9);
+        // A new command starts from where the wheels are, not from the old command.
+        h.push(1_200_000_000, 0.3, 0.0);
+        let (_, w) = h.at(1_400_000_000);
+        assert!((w - 2.0 * reached * (-1.0f64).exp()).abs() < 1e-9, "{w}");
+        let mut instant = History::new(8, 0.0);
+        instant.push(1_000_000_000, 0.3, 2.0);
+        assert_eq!(instant.at(1_000_000_000), (0.3, 2.0));
     }
 
     #[test]

@@ -142,13 +142,36 @@ fn without_latency_compensation_a_long_delay_hurts_more() {
         ..spec(1, 30.0)
     };
     let mut compensated = Config::default();
-    compensated.control.actuation_delay_s = 0.5;
+    compensated.kinematics.actuation_delay_s = 0.5;
     let mut naive = Config::default();
-    naive.control.actuation_delay_s = 0.0;
+    naive.kinematics.actuation_delay_s = 0.0;
+    naive.kinematics.motor_time_constant_s = 0.0;
     let a = series("zigzag", &compensated, &s)[0].metrics;
     let b = series("zigzag", &naive, &s)[0].metrics;
     let score = |m: &ducklane::sim::world::RunMetrics| m.mean_abs_offset_m + m.out_of_lane_s;
     assert!(score(&a) < score(&b), "compensated {a:?} vs naive {b:?}");
+}
+
+#[test]
+fn a_heavy_motor_lag_is_tracked_better_when_the_kinematics_describe_it() {
+    // A robot whose wheels follow a command with a 0.5 s time constant, after 0.15 s of delay.
+    // The controller told of that lag predicts what the commands in flight still do and keeps
+    // its offset; the one assuming the DB21M's lighter motors (0.05 s) overshoots and weaves.
+    let mut heavy = Config::default();
+    heavy.sim.motor_time_constant_s = 0.5;
+    let s = SeriesSpec {
+        delay_s: Some(0.15),
+        ..spec(1, 30.0)
+    };
+    let mut told = heavy.clone();
+    told.kinematics.actuation_delay_s = 0.15;
+    told.kinematics.motor_time_constant_s = 0.5;
+    let a = series("zigzag", &told, &s)[0].metrics;
+    let b = series("zigzag", &heavy, &s)[0].metrics;
+    assert!(
+        a.out_of_lane_s == 0.0 && a.mean_abs_offset_m < 0.5 * b.mean_abs_offset_m,
+        "told {a:?} vs untold {b:?}"
+    );
 }
 
 #[test]
