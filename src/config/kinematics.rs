@@ -1,4 +1,5 @@
-//! `[kinematics]`: Duckietown's inverse kinematics constants (dt-car-interface).
+//! `[kinematics]`: Duckietown's inverse kinematics constants (dt-car-interface), and how the
+//! wheels answer a command in time (delay, first-order lag).
 
 use serde::{Deserialize, Serialize};
 

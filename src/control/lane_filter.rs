@@ -206,13 +206,8 @@ impl LaneFilter {
     fn restart(&mut self, z: Vector3<f64>, r: Matrix3<f64>) {
         self.x = z;
         self.p = r;
-        if r[(2, 2)] > KAPPA_PRIOR_STD.powi(2) {
-            // Unmeasured: the curvature is the prior's, uncorrelated with d and θ.
-            self.x[2] = 0.0;
-            self.p.row_mut(2).fill(0.0);
-            self.p.column_mut(2).fill(0.0);
-            self.p[(2, 2)] = KAPPA_PRIOR_STD.powi(2);
-        }
+        // Unmeasured (the measurement carries the filter's own κ): the prior's variance.
+        self.p[(2, 2)] = r[(2, 2)].min(KAPPA_PRIOR_STD.powi(2));
         self.started = true;
         self.refusals = 0;
     }
