@@ -278,11 +278,14 @@ mod tests {
         let mut f = LaneFilter::new(ProcessNoise::default());
         f.update(Vector3::new(0.01, 0.45, 0.0), unmeasured);
         assert_eq!(f.p[(2, 2)], KAPPA_PRIOR_STD.powi(2));
-        // Creeping off at 5 cm/s while the heading is seen 0.1 rad lower each frame (the fit
+        // Creeping off at 5 cm/s while the heading is seen 0.03 rad lower each frame (the fit
         // of a bend without curvature shifting): the curvature stays a Duckietown one.
         for i in 1..=4 {
             f.predict(0.05, 0.0, 1.0 / 30.0);
-            f.update(Vector3::new(0.01, 0.45 - 0.03 * i as f64, f.x[2]), unmeasured);
+            f.update(
+                Vector3::new(0.01, 0.45 - 0.03 * i as f64, f.x[2]),
+                unmeasured,
+            );
         }
         assert!(f.x[2].abs() < KAPPA_PRIOR_STD, "{}", f.x);
     }
