@@ -23,7 +23,7 @@ pub const HEADING_GATE_CHI2: f64 = 10.83;
 /// bends tighter than the right lane's ~0.17 m radius (5.9 m⁻¹). A start from an estimate
 /// without curvature takes this, not the estimate's "unmeasured" variance: with that one a
 /// heading seen a little off, at a start's low speed (where `θ̇ = ω − v·κ` ties θ to κ weakly),
-/// became a bend of 20-30 m⁻¹.
+/// became a bend of up to 27 m⁻¹.
 pub const KAPPA_PRIOR_STD: f64 = 6.0;
 
 /// Process noise of the filter: variance added per second and per metre driven.
