@@ -33,12 +33,13 @@ impl KinematicsConfig {
         v.range("limit", self.limit, 0.0, 1.0);
         v.range("v_max_mps", self.v_max_mps, 0.0, 2.0);
         v.range("omega_max_radps", self.omega_max_radps, 0.0, 20.0);
-        v.range("actuation_delay_s", self.actuation_delay_s, 0.0, 1.0);
-        v.range(
-            "motor_time_constant_s",
-            self.motor_time_constant_s,
-            0.0,
-            1.0,
-        );
+        validate_motor_response(v, self.actuation_delay_s, self.motor_time_constant_s);
     }
+}
+
+/// The ranges of a motor response, `actuation_delay_s` and `motor_time_constant_s`: the
+/// controller's model of it here, the simulated robot's true one in `[sim]`.
+pub(super) fn validate_motor_response(v: &mut Validator, delay_s: f64, time_constant_s: f64) {
+    v.range("actuation_delay_s", delay_s, 0.0, 1.0);
+    v.range("motor_time_constant_s", time_constant_s, 0.0, 1.0);
 }

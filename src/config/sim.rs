@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::Validator;
+use super::kinematics::validate_motor_response;
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -25,13 +26,7 @@ impl SimConfig {
             "a map name or path is needed",
         );
         v.range("physics_dt_s", self.physics_dt_s, 0.0005, 0.05);
-        v.range("actuation_delay_s", self.actuation_delay_s, 0.0, 1.0);
-        v.range(
-            "motor_time_constant_s",
-            self.motor_time_constant_s,
-            0.0,
-            1.0,
-        );
+        validate_motor_response(v, self.actuation_delay_s, self.motor_time_constant_s);
         v.range("noise_std", self.noise_std, 0.0, 64.0);
     }
 }
