@@ -885,27 +885,30 @@ mod tests {
     #[test]
     fn where_the_road_ends_past_the_line_the_robot_turns_right_along_its_lane() {
         let cfg = config(ControlMode::Fused);
-        let mut c = Controller::new(&cfg);
-        // A white line across the path 0.55 m past the stop line.
-        let mut t = approach_line(&mut c, Some(0.55));
-        // Inside, the lines read straight ahead: not taken while turning.
-        let (mut driven, mut turned) = (0.0, 0.0);
-        while driven < 0.2 + std::f64::consts::FRAC_PI_2 * 0.17 + 0.1 {
-            c.update(Some(&estimate(0.0, 0.0, t)), t);
-            let cmd = c.last_command();
-            assert_eq!(cmd.state, ControlState::Tracking, "{cmd:?}");
-            let dt = PERIOD_NS as f64 * 1e-9;
-            if driven < 0.1 {
-                assert!(cmd.omega_radps.abs() < 0.1, "{driven:.2} m: {cmd:?}");
+        // A white line across the path 0.55 m past the stop line, as a calibrated camera
+        // measures it, and 0.3 m past, as one with its pitch a few degrees off does.
+        for past_m in [0.55, 0.3] {
+            let mut c = Controller::new(&cfg);
+            let mut t = approach_line(&mut c, Some(past_m));
+            // Inside, the lines read straight ahead: not taken while turning.
+            let (mut driven, mut turned) = (0.0, 0.0);
+            while driven < 0.2 + std::f64::consts::FRAC_PI_2 * 0.17 + 0.1 {
+                c.update(Some(&estimate(0.0, 0.0, t)), t);
+                let cmd = c.last_command();
+                assert_eq!(cmd.state, ControlState::Tracking, "{cmd:?}");
+                let dt = PERIOD_NS as f64 * 1e-9;
+                if driven < 0.1 {
+                    assert!(cmd.omega_radps.abs() < 0.1, "{driven:.2} m: {cmd:?}");
+                }
+                driven += cmd.v_mps * dt;
+                turned += cmd.omega_radps * dt;
+                t += PERIOD_NS;
             }
-            driven += cmd.v_mps * dt;
-            turned += cmd.omega_radps * dt;
-            t += PERIOD_NS;
+            assert!(
+                (turned + std::f64::consts::FRAC_PI_2).abs() < 0.35,
+                "{past_m} m past: a quarter turn right: {turned:.2} rad"
+            );
         }
-        assert!(
-            (turned + std::f64::consts::FRAC_PI_2).abs() < 0.35,
-            "a quarter turn right: {turned:.2} rad"
-        );
     }
 
     /// A frame in which nothing was found.
