@@ -88,8 +88,10 @@ impl LaneFilter {
         self.started
     }
 
-    /// Forget the state (the lane was lost for good).
+    /// Forget the state (the lane was lost for good): the next start takes an unmeasured
+    /// curvature as the prior's mean, straight, not the lane of before the loss.
     pub fn clear(&mut self) {
+        self.x = Vector3::zeros();
         self.started = false;
         self.refusals = 0;
     }
@@ -288,6 +290,16 @@ mod tests {
             );
         }
         assert!(f.x[2].abs() < KAPPA_PRIOR_STD, "{}", f.x);
+    }
+
+    #[test]
+    fn a_cleared_filter_forgets_the_lane_it_had() {
+        let mut f = LaneFilter::new(ProcessNoise::default());
+        f.update(Vector3::new(0.02, 0.1, 3.0), r());
+        f.clear();
+        assert!(!f.started());
+        // What the controller hands a restart as the unmeasured curvature is the state's.
+        assert_eq!(f.x, Vector3::zeros());
     }
 
     #[test]
