@@ -28,9 +28,9 @@ use std::f64::consts::FRAC_PI_2;
 
 /// A road end this far past the stop line's near edge is the far side of the crossing road
 /// \[m\]: a Duckietown tile (0.585 m) less the line's place on it (gym-duckietown: 0.52-0.56),
-/// as a camera whose pitch or field of view is off by a fifth measures it: distances that far
-/// shrink more than the stop line's (0.55 m past a line seen at 0.30 m was measured as 0.31 m
-/// with the pitch 2.7° low).
+/// or less, as a camera whose pitch or field of view is off measures it (the gym randomises
+/// both by ±20 %): far floor shrinks more than near floor. With the pitch 2.7° low, 0.55 m past
+/// a line seen at 0.30 m was measured as 0.31 m.
 pub const ROAD_END_PAST_LINE_M: std::ops::Range<f32> = 0.25..0.7;
 /// Sightings of a road end past the line that commit the approach to the turn: one frame can
 /// be a glint.
