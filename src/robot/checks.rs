@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 
+use super::response::{StepDrive, StepResponse};
 use super::trim::{AGREEMENT, MAX_RUNS, TrimDrive, TrimRun, calibrate, kinematics_yaml};
 use super::{bring_up, bring_up_board};
 use crate::config::Config;
@@ -190,55 +191,17 @@ pub fn trim(c: &Config, how: TrimDrive, out: Option<&Path>, simulate: Option<f64
             r.trim, r.ticks.left, r.ticks.right, r.next_trim
         )
     };
-    let found = match simulate {
-        Some(mismatch) => {
-            let world = crate::sim::episode::straight_world(c, mismatch)?;
-            println!(
-                "simulated robot on map {:?}: right motor {:+.3}, left {:+.3} of nominal",
-                c.sim.map, mismatch, -mismatch
-            );
-            calibrate(
-                &mut world.drive(),
-                &world.clock(),
-                &world.encoders(),
-                &c.kinematics,
-                how,
-                stop,
-                print,
-            )?
-        }
-        None => {
-            let mut board = bring_up_board(c)?;
-            for line in &board.report {
-                println!("{line}");
-            }
-            stop_on_panic(board.drive.emergency_stop());
-            let Some(chip) = board.gpio.chip() else {
-                anyhow::bail!(
-                    "the encoders need the GPIO character device (hardware.gpio_backend = \"cdev\")"
-                );
-            };
-            let encoders = crate::hal::encoders::GpioEncoders::start(
-                chip,
-                c.hardware.encoder_left_line,
-                c.hardware.encoder_right_line,
-                board.drive.directions(),
-            )?;
-            println!(
-                "Wheels on the floor, about {:.1} m clear ahead! Ctrl-C stops at any time.",
-                MAX_RUNS as f64 * how.speed_mps * (how.seconds + 0.5)
-            );
-            calibrate(
-                &mut board.drive,
-                &MonotonicClock,
-                &encoders,
-                &c.kinematics,
-                how,
-                stop,
-                print,
-            )?
-        }
-    };
+    let simulated = simulate.map(|mismatch| {
+        println!(
+            "simulated robot on map {:?}: right motor {:+.3}, left {:+.3} of nominal",
+            c.sim.map, mismatch, -mismatch
+        );
+        (c.clone(), mismatch)
+    });
+    let clear_m = MAX_RUNS as f64 * how.speed_mps * (how.seconds + 0.5);
+    let found = on_the_wheels(c, simulated, clear_m, |drive, clock, encoders| {
+        calibrate(drive, clock, encoders, &c.kinematics, how, stop, print)
+    })?;
     let Some(trim) = found else {
         println!("interrupted: motors stopped, nothing written");
         return Ok(());
@@ -255,6 +218,105 @@ pub fn trim(c: &Config, how: TrimDrive, out: Option<&Path>, simulate: Option<f64
         "trim {trim:+.4} (confirmed by two runs within {AGREEMENT}) written to {}",
         path.display()
     );
+    Ok(())
+}
+
+/// Run `measure` with the robot's wheels, clock and encoders (after saying how much floor it
+/// needs clear ahead), or with those of the built-in simulator's straight world: `simulated`
+/// is the configuration it is built from and its motor mismatch.
+fn on_the_wheels<R>(
+    c: &Config,
+    simulated: Option<(Config, f64)>,
+    clear_m: f64,
+    measure: impl FnOnce(&mut dyn Drive, &dyn Clock, &dyn Encoders) -> Result<R>,
+) -> Result<R> {
+    if let Some((sim, mismatch)) = simulated {
+        let world = crate::sim::episode::straight_world(&sim, mismatch)?;
+        return measure(&mut world.drive(), &world.clock(), &world.encoders());
+    }
+    let mut board = bring_up_board(c)?;
+    for line in &board.report {
+        println!("{line}");
+    }
+    stop_on_panic(board.drive.emergency_stop());
+    let Some(chip) = board.gpio.chip() else {
+        anyhow::bail!(
+            "the encoders need the GPIO character device (hardware.gpio_backend = \"cdev\")"
+        );
+    };
+    let encoders = crate::hal::encoders::GpioEncoders::start(
+        chip,
+        c.hardware.encoder_left_line,
+        c.hardware.encoder_right_line,
+        board.drive.directions(),
+    )?;
+    println!("Wheels on the floor, about {clear_m:.1} m clear ahead! Ctrl-C stops at any time.");
+    measure(&mut board.drive, &MonotonicClock, &encoders)
+}
+
+/// `ducklane hw response`: `runs` step runs (`how`), each fit printed, then their mean as the
+/// `[kinematics]` lines to put in the robot's configuration. `simulate`: in the built-in
+/// simulator, its motors with this delay and time constant \[s\].
+pub fn response(
+    c: &Config,
+    how: StepDrive,
+    runs: usize,
+    simulate: Option<(f64, f64)>,
+) -> Result<()> {
+    let stop = catch_signals();
+    let simulated = simulate.map(|(delay_s, time_constant_s)| {
+        println!(
+            "simulated robot on map {:?}: delay {delay_s} s, time constant {time_constant_s} s",
+            c.sim.map
+        );
+        let mut sim = c.clone();
+        sim.sim.actuation_delay_s = delay_s;
+        sim.sim.motor_time_constant_s = time_constant_s;
+        (sim, 0.0)
+    });
+    let clear_m = runs as f64 * how.distance_m();
+    let fits = on_the_wheels(c, simulated, clear_m, |drive, clock, encoders| {
+        let mut fits = Vec::with_capacity(runs);
+        for run in 1..=runs {
+            let Some(r) =
+                super::response::measure(drive, clock, encoders, &c.kinematics, how, stop)?
+            else {
+                return Ok(None);
+            };
+            println!(
+                "run {run}: {:.0} ticks after the step from {} to {} m/s: delay {:.3} s, time \
+                 constant {:.3} s (fit RMS {:.2} ticks)",
+                r.ticks, how.from_mps, how.to_mps, r.delay_s, r.time_constant_s, r.rms_ticks
+            );
+            fits.push(r);
+        }
+        Ok(Some(fits))
+    })?;
+    let Some(fits) = fits else {
+        println!("interrupted: motors stopped");
+        return Ok(());
+    };
+    let n = fits.len() as f64;
+    let delay = fits.iter().map(|r| r.delay_s).sum::<f64>() / n;
+    let tau = fits.iter().map(|r| r.time_constant_s).sum::<f64>() / n;
+    let spread = |f: fn(&StepResponse) -> f64| {
+        let (lo, hi) = fits
+            .iter()
+            .map(f)
+            .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        hi - lo
+    };
+    println!(
+        "mean of {runs} run(s) (spread: delay {:.3} s, time constant {:.3} s); for the robot's \
+         configuration:\n[kinematics]\nactuation_delay_s = {delay:.3}\nmotor_time_constant_s = {tau:.3}",
+        spread(|r| r.delay_s),
+        spread(|r| r.time_constant_s)
+    );
+    if spread(|r| r.delay_s) > 0.03 || spread(|r| r.time_constant_s) > 0.05 {
+        println!(
+            "the runs disagree: the wheels may slip, or the floor may not be level; measure again"
+        );
+    }
     Ok(())
 }
 

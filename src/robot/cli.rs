@@ -78,6 +78,32 @@ pub enum HwCommand {
         #[arg(long, allow_hyphen_values = true, value_parser = in_range(-0.3, 0.3))]
         simulate: Option<f64>,
     },
+    /// Measure how the wheels answer a command, for `[kinematics] actuation_delay_s` and
+    /// `motor_time_constant_s`: straight runs (wheels on the floor, about a metre clear
+    /// ahead per run) that step from a low to a higher speed, the encoders fitted with a delay
+    /// and a first-order lag. Prints the lines to put in the configuration; writes nothing.
+    /// Ctrl-C stops at any time.
+    Response {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Speed before the step [m/s], 0.05..=0.3.
+        #[arg(long, default_value_t = 0.1, value_parser = in_range(0.05, 0.3))]
+        from: f64,
+        /// Speed after the step [m/s], 0.1..=0.5; at least 0.1 above --from.
+        #[arg(long, default_value_t = 0.3, value_parser = in_range(0.1, 0.5))]
+        to: f64,
+        /// Time recorded after each step [s], 0.5..=3.
+        #[arg(long, default_value_t = 1.5, value_parser = in_range(0.5, 3.0))]
+        seconds: f64,
+        /// Step runs, 1..=5.
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=5))]
+        runs: u8,
+        /// Measure in the built-in simulator instead, its motors with this delay and time
+        /// constant [s] (each 0..=0.4): what the measurement should find.
+        #[arg(long, num_args = 2, value_names = ["DELAY_S", "TIME_CONSTANT_S"],
+              value_parser = in_range(0.0, 0.4))]
+        simulate: Option<Vec<f64>>,
+    },
     /// Light each physical LED in turn (to check their order), then each status colour.
     Leds {
         #[arg(long)]
@@ -173,6 +199,31 @@ pub fn hw(cmd: &HwCommand) -> Outcome {
             out.as_deref(),
             *simulate,
         ),
+        HwCommand::Response {
+            config,
+            from,
+            to,
+            seconds,
+            runs,
+            simulate,
+        } => {
+            if to - from < 0.1 {
+                return Err(Failure::usage(anyhow!(
+                    "--to {to} m/s is less than 0.1 above --from {from} m/s: too small a step \
+                     to measure"
+                )));
+            }
+            super::checks::response(
+                &load(config)?,
+                super::response::StepDrive {
+                    from_mps: *from,
+                    to_mps: *to,
+                    seconds: *seconds,
+                },
+                *runs as usize,
+                simulate.as_deref().map(|s| (s[0], s[1])),
+            )
+        }
         HwCommand::Stop { config } => super::stop_motors(&load(config)?).map(|report| {
             for line in report {
                 println!("{line}");

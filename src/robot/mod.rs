@@ -16,6 +16,7 @@
 pub mod checks;
 pub mod cli;
 pub mod drive;
+pub mod response;
 pub mod trim;
 
 use std::sync::Arc;

@@ -88,6 +88,33 @@ fn trim_in_the_simulator_writes_the_kinematics_file() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `hw response` in the simulator: the configuration lines it prints carry the simulated
+/// motors' delay and time constant; a step too small to measure is refused.
+#[test]
+fn response_in_the_simulator_prints_the_motors_delay_and_lag() {
+    let (code, out, err) = ducklane(&["hw", "response", "--simulate", "0.12", "0.2"]);
+    assert_eq!(code, 0, "{out}{err}");
+    let value = |key: &str| -> f64 {
+        out.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .unwrap_or_else(|| panic!("no {key} in {out}"))
+            .parse()
+            .unwrap()
+    };
+    assert!(out.contains("\n[kinematics]\n"), "{out}");
+    assert!(
+        (value("actuation_delay_s = ") - 0.12).abs() <= 0.015,
+        "{out}"
+    );
+    assert!(
+        (value("motor_time_constant_s = ") - 0.2).abs() <= 0.02,
+        "{out}"
+    );
+    let (code, _, err) = ducklane(&["hw", "response", "--from", "0.25", "--to", "0.3"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("too small a step"), "{err}");
+}
+
 #[test]
 fn wheel_check_refuses_a_high_duty() {
     let (code, _, err) = ducklane(&["hw", "wheels", "--duty", "0.9"]);
