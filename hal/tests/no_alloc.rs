@@ -3,11 +3,9 @@
 //! and the encoder counter, measured on the test's thread with a counting global allocator
 //! after a warm-up. One test function, because the allocator is global to this test binary.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::io;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use ducklane_hal::encoders::{TickCounter, Wheel, WheelDirections};
 use ducklane_hal::gpio::OutputLine;
@@ -18,33 +16,15 @@ use ducklane_hal::v4l2::exposure::{AeParams, AutoExposure, roi_brightness};
 use ducklane_hal::v4l2::queue::{BufferQueue, Dequeued, Drain, FLAG_TIMESTAMP_MONOTONIC};
 use ducklane_hal::{Drive, Frame, HalError, PixelFormat, WheelDuty};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+// The main crate's zero-allocation tests use the same file.
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{CountingAlloc, count_here};
 
-thread_local! {
-    // Only the test's own thread counts: the test harness's threads allocate in their own
-    // right (a loaded machine's CI counted 2 such allocations in the window). Const-initialised,
-    // so reading it never allocates.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator, only counting.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-}
-
+// Only the test's own thread counts: the test harness's threads allocate in their own right (a
+// loaded machine's CI counted 2 such allocations in the window).
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 /// A bus that only counts (a recording bus would allocate its log).
 #[derive(Clone, Default)]
@@ -118,7 +98,6 @@ impl BufferQueue for ArrayQueue {
 
 #[test]
 fn driver_hot_paths_do_not_allocate() {
-    COUNTING.with(|c| c.set(true));
     let bus = CountingBus::default();
     let right = RightLines {
         in1: Arc::new(CountingLine(AtomicU64::new(0))),
@@ -194,22 +173,24 @@ fn driver_hot_paths_do_not_allocate() {
     for i in 0..100 {
         cycle(i);
     }
-    let before = ALLOCS.load(Ordering::SeqCst);
-    assert!(before > 0, "the counting allocator is installed");
-    for i in 100..2100 {
-        cycle(i);
-    }
-    let after = ALLOCS.load(Ordering::SeqCst);
-    assert_eq!(after - before, 0, "allocations in 2000 driver cycles");
+    let (_, installed) = count_here(|| std::hint::black_box(Box::new(1u8)));
+    assert_eq!(installed.allocs, 1, "the counting allocator is installed");
+    let (_, counted) = count_here(|| {
+        for i in 100..2100 {
+            cycle(i);
+        }
+    });
+    assert_eq!(counted.allocs, 0, "allocations in 2000 driver cycles");
     // The emergency stop latches the drive (later commands are refused), so it comes last.
-    for _ in 0..100 {
-        estop.stop_now();
-        assert!(drive.set(WheelDuty::new(0.5, 0.5)).is_err());
-        drive.stop().unwrap();
-    }
+    let (_, counted) = count_here(|| {
+        for _ in 0..100 {
+            estop.stop_now();
+            assert!(drive.set(WheelDuty::new(0.5, 0.5)).is_err());
+            drive.stop().unwrap();
+        }
+    });
     assert_eq!(
-        ALLOCS.load(Ordering::SeqCst) - after,
-        0,
+        counted.allocs, 0,
         "allocations in emergency stops and refused commands"
     );
     assert!(drain.stats().delivered > 1000);

@@ -1,5 +1,7 @@
 //! Helpers shared by the integration tests.
 
+// One counting allocator for every zero-allocation test, the hal's included.
+#[path = "../../hal/tests/support/counting_alloc.rs"]
 pub mod counting_alloc;
 pub mod hut;
 
