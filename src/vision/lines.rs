@@ -33,8 +33,7 @@
 //! Per marking: `min(1, inliers / 24)` of its points that fit the arc; a marking counts as found
 //! with at least `MIN_POINTS` (10) of them. Combined: `1 − (1 − c_yellow)(1 − c_white)` times
 //! `exp(−rms / 2 cm)` of the arc's residuals. The estimate also carries the arc's standard
-//! deviations, the lane filter's measurement noise, widened by the road's other shapes that
-//! explain the points nearly as well ([`shape_ambiguity`]).
+//! deviations, the lane filter's measurement noise.
 
 use std::sync::Arc;
 
@@ -47,7 +46,6 @@ use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::Projection;
 use crate::lane::{LaneEstimate, LaneStd, LinesFound};
-use nalgebra::{Matrix3, Vector3};
 
 /// Floor before a stop line that is not the lane's \[m\]: where the line meets the white edge,
 /// the edge's corner into the side road begins (a tape's width, and the blur of the seam).
@@ -67,9 +65,6 @@ const MAX_MARKING_WEIGHT: f64 = 4.0;
 const LANE_WIDTH_GAIN: f64 = 0.1;
 /// The running lane width stays within this of the configured one \[m\].
 const MAX_LANE_WIDTH_CHANGE_M: f64 = 0.05;
-/// The least likelihood, relative to the best shape's, of a shape whose difference from the
-/// chosen fit widens the estimate's noise ([`shape_ambiguity`]).
-const OCCAM_WINDOW: f64 = 0.05;
 /// What a free curvature costs before it replaces the road's own bend or straight \[χ²\].
 const FREE_CURVATURE_COST: f64 = 1.0;
 /// A marking needs this many floor points (two or three segments) to count as found: a
@@ -380,12 +375,8 @@ impl LaneFitter {
             )
         };
         let straight = by_shape(0.0);
-        let shapes = [
-            straight,
-            bends.first().and_then(|&k| by_shape(k)),
-            bends.get(1).and_then(|&k| by_shape(k)),
-        ];
-        let mut best = lowest_cost(shapes.iter().copied());
+        let mut best =
+            lowest_cost(std::iter::once(straight).chain(bends.iter().map(|&k| by_shape(k))));
         if curvable
             && let Some(b) = best
             && let Some(free) = fit(b.arc, true)
@@ -395,14 +386,11 @@ impl LaneFitter {
         }
         // The centre line decides the road's shape: a bend that the yellow line does not follow
         // as well as the straight lane does is a side road's white edge at an intersection.
-        let implausible = |b: &ArcFit| {
-            straight.is_some_and(|s| {
-                b.arc.kappa != 0.0
-                    && s.inliers[0] >= MIN_POINTS
-                    && (b.inliers[0] as f64) < YELLOW_KEPT * s.inliers[0] as f64
-            })
-        };
-        if best.is_some_and(|b| implausible(&b)) {
+        if let (Some(b), Some(s)) = (best, straight)
+            && b.arc.kappa != 0.0
+            && s.inliers[0] >= MIN_POINTS
+            && (b.inliers[0] as f64) < YELLOW_KEPT * s.inliers[0] as f64
+        {
             best = straight;
         }
         let curved = best.is_some_and(|b| b.arc.kappa != 0.0);
@@ -446,8 +434,7 @@ impl LaneFitter {
         est.offset_m = arc.arc.d as f32;
         est.curvature_per_m = curved.then_some(arc.arc.kappa as f32);
         est.confidence = ((1.0 - miss) * (-arc.rms_m / 0.02).exp()).clamp(0.0, 1.0) as f32;
-        let alternatives = shapes.iter().flatten().filter(|s| !implausible(s));
-        let c = &(arc.covariance + shape_ambiguity(alternatives, &arc));
+        let c = &arc.covariance;
         est.std = LaneStd {
             offset_m: c[(0, 0)].max(0.0).sqrt() as f32,
             heading_rad: c[(1, 1)].max(0.0).sqrt() as f32,
@@ -459,39 +446,6 @@ impl LaneFitter {
         };
         est
     }
-}
-
-/// The spread of the road's shapes about the `chosen` fit (d, θ, κ): each shape's difference
-/// from it, weighted by its likelihood relative to the best explanation, `exp(−Δcost / 2)`.
-///
-/// Why: a fit's covariance holds for its own shape. When a straight lane and a bend explain the
-/// points about equally well (a short stretch of lane before a stop line, a curve's entry),
-/// their headings can differ by half a radian; which one is reported is then a coin toss, and
-/// the lane filter must see that doubt in the measurement noise, not a few hundredths of a
-/// radian. Shapes whose likelihood is below [`OCCAM_WINDOW`] of the best one's are left out,
-/// as Bayesian model averaging's Occam's window does (Madigan and Raftery, 1994): the data have
-/// ruled them out, and their large differences would otherwise widen every clean frame's noise.
-fn shape_ambiguity<'a>(
-    alternatives: impl Iterator<Item = &'a ArcFit> + Clone,
-    chosen: &ArcFit,
-) -> Matrix3<f64> {
-    let least = alternatives
-        .clone()
-        .fold(chosen.cost, |least, s| least.min(s.cost));
-    let weight = |cost: f64| (-(cost - least) / 2.0).exp();
-    let mut total = weight(chosen.cost);
-    let mut spread = Matrix3::zeros();
-    for s in alternatives.filter(|s| s.arc != chosen.arc && weight(s.cost) >= OCCAM_WINDOW) {
-        let w = weight(s.cost);
-        let delta = Vector3::new(
-            s.arc.d - chosen.arc.d,
-            s.arc.theta - chosen.arc.theta,
-            s.arc.kappa - chosen.arc.kappa,
-        );
-        spread += delta * delta.transpose() * w;
-        total += w;
-    }
-    spread / total
 }
 
 /// The fit of lowest cost among `fits`.
@@ -697,50 +651,6 @@ mod tests {
         assert!(e.heading_rad.abs() < 0.02, "heading {}", e.heading_rad);
         assert!(e.curvature_per_m.is_none_or(|k| k.abs() < 0.5), "{e:?}");
         assert!(e.confidence > 0.5, "{e:?}");
-    }
-
-    fn shape(theta: f64, kappa: f64, cost: f64) -> ArcFit {
-        ArcFit {
-            arc: LaneArc {
-                d: 0.0,
-                theta,
-                kappa,
-            },
-            width_delta_m: 0.0,
-            covariance: Matrix3::identity() * 1e-4,
-            inliers: [20, 20],
-            rms_m: 0.01,
-            cost,
-        }
-    }
-
-    #[test]
-    fn shapes_that_explain_the_points_as_well_widen_the_heading_noise() {
-        let straight = shape(-0.2, 0.0, 5.0);
-        let bend = shape(0.3, 2.5, 4.0);
-        let right = shape(-0.9, -5.9, 30.0);
-        let spread = shape_ambiguity([straight, bend, right].iter(), &bend);
-        // The straight lane's weight is exp(-1/2) of the bend's; the right bend is outside
-        // Occam's window.
-        let w = (-0.5f64).exp();
-        let expected = w / (1.0 + w) * 0.5 * 0.5;
-        assert!((spread[(1, 1)] - expected).abs() < 1e-9, "{spread}");
-        assert!(
-            (spread[(2, 2)] - w / (1.0 + w) * 2.5 * 2.5).abs() < 1e-9,
-            "{spread}"
-        );
-        // A shape far worse than the chosen one leaves its noise as it was.
-        let clear = shape_ambiguity([bend, shape(-0.2, 0.0, 10.0)].iter(), &bend);
-        assert_eq!(clear, Matrix3::zeros());
-    }
-
-    #[test]
-    fn a_clean_straight_lane_keeps_its_own_heading_noise() {
-        // The left bend fits these points at a cost 6.5 higher with a heading 0.55 rad off:
-        // outside Occam's window. Inside it, it would widen the straight fit's 0.055 to 0.12.
-        let e = estimate(0.02, 0.1);
-        assert!(e.curvature_per_m.is_none(), "{e:?}");
-        assert!(e.std.heading_rad < 0.07, "{e:?}");
     }
 
     #[test]
