@@ -86,20 +86,20 @@ pub enum HwCommand {
     Response {
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Speed before the step [m/s], 0.05..=0.3.
+        /// Speed before the step \[m/s\], 0.05..=0.3.
         #[arg(long, default_value_t = 0.1, value_parser = in_range(0.05, 0.3))]
         from: f64,
-        /// Speed after the step [m/s], 0.1..=0.5; at least 0.1 above --from.
+        /// Speed after the step \[m/s\], 0.1..=0.5; at least 0.1 above --from.
         #[arg(long, default_value_t = 0.3, value_parser = in_range(0.1, 0.5))]
         to: f64,
-        /// Time recorded after each step [s], 0.5..=3.
+        /// Time recorded after each step \[s\], 0.5..=3.
         #[arg(long, default_value_t = 1.5, value_parser = in_range(0.5, 3.0))]
         seconds: f64,
         /// Step runs, 1..=5.
         #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=5))]
         runs: u8,
         /// Measure in the built-in simulator instead, its motors with this delay and time
-        /// constant [s] (each 0..=0.4): what the measurement should find.
+        /// constant \[s\] (each 0..=0.4): what the measurement should find.
         #[arg(long, num_args = 2, value_names = ["DELAY_S", "TIME_CONSTANT_S"],
               value_parser = in_range(0.0, 0.4))]
         simulate: Option<Vec<f64>>,

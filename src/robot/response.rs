@@ -30,7 +30,7 @@ pub const SAMPLE_S: f64 = 0.005;
 const SETTLE_S: f64 = 0.8;
 /// Pause after each run, wheels stopped \[s\].
 const PAUSE_S: f64 = 0.5;
-/// The fitted dead time and time constant range over `0..=MAX_S` in steps of [`GRID_S`] \[s\].
+/// The fitted dead time and time constant range over `0..=MAX_S` in steps of `GRID_S` \[s\].
 pub const MAX_S: f64 = 0.4;
 const GRID_S: f64 = 0.005;
 /// Fewest ticks per wheel after the step for a fit to mean anything.
