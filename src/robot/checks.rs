@@ -306,13 +306,13 @@ pub fn response(
             .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
         hi - lo
     };
+    let (delay_spread, tau_spread) = (spread(|r| r.delay_s), spread(|r| r.time_constant_s));
     println!(
-        "mean of {runs} run(s) (spread: delay {:.3} s, time constant {:.3} s); for the robot's \
-         configuration:\n[kinematics]\nactuation_delay_s = {delay:.3}\nmotor_time_constant_s = {tau:.3}",
-        spread(|r| r.delay_s),
-        spread(|r| r.time_constant_s)
+        "mean of {runs} run(s) (spread: delay {delay_spread:.3} s, time constant \
+         {tau_spread:.3} s); for the robot's configuration:\n[kinematics]\n\
+         actuation_delay_s = {delay:.3}\nmotor_time_constant_s = {tau:.3}"
     );
-    if spread(|r| r.delay_s) > 0.03 || spread(|r| r.time_constant_s) > 0.05 {
+    if delay_spread > 0.03 || tau_spread > 0.05 {
         println!(
             "the runs disagree: the wheels may slip, or the floor may not be level; measure again"
         );
