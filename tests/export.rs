@@ -11,10 +11,6 @@ use ducklane::record::{CycleLog, LogCounters, LoggedFrame, Recorder, RecorderOpt
 use ducklane::vision::inspect::read_png_rgb;
 use ducklane::vision::roi::ycbcr_limited_to_rgb;
 
-fn temp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("ducklane-export-{name}-{}", std::process::id()))
-}
-
 /// The estimate of cycle `i`: none for cycle 1; no curvature, no paper angle and no stop line
 /// for cycle 2.
 fn estimate(i: u64) -> Option<LaneEstimate> {
@@ -45,16 +41,16 @@ fn command(i: u64) -> WheelDuty {
 }
 
 /// Write a log of `pixels.len()` cycles of `w`x`h` `format` frames; cycle `no_frame` (1-based)
-/// has no new frame. Returns the path.
+/// has no new frame, as `dir/run.dlog`. Returns the path.
 fn make_log(
-    name: &str,
+    dir: &Path,
     format: PixelFormat,
     (w, h): (u32, u32),
     pixels: &[Vec<u8>],
     no_frame: u64,
     keep_every_nth_frame: u32,
 ) -> PathBuf {
-    let path = temp(&format!("{name}.dlog"));
+    let path = dir.join("run.dlog");
     let mut rec = Recorder::create(
         &path,
         "",
@@ -89,7 +85,7 @@ fn make_log(
 }
 
 /// Six cycles of 8x4 RGB24, each frame a distinct pattern; cycle 3 has no frame.
-fn rgb_log(name: &str) -> (PathBuf, Vec<Vec<u8>>) {
+fn rgb_log(dir: &Path) -> (PathBuf, Vec<Vec<u8>>) {
     let pixels: Vec<Vec<u8>> = (0..6u8)
         .map(|k| {
             (0..8 * 4 * 3)
@@ -98,7 +94,7 @@ fn rgb_log(name: &str) -> (PathBuf, Vec<Vec<u8>>) {
         })
         .collect();
     (
-        make_log(name, PixelFormat::Rgb24, (8, 4), &pixels, 3, 1),
+        make_log(dir, PixelFormat::Rgb24, (8, 4), &pixels, 3, 1),
         pixels,
     )
 }
@@ -145,8 +141,9 @@ fn f32_field(s: &str) -> f32 {
 
 #[test]
 fn an_rgb_log_exports_every_frame_with_its_labels() {
-    let (log, pixels) = rgb_log("rgb");
-    let out = temp("rgb-out");
+    let tmp = tempfile::tempdir().unwrap();
+    let (log, pixels) = rgb_log(tmp.path());
+    let out = tmp.path().join("out");
     export(&log, &out, &[]);
     assert_eq!(
         pngs(&out),
@@ -199,14 +196,13 @@ fn an_rgb_log_exports_every_frame_with_its_labels() {
     let [stop, heading] = [12, 13].map(|i| f32_field(&r[i]));
     assert_eq!((stop, heading), (0.25, -0.0625));
     assert_eq!(f32_field(&r[14]), command(4).left);
-    std::fs::remove_dir_all(&out).unwrap();
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]
 fn the_readme_shows_the_labels_header_export_writes() {
-    let (log, _) = rgb_log("readme");
-    let out = temp("readme-out");
+    let tmp = tempfile::tempdir().unwrap();
+    let (log, _) = rgb_log(tmp.path());
+    let out = tmp.path().join("out");
     export(&log, &out, &[]);
     let labels = std::fs::read_to_string(out.join("labels.csv")).unwrap();
     let header = labels.lines().next().unwrap();
@@ -220,8 +216,9 @@ fn the_readme_shows_the_labels_header_export_writes() {
 
 #[test]
 fn size_scales_and_every_keeps_every_nth_frame() {
-    let (log, _) = rgb_log("size");
-    let out = temp("size-out");
+    let tmp = tempfile::tempdir().unwrap();
+    let (log, _) = rgb_log(tmp.path());
+    let out = tmp.path().join("out");
     let o = export(&log, &out, &["--size", "4x2", "--every", "2"]);
     // Frames with pixels: cycles 1, 2, 4, 5, 6; every second from the first: 1, 4, 6.
     assert_eq!(pngs(&out), ["000001.png", "000004.png", "000006.png"]);
@@ -232,8 +229,6 @@ fn size_scales_and_every_keeps_every_nth_frame() {
     let cycles: Vec<String> = csv(&out)[1..].iter().map(|r| r[1].clone()).collect();
     assert_eq!(cycles, ["1", "4", "6"]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("2 frames skipped by --every 2"));
-    std::fs::remove_dir_all(&out).unwrap();
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]
@@ -244,15 +239,16 @@ fn a_yuyv_log_is_converted_by_the_vision_converter() {
             (0..4u8).flat_map(move |p| [40 + 20 * p, 90 + 10 * y, 150 + 15 * p, 160 - 10 * y])
         })
         .collect();
+    let tmp = tempfile::tempdir().unwrap();
     let log = make_log(
-        "yuyv",
+        tmp.path(),
         PixelFormat::Yuyv,
         (8, 4),
         &[px.clone(), px.clone()],
         0,
         1,
     );
-    let out = temp("yuyv-out");
+    let out = tmp.path().join("out");
     export(&log, &out, &[]);
     assert_eq!(pngs(&out), ["000001.png", "000002.png"]);
     let (w, h, rgb) = read_png_rgb(&out.join("frames/000002.png")).unwrap();
@@ -266,30 +262,28 @@ fn a_yuyv_log_is_converted_by_the_vision_converter() {
             "pixel ({x}, {y})"
         );
     }
-    std::fs::remove_dir_all(&out).unwrap();
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]
 fn decimated_frames_are_counted_and_not_exported() {
     let px = vec![9u8; 4 * 2];
-    let log = make_log("decimated", PixelFormat::Grey, (4, 2), &vec![px; 5], 0, 2);
-    let out = temp("decimated-out");
+    let tmp = tempfile::tempdir().unwrap();
+    let log = make_log(tmp.path(), PixelFormat::Grey, (4, 2), &vec![px; 5], 0, 2);
+    let out = tmp.path().join("out");
     let o = export(&log, &out, &[]);
     assert_eq!(pngs(&out), ["000001.png", "000003.png", "000005.png"]);
     let (_, _, rgb) = read_png_rgb(&out.join("frames/000003.png")).unwrap();
     assert!(rgb.iter().all(|&v| v == 9), "grey is replicated to RGB");
     assert!(String::from_utf8_lossy(&o.stdout).contains("2 frames were logged without pixels"));
-    std::fs::remove_dir_all(&out).unwrap();
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]
 fn a_log_cut_short_exports_up_to_its_last_whole_record_and_says_so() {
-    let (log, _) = rgb_log("cut");
+    let tmp = tempfile::tempdir().unwrap();
+    let (log, _) = rgb_log(tmp.path());
     let full = std::fs::read(&log).unwrap();
     std::fs::write(&log, &full[..full.len() - 10]).unwrap();
-    let out = temp("cut-out");
+    let out = tmp.path().join("out");
     let o = export(&log, &out, &[]);
     assert_eq!(
         pngs(&out),
@@ -301,15 +295,14 @@ fn a_log_cut_short_exports_up_to_its_last_whole_record_and_says_so() {
         stdout.contains("cut short") && stdout.contains("after 5 whole records"),
         "{stdout}"
     );
-    std::fs::remove_dir_all(&out).unwrap();
-    std::fs::remove_file(&log).unwrap();
 }
 
 #[test]
 fn a_file_that_is_not_a_log_is_an_input_error_naming_it() {
-    let bogus = temp("bogus.dlog");
+    let tmp = tempfile::tempdir().unwrap();
+    let bogus = tmp.path().join("bogus.dlog");
     std::fs::write(&bogus, b"PNG and other things, not a log").unwrap();
-    let out = temp("bogus-out");
+    let out = tmp.path().join("out");
     let o = run(&[bogus.as_os_str(), "--out".as_ref(), out.as_os_str()]);
     assert_eq!(o.status.code(), Some(ducklane::exit::INPUT));
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -318,17 +311,17 @@ fn a_file_that_is_not_a_log_is_an_input_error_naming_it() {
         "{stderr}"
     );
     assert!(!out.exists(), "nothing is created for a bad input");
-    let missing = temp("missing.dlog");
+    let missing = tmp.path().join("missing.dlog");
     let o = run(&[missing.as_os_str(), "--out".as_ref(), out.as_os_str()]);
     assert_eq!(o.status.code(), Some(ducklane::exit::INPUT));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&*missing.to_string_lossy()));
-    std::fs::remove_file(&bogus).unwrap();
 }
 
 #[test]
 fn bad_sizes_and_unwritable_outputs_are_usage_errors() {
-    let (log, _) = rgb_log("usage");
-    let out = temp("usage-out");
+    let tmp = tempfile::tempdir().unwrap();
+    let (log, _) = rgb_log(tmp.path());
+    let out = tmp.path().join("out");
     for bad in ["0x0", "abc", "4097x100", "160"] {
         let o = run(&[
             log.as_os_str(),
@@ -355,5 +348,4 @@ fn bad_sizes_and_unwritable_outputs_are_usage_errors() {
         "{stderr}"
     );
     assert!(!out.exists());
-    std::fs::remove_file(&log).unwrap();
 }

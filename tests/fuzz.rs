@@ -157,19 +157,17 @@ fn the_pipe_frame_reader_never_panics_or_hangs() {
 
 #[test]
 fn the_log_reader_never_panics_or_hangs() {
-    let dir = std::env::temp_dir().join(format!("ducklane-fuzz-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let sim_log = dir.join("seed.dlog");
+    let tmp = tempfile::tempdir().unwrap();
+    let sim_log = tmp.path().join("seed.dlog");
     write_seed_log(&sim_log);
     let corpus = vec![std::fs::read(&sim_log).unwrap()];
-    let path = dir.join("input.dlog");
+    let path = tmp.path().join("input.dlog");
     fuzz("log", corpus, 2, |input| {
         std::fs::write(&path, input).unwrap();
         if let Ok(mut r) = LogReader::open(&path) {
             while let Ok(Some(_)) = r.next_record() {}
         }
     });
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn write_seed_log(path: &Path) {

@@ -151,8 +151,8 @@ fn a_live_view_watches_the_pipe_without_changing_a_command() {
 #[test]
 fn a_recorded_pipe_run_replays_bit_exact_with_the_frames_own_format() {
     // YUYV frames, while the configuration says RGB: the log's header must describe the frames.
-    let log = std::env::temp_dir().join(format!("ducklane-pipe-{}.dlog", std::process::id()));
-    let json = log.with_extension("json");
+    let tmp = tempfile::tempdir().unwrap();
+    let [log, json] = ["run.dlog", "run.json"].map(|f| tmp.path().join(f));
     let input: Vec<u8> = (0..30u32)
         .flat_map(|i| {
             let (w, h, frame) = road_frame(PixelFormat::Yuyv, -0.2 + 0.01 * i as f64);
@@ -175,8 +175,6 @@ fn a_recorded_pipe_run_replays_bit_exact_with_the_frames_own_format() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(c["comparison"]["cycles"].as_u64(), Some(30), "{out}");
     assert_eq!(c["comparison"]["identical"].as_u64(), Some(30), "{out}");
-    let _ = std::fs::remove_file(&log);
-    let _ = std::fs::remove_file(&json);
 }
 
 #[test]

@@ -5,10 +5,6 @@ mod common;
 
 use common::run as ducklane;
 
-fn temp(name: &str) -> std::path::PathBuf {
-    std::env::temp_dir().join(format!("ducklane-replay-{}-{name}", std::process::id()))
-}
-
 /// `ducklane replay LOG [EXTRA…] --json JSON`, which must exit 0: its comparison and stdout.
 fn replay(
     log: &std::path::Path,
@@ -26,7 +22,8 @@ fn replay(
 
 #[test]
 fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
-    let (log, json, other) = (temp("run.dlog"), temp("cmp.json"), temp("other.toml"));
+    let tmp = tempfile::tempdir().unwrap();
+    let [log, json, other] = ["run.dlog", "cmp.json", "other.toml"].map(|f| tmp.path().join(f));
     // YUYV keeps the log small. The file says paper mode and the command line says fused: the
     // log's header must carry the effective (fused) configuration.
     std::fs::write(
@@ -79,17 +76,14 @@ fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
     assert!(replayed < cycles && replayed > cycles / 2, "{out}");
     assert_eq!(c["comparison"]["identical"].as_u64().unwrap(), replayed);
     assert!(out.contains("cut short at byte"), "{out}");
-    for f in [&log, &json, &other] {
-        std::fs::remove_file(f).unwrap();
-    }
 }
 
 #[test]
 fn replaying_something_that_is_not_a_log_is_an_input_error() {
-    let path = temp("not-a-log");
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("not-a-log");
     std::fs::write(&path, "hello").unwrap();
     let (code, _, err) = ducklane(&["replay", path.to_str().unwrap()]);
-    std::fs::remove_file(&path).unwrap();
     assert_eq!(code, 3);
     assert!(err.contains("not a ducklane log"), "{err}");
 }

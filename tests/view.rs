@@ -275,7 +275,10 @@ fn tuned_run(
     held: std::ops::Range<u64>,
 ) -> Vec<[f32; 2]> {
     let mut config = Config::default();
+    // YUYV at a quarter of the pixels: every frame is logged for the replay, and two logs of
+    // 300 full 640x480 frames would take 370 MB of the test machine's disk.
     config.camera.pixel_format = ducklane::hal::PixelFormat::Yuyv;
+    (config.camera.width, config.camera.height) = (320, 240);
     let w = world(&config, false);
     let exchange = Arc::new(TuningExchange::default());
     let perceive = compose::perception(
@@ -326,8 +329,8 @@ fn tuned_run(
 
 #[test]
 fn a_recorded_tuning_session_replays_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("ducklane-view-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let (tuned, plain, report) = (
         dir.join("tuned.dlog"),
         dir.join("plain.dlog"),
@@ -370,5 +373,4 @@ fn a_recorded_tuning_session_replays_bit_for_bit() {
     assert_eq!(r["settings_applied"], 2, "{r}");
     assert_eq!(r["comparison"]["cycles"], 300, "{r}");
     assert_eq!(r["comparison"]["differing"], 0, "{r}");
-    std::fs::remove_dir_all(&dir).ok();
 }

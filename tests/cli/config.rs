@@ -13,10 +13,10 @@ fn check_accepts_the_shipped_configs() {
 
 #[test]
 fn check_rejects_a_bad_file_with_exit_2_and_a_located_message() {
-    let path = std::env::temp_dir().join(format!("ducklane-cli-bad-{}.toml", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("bad.toml");
     std::fs::write(&path, "[executor]\nrate_hz = 0.5\n").unwrap();
     let (code, _, err) = ducklane(&["config", "check", path.to_str().unwrap()]);
-    std::fs::remove_file(&path).unwrap();
     assert_eq!(code, 2);
     assert_eq!(
         err.trim(),

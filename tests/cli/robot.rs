@@ -37,7 +37,8 @@ fn a_malformed_fault_injection_is_refused_with_exit_2() {
 /// with the trim, its other keys kept.
 #[test]
 fn trim_in_the_simulator_writes_the_kinematics_file() {
-    let dir = std::env::temp_dir().join(format!("ducklane-cli-trim-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     // Duckietown's defaults for the camera (the config reads the whole calibration).
     let fixtures =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calibration");
@@ -85,7 +86,6 @@ fn trim_in_the_simulator_writes_the_kinematics_file() {
         .parse()
         .unwrap();
     assert!((trim - 0.08).abs() < 0.01, "{written}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// `hw response` in the simulator: the configuration lines it prints carry the simulated
@@ -127,8 +127,8 @@ fn wheel_check_refuses_a_high_duty() {
 
 #[test]
 fn a_missing_device_is_a_hardware_fault_naming_it() {
-    let dir = std::env::temp_dir().join(format!("ducklane-cli-robot-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let config = dir.join("hil.toml");
     std::fs::write(
         &config,
@@ -153,15 +153,14 @@ fn a_missing_device_is_a_hardware_fault_naming_it() {
             "{a:?}: {err}"
         );
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// `hw stop` (the systemd unit's `ExecStopPost`) on a board that does not answer over I2C: the
 /// stop that needs no bus, the HUT's microcontroller held in reset through the keep-alive line.
 #[test]
 fn hw_stop_without_the_bus_holds_the_board_in_reset() {
-    let dir = std::env::temp_dir().join(format!("ducklane-cli-stop-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let (config, levels) = (dir.join("hil.toml"), dir.join("levels"));
     std::fs::write(
         &config,
@@ -181,5 +180,4 @@ fn hw_stop_without_the_bus_holds_the_board_in_reset() {
     let text = std::fs::read_to_string(&levels).unwrap();
     let lines = ducklane::hal::gpio::read_level_file(&text).unwrap();
     assert!(lines.contains(&(149, false)), "keep-alive low: {lines:?}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,13 +2,10 @@
 
 use crate::common::run as ducklane;
 
-fn temp(name: &str) -> std::path::PathBuf {
-    std::env::temp_dir().join(format!("ducklane-cli-sim-{}-{name}", std::process::id()))
-}
-
 #[test]
 fn sim_prints_the_figure_2_table_and_writes_json_and_a_png() {
-    let (json, png) = (temp("out.json"), temp("out.png"));
+    let tmp = tempfile::tempdir().unwrap();
+    let [json, png] = ["out.json", "out.png"].map(|f| tmp.path().join(f));
     let (code, out, err) = ducklane(&[
         "sim",
         "--map",
@@ -37,8 +34,6 @@ fn sim_prints_the_figure_2_table_and_writes_json_and_a_png() {
     assert_eq!(v["runs"][0]["ended"], "time");
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
-    std::fs::remove_file(json).unwrap();
-    std::fs::remove_file(png).unwrap();
 }
 
 #[test]
@@ -68,10 +63,10 @@ fn a_run_that_leaves_its_lane_exits_1() {
 
 #[test]
 fn a_malformed_map_file_is_a_usage_error_naming_row_and_column() {
-    let map = temp("bad.yaml");
+    let tmp = tempfile::tempdir().unwrap();
+    let map = tmp.path().join("bad.yaml");
     std::fs::write(&map, "tiles:\n- [grass, grass]\n- [grass, straight/Q]\n").unwrap();
     let (code, _, err) = ducklane(&["sim", "--map", map.to_str().unwrap(), "--runs", "1"]);
-    std::fs::remove_file(&map).unwrap();
     assert_eq!(code, 2);
     assert!(
         err.contains("row 1, column 1: unknown tile \"straight/Q\""),
@@ -101,7 +96,8 @@ fn a_view_needs_real_time_and_loopback_unless_allowed() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("expected IP:PORT"), "{err}");
     // Allowed by the config, it binds to every address and drives.
-    let allowed = temp("remote.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let allowed = tmp.path().join("remote.toml");
     std::fs::write(&allowed, "[view]\nallow_remote = true\n").unwrap();
     let (code, _, err) = ducklane(&[
         "sim",
@@ -117,5 +113,4 @@ fn a_view_needs_real_time_and_loopback_unless_allowed() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("view: http://0.0.0.0:"), "{err}");
-    std::fs::remove_file(allowed).unwrap();
 }

@@ -218,13 +218,13 @@ fn paper_mode_scores_what_it_was_measured_to_score() {
 #[test]
 fn a_ring_through_three_way_tiles_goes_straight_on_and_stays_in_lane() {
     // Eight ring tiles, four of them 3-way junctions towards a central 4-way crossing.
-    let map = std::env::temp_dir().join(format!("ducklane-crossing-{}.yaml", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let map = tmp.path().join("crossing.yaml");
     std::fs::write(
         &map,
         "tiles:\n- [curve_left/W, 3way_left/W, curve_left/N]\n- [3way_left/S, 4way, 3way_left/N]\n- [curve_left/S, 3way_left/E, curve_left/E]\n",
     )
     .unwrap();
     let results = series(map.to_str().unwrap(), &Config::default(), &spec(2, 20.0));
-    std::fs::remove_file(&map).unwrap();
     assert_stays_in_lane("crossing", &results, 20.0);
 }
