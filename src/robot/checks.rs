@@ -59,6 +59,33 @@ pub(super) fn wait(clock: &dyn Clock, deadline_ns: u64, stop: &AtomicBool) -> bo
     !stop.load(Ordering::SeqCst)
 }
 
+/// Pause after a measuring run, wheels stopped, so that the next starts from rest \[s\].
+const PAUSE_AFTER_RUN_S: f64 = 0.5;
+
+/// One measuring run on the wheels (`hw trim`, `hw response`): `drive_it` commands them and
+/// returns what it measured, `None` when `stop` interrupted it. The wheels are stopped
+/// whatever it returned, error included, and after a whole run the robot rests
+/// `PAUSE_AFTER_RUN_S`.
+pub(super) fn run_then_stop<T>(
+    drive: &mut dyn Drive,
+    clock: &dyn Clock,
+    stop: &AtomicBool,
+    drive_it: impl FnOnce(&mut dyn Drive) -> Result<Option<T>>,
+) -> Result<Option<T>> {
+    let measured = drive_it(drive);
+    let stopped = drive.stop().context("stopping after the run");
+    let measured = measured?;
+    stopped?;
+    if measured.is_some() {
+        wait(
+            clock,
+            clock.now_ns() + (PAUSE_AFTER_RUN_S * 1e9) as u64,
+            stop,
+        );
+    }
+    Ok(measured)
+}
+
 /// One step of the wheel check.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WheelStep {
@@ -424,6 +451,7 @@ mod tests {
     use crate::hal::FaultKind;
     use crate::hal::ManualClock;
     use crate::hal::mock::{DriveEvent, RecordingDrive};
+    use anyhow::bail;
 
     #[test]
     fn the_wheel_check_runs_each_wheel_both_ways_and_ends_stopped() {
@@ -484,5 +512,32 @@ mod tests {
             "{err:#}"
         );
         assert_eq!(log.lock().unwrap().events.last(), Some(&DriveEvent::Stop));
+    }
+
+    #[test]
+    fn a_measuring_run_stops_the_wheels_on_every_ending_and_rests_after_a_whole_one() {
+        let stop = AtomicBool::new(false);
+        let go = DriveEvent::Set(WheelDuty::new(0.2, 0.2));
+        type Outcome = Result<Option<u8>>;
+        let endings: [(fn() -> Outcome, u64); 3] = [
+            (|| Ok(Some(7)), 500_000_000),
+            (|| Ok(None), 0),
+            (|| bail!("the encoders went quiet"), 0),
+        ];
+        for (ending, rest_ns) in endings {
+            let mut drive = RecordingDrive::new(8);
+            let log = drive.log();
+            let clock = ManualClock::new(0);
+            let r = run_then_stop(&mut drive, &clock, &stop, |d| {
+                d.set(WheelDuty::new(0.2, 0.2))?;
+                ending()
+            });
+            assert_eq!(log.lock().unwrap().events, vec![go, DriveEvent::Stop]);
+            assert_eq!(clock.now_ns(), rest_ns);
+            match ending() {
+                Ok(expected) => assert_eq!(r.unwrap(), expected),
+                Err(e) => assert_eq!(r.unwrap_err().to_string(), e.to_string()),
+            }
+        }
     }
 }

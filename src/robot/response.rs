@@ -28,8 +28,6 @@ use crate::hal::{Clock, Drive, Encoders};
 pub const SAMPLE_S: f64 = 0.005;
 /// Time at the low speed before the step \[s\].
 const SETTLE_S: f64 = 0.8;
-/// Pause after each run, wheels stopped \[s\].
-const PAUSE_S: f64 = 0.5;
 /// The fitted dead time and time constant range over `0..=MAX_S` in steps of `GRID_S` \[s\].
 pub const MAX_S: f64 = 0.4;
 const GRID_S: f64 = 0.005;
@@ -80,25 +78,25 @@ pub fn measure(
 ) -> Result<Option<StepResponse>> {
     let k = Kinematics::new(kinematics);
     let samples = (how.seconds / SAMPLE_S).round() as usize;
-    let mut trace = Vec::with_capacity(samples + 1);
-    let recorded = (|| -> Result<bool> {
+    let trace = super::checks::run_then_stop(drive, clock, stop, |drive| {
         drive
             .set(k.inverse(how.from_mps, 0.0))
             .context("driving at the low speed")?;
         let settled = clock.now_ns() + (SETTLE_S * 1e9) as u64;
         if !super::checks::wait(clock, settled, stop) {
-            return Ok(false);
+            return Ok(None);
         }
         let t0 = clock.now_ns();
         let start = encoders.ticks();
         drive
             .set(k.inverse(how.to_mps, 0.0))
             .context("stepping to the high speed")?;
+        let mut trace = Vec::with_capacity(samples + 1);
         trace.push((0.0, 0.0));
         for i in 1..=samples {
             let at = t0 + (i as f64 * SAMPLE_S * 1e9) as u64;
             if !super::checks::wait(clock, at, stop) {
-                return Ok(false);
+                return Ok(None);
             }
             let now = encoders.ticks();
             let t = clock.now_ns().saturating_sub(t0) as f64 * 1e-9;
@@ -114,15 +112,11 @@ pub fn measure(
                  connected, the speeds high enough?"
             );
         }
-        Ok(true)
-    })();
-    let stopped = drive.stop().context("stopping after the run");
-    let complete = recorded?;
-    stopped?;
-    if !complete {
+        Ok(Some(trace))
+    })?;
+    let Some(trace) = trace else {
         return Ok(None);
-    }
-    super::checks::wait(clock, clock.now_ns() + (PAUSE_S * 1e9) as u64, stop);
+    };
     fit(&trace).map(Some).context("fitting the step response")
 }
 

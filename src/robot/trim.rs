@@ -23,8 +23,6 @@ use crate::hal::{Clock, Drive, EncoderTicks, Encoders};
 
 /// Time for the motors to reach their speed before counting \[s\].
 const SETTLE_S: f64 = 0.3;
-/// Pause after each run, wheels stopped \[s\].
-const PAUSE_S: f64 = 0.5;
 /// Two successive trims within this of each other confirm the result.
 pub const AGREEMENT: f64 = 0.005;
 /// Runs before giving up on agreement.
@@ -65,7 +63,7 @@ pub fn measure(
     .inverse(how.speed_mps, 0.0);
     let wait =
         |seconds: f64| super::checks::wait(clock, clock.now_ns() + (seconds * 1e9) as u64, stop);
-    let counted = (|| -> Result<Option<EncoderTicks>> {
+    let counted = super::checks::run_then_stop(drive, clock, stop, |drive| {
         drive.set(duty).context("straight run")?;
         if !wait(SETTLE_S) {
             return Ok(None);
@@ -79,14 +77,10 @@ pub fn measure(
             left: after.left - before.left,
             right: after.right - before.right,
         }))
-    })();
-    let stopped = drive.stop().context("stopping after the run");
-    let Some(ticks) = counted? else {
-        stopped?;
+    })?;
+    let Some(ticks) = counted else {
         return Ok(None);
     };
-    stopped?;
-    wait(PAUSE_S);
     if ticks.left < MIN_TICKS || ticks.right < MIN_TICKS {
         bail!(
             "the wheels turned too little to measure (ticks left {}, right {}; at least {MIN_TICKS} \
