@@ -61,6 +61,14 @@ impl LogSink for File {
     }
 }
 
+/// Nowhere: a recording whose bytes are not kept (what the loop side costs does not depend on
+/// where the writer thread writes), with nothing to make durable.
+impl LogSink for io::Sink {
+    fn sync(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
 /// Records cycles to a log file from a background thread.
 pub struct Recorder {
     free: Receiver<Vec<u8>>,

@@ -1,39 +1,19 @@
 //! The recorder's loop side never allocates: after warm-up, recording thousands of cycles with
 //! full frames costs zero heap allocations on the calling thread.
 
-use std::io::{self, Write};
-
 use ducklane::hal::{PixelFormat, WheelDuty};
-use ducklane::record::{CycleLog, LogCounters, LogSink, LoggedFrame, Recorder, RecorderOptions};
+use ducklane::record::{CycleLog, LogCounters, LoggedFrame, Recorder, RecorderOptions};
 
 use crate::common::counting_alloc::count_here;
-
-/// A sink that keeps nothing: 3100 full frames would be 1.9 GB on disk, and what the loop
-/// side does is the same whatever the writer thread writes to.
-struct Discard;
-
-impl Write for Discard {
-    fn write(&mut self, bytes: &[u8]) -> io::Result<usize> {
-        Ok(bytes.len())
-    }
-    fn flush(&mut self) -> io::Result<()> {
-        Ok(())
-    }
-}
-
-impl LogSink for Discard {
-    fn sync(&mut self) -> io::Result<()> {
-        Ok(())
-    }
-}
 
 #[test]
 fn recording_cycles_allocates_nothing_on_the_loop_thread() {
     let _one_at_a_time = crate::one_at_a_time();
     let (w, h) = (640u32, 480u32);
     let frame = vec![128u8; PixelFormat::Yuyv.min_stride(w) * h as usize];
+    // Into nowhere: 3100 full frames would be 1.9 GB on disk.
     let mut rec = Recorder::start(
-        Discard,
+        std::io::sink(),
         std::path::Path::new("discarded.dlog"),
         "",
         RecorderOptions {
