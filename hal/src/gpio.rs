@@ -291,13 +291,10 @@ pub fn read_level_file(text: &str) -> Result<Vec<(u32, bool)>, String> {
 mod tests {
     use super::*;
 
-    fn temp_path(name: &str) -> PathBuf {
-        std::env::temp_dir().join(format!("ducklane-gpio-{}-{name}", std::process::id()))
-    }
-
     #[test]
     fn file_backend_records_levels_in_request_order_and_rewrites_in_place() {
-        let path = temp_path("levels");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("levels");
         let mut gpio = Gpio::open(&GpioParams::File { path: path.clone() }).unwrap();
         let keep = gpio.output(149, true, "t").unwrap();
         let in1 = gpio.output(38, false, "t").unwrap();
@@ -314,7 +311,6 @@ mod tests {
         assert_eq!(keep.offset(), 149);
         // A line can be requested once, as with the character device.
         assert!(gpio.output(38, false, "t").is_err());
-        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

@@ -7,21 +7,17 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calibration")
 }
 
-/// A calibration directory in a temporary folder: the fixtures' default files, with `files`
-/// (path under the directory, text) written over them.
-fn directory_with(name: &str, files: &[(&str, &str)]) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "ducklane-calibration-{name}-{}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&dir);
+/// A calibration directory in a temporary folder, removed when the guard drops: the fixtures'
+/// default files, with `files` (path under the directory, text) written over them.
+fn directory_with(files: &[(&str, &str)]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
     for kind in ["camera_intrinsic", "camera_extrinsic", "kinematics"] {
-        std::fs::create_dir_all(dir.join(kind)).unwrap();
+        std::fs::create_dir_all(dir.path().join(kind)).unwrap();
         let default = format!("{kind}/default.yaml");
-        std::fs::copy(fixtures().join(&default), dir.join(&default)).unwrap();
+        std::fs::copy(fixtures().join(&default), dir.path().join(&default)).unwrap();
     }
     for (path, text) in files {
-        std::fs::write(dir.join(path), text).unwrap();
+        std::fs::write(dir.path().join(path), text).unwrap();
     }
     dir
 }
@@ -112,19 +108,17 @@ fn every_bad_file_is_refused_naming_file_line_and_key() {
             "trim", Some(2), "1.5 is out of range"),
     ];
     for (i, (path, text, key, line, message)) in cases.iter().enumerate() {
-        let dir = directory_with(&format!("bad{i}"), &[(path, text)]);
-        let e = load(&dir, "r", 640, 480).unwrap_err();
+        let dir = directory_with(&[(path, text)]);
+        let e = load(dir.path(), "r", 640, 480).unwrap_err();
         assert!(e.file.ends_with(path), "case {i}: {e}");
         assert_eq!((e.key.as_str(), e.line), (*key, *line), "case {i}: {e}");
         assert!(e.message.contains(message), "case {i}: {e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
-    let dir = directory_with("missing", &[]);
-    std::fs::remove_file(dir.join("kinematics/default.yaml")).unwrap();
-    let e = load(&dir, "r", 640, 480).unwrap_err();
+    let dir = directory_with(&[]);
+    std::fs::remove_file(dir.path().join("kinematics/default.yaml")).unwrap();
+    let e = load(dir.path(), "r", 640, 480).unwrap_err();
     assert!(e.file.ends_with("kinematics/r.yaml"), "{e}");
     assert!(e.message.contains("missing, and so is default.yaml"), "{e}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -152,16 +146,15 @@ fn a_config_with_a_calibration_projects_and_drives_with_it() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("calibration.robot"), "{e}");
-    let dir = directory_with("config", &[("kinematics/r.yaml", "gain: 1\n")]);
+    let dir = directory_with(&[("kinematics/r.yaml", "gain: 1\n")]);
     let e = Config::from_str_named(
         Path::new("cal.toml"),
         &format!(
             "[calibration]\ndirectory = \"{}\"\nrobot = \"r\"\n",
-            dir.display()
+            dir.path().display()
         ),
     )
     .unwrap_err()
     .to_string();
     assert!(e.contains("kinematics/r.yaml: trim: missing"), "{e}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -203,13 +203,12 @@ fn missing_and_unreadable_files() {
         .unwrap_err()
         .to_string();
     assert_eq!(e, "/nonexistent/ducklane.toml: no such file");
-    let dir = std::env::temp_dir();
-    let e = Config::load(&dir).unwrap_err().to_string();
+    let dir = tempfile::tempdir().unwrap();
+    let e = Config::load(dir.path()).unwrap_err().to_string();
     assert!(e.contains("cannot read the file"), "{e}");
-    let bin = dir.join(format!("ducklane-binary-{}.toml", std::process::id()));
+    let bin = dir.path().join("binary.toml");
     std::fs::write(&bin, b"[camera]\nwidth = 6\xff\n").unwrap();
     let e = Config::load(&bin).unwrap_err().to_string();
-    std::fs::remove_file(&bin).unwrap();
     assert!(
         e.ends_with(":2:10: not a text file: TOML must be UTF-8"),
         "{e}"

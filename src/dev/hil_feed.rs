@@ -401,10 +401,8 @@ mod tests {
 
     #[test]
     fn a_file_that_is_not_a_v4l2_device_is_refused_with_the_reason() {
-        let path = std::env::temp_dir().join(format!("ducklane-hil-feed-{}", std::process::id()));
-        let file = File::create(&path).unwrap();
+        let file = tempfile::tempfile().unwrap();
         let err = set_output_format(&file, 64, 48, PixelFormat::Yuyv, 64 * 48 * 2).unwrap_err();
-        std::fs::remove_file(&path).unwrap();
         // The kernel says ENOTTY; qemu-user (CI's aarch64 pass) does not forward ioctls it does
         // not know and says ENOSYS. Either way the format is refused with the OS's reason.
         assert!(
@@ -415,27 +413,25 @@ mod tests {
 
     #[test]
     fn the_feeder_writes_the_asked_number_of_frames() {
-        let path = std::env::temp_dir().join(format!("ducklane-hil-frames-{}", std::process::id()));
-        let mut file = File::create(&path).unwrap();
+        let path = tempfile::NamedTempFile::new().unwrap();
+        let mut file = path.reopen().unwrap();
         let n = feed(&mut file, &mut [1, 2, 3], 1000.0, 4, false).unwrap();
         drop(file);
-        let written = std::fs::read(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
+        let written = std::fs::read(path.path()).unwrap();
         assert_eq!(n, 4);
         assert_eq!(written, [1, 2, 3].repeat(4));
     }
 
     #[test]
     fn stamped_frames_carry_their_write_time_and_keep_the_rest() {
-        let path = std::env::temp_dir().join(format!("ducklane-hil-stamp-{}", std::process::id()));
-        let mut file = File::create(&path).unwrap();
+        let path = tempfile::NamedTempFile::new().unwrap();
+        let mut file = path.reopen().unwrap();
         let before = monotonic_ns();
         let mut frame = [9u8; 12];
         feed(&mut file, &mut frame, 1000.0, 2, true).unwrap();
         let after = monotonic_ns();
         drop(file);
-        let written = std::fs::read(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
+        let written = std::fs::read(path.path()).unwrap();
         let (first, second) = written.split_at(12);
         let (t1, t2) = (write_stamp(first).unwrap(), write_stamp(second).unwrap());
         assert!(

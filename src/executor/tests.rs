@@ -379,10 +379,10 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
     let seen = Arc::new(Mutex::new(Vec::new()));
     let mut ex = executor(camera, RecordingDrive::new(8), clock, seeing(seen), forward);
     let report = ex.run(RunLimits::cycles(2));
-    let path = std::env::temp_dir().join(format!("ducklane-report-{}.json", std::process::id()));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("report.json");
     write_json_report(&report, &path).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
-    std::fs::remove_file(&path).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["exit_code"], 0);
     assert_eq!(v["stop_reason"], "cycle limit reached");

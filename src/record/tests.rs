@@ -5,8 +5,11 @@ use std::path::PathBuf;
 use super::*;
 use crate::hal::{PixelFormat, WheelDuty};
 
-fn temp_log(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("ducklane-{name}-{}.dlog", std::process::id()))
+/// A log path in a fresh temporary directory, removed with the returned guard (on panics too).
+fn temp_log(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(format!("{name}.dlog"));
+    (dir, path)
 }
 
 fn cycle(i: u64, pixels: &[u8]) -> CycleLog<'_> {
@@ -37,7 +40,7 @@ fn options(slots: usize, nth: u32) -> RecorderOptions {
 
 #[test]
 fn a_recorded_run_reads_back_identically_with_its_config_text() {
-    let path = temp_log("roundtrip");
+    let (_dir, path) = temp_log("roundtrip");
     let pixels: Vec<[u8; 8]> = (0..20u8).map(|i| [i; 8]).collect();
     let mut rec = Recorder::create(&path, "[control]\nmode = \"paper\"\n", options(64, 1)).unwrap();
     for (i, p) in pixels.iter().enumerate() {
@@ -55,12 +58,11 @@ fn a_recorded_run_reads_back_identically_with_its_config_text() {
     assert_eq!(n, 20);
     assert_eq!(r.truncated(), None);
     assert_eq!(r.offset(), std::fs::metadata(&path).unwrap().len());
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]
 fn decimation_keeps_metadata_of_every_frame_and_pixels_of_every_nth() {
-    let path = temp_log("decimate");
+    let (_dir, path) = temp_log("decimate");
     let px = [7u8; 8];
     let mut rec = Recorder::create(&path, "", options(64, 3)).unwrap();
     for i in 1..=9 {
@@ -77,7 +79,6 @@ fn decimation_keeps_metadata_of_every_frame_and_pixels_of_every_nth() {
         kept,
         [true, false, false, true, false, false, true, false, false]
     );
-    std::fs::remove_file(&path).unwrap();
 }
 
 /// Write a log of five one-frame records to `path`: (its bytes, header length, record length).
@@ -98,7 +99,7 @@ fn five_record_log(path: &std::path::Path) -> (Vec<u8>, usize, usize) {
 
 #[test]
 fn a_log_cut_short_reads_up_to_its_last_whole_record() {
-    let path = temp_log("cut");
+    let (_dir, path) = temp_log("cut");
     let (full, header_len, record_len) = five_record_log(&path);
     for cut in [
         full.len() - 1,
@@ -140,12 +141,11 @@ fn a_log_cut_short_reads_up_to_its_last_whole_record() {
             "{what}"
         );
     }
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]
 fn damage_in_the_middle_of_a_log_is_an_error_naming_its_byte_offset() {
-    let path = temp_log("corrupt");
+    let (_dir, path) = temp_log("corrupt");
     let (full, header_len, record_len) = five_record_log(&path);
     let second = header_len + record_len;
     let mut flipped = full.clone();
@@ -170,12 +170,11 @@ fn damage_in_the_middle_of_a_log_is_an_error_naming_its_byte_offset() {
     std::fs::write(&path, &header).unwrap();
     let err = LogReader::open(&path).err().expect("refused");
     assert!(err.to_string().contains("4294967295 bytes"), "{err}");
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]
 fn when_no_slot_is_free_records_are_dropped_and_counted_not_blocked_on() {
-    let path = temp_log("drops");
+    let (_dir, path) = temp_log("drops");
     let px = [1u8; 8];
     // One slot: recording faster than a thread can write must drop some (and never block).
     let mut rec = Recorder::create(&path, "", options(1, 1)).unwrap();
@@ -196,12 +195,11 @@ fn when_no_slot_is_free_records_are_dropped_and_counted_not_blocked_on() {
         n += 1;
     }
     assert_eq!(n, stats.records_written);
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]
 fn not_a_log_and_wrong_version_are_clear_errors() {
-    let path = temp_log("notalog");
+    let (_dir, path) = temp_log("notalog");
     std::fs::write(&path, b"hello, this is not a log").unwrap();
     let e = LogReader::open(&path).err().unwrap().to_string();
     assert!(
@@ -217,7 +215,6 @@ fn not_a_log_and_wrong_version_are_clear_errors() {
         e.ends_with("log format version 1; this ducklane reads versions 2 to 4"),
         "{e}"
     );
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]
@@ -249,7 +246,7 @@ fn a_version_2_log_reads_with_no_stop_line() {
     log.extend((body.len() as u32).to_le_bytes());
     log.extend(crc32fast::hash(&body).to_le_bytes());
     log.extend(&body);
-    let path = temp_log("version2");
+    let (_dir, path) = temp_log("version2");
     std::fs::write(&path, &log).unwrap();
     let mut r = LogReader::open(&path).unwrap();
     let read = r.next_cycle().unwrap().unwrap();
@@ -259,12 +256,11 @@ fn a_version_2_log_reads_with_no_stop_line() {
     };
     assert_eq!(read.estimate, Some(expected));
     assert_eq!(read.command, c.command);
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]
 fn settings_records_read_back_in_place_and_cycles_skip_them() {
-    let path = temp_log("settings");
+    let (_dir, path) = temp_log("settings");
     let px = [7u8; 8];
     let mut rec = Recorder::create(&path, "", options(8, 1)).unwrap();
     rec.record(&cycle(1, &px));
@@ -300,7 +296,6 @@ fn settings_records_read_back_in_place_and_cycles_skip_them() {
         cycles += 1;
     }
     assert_eq!(cycles, 2);
-    std::fs::remove_file(&path).unwrap();
 }
 
 #[test]

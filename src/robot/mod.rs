@@ -348,9 +348,8 @@ mod tests {
 
     #[test]
     fn a_missing_bus_fails_with_the_path_and_no_fallback() {
-        let dir = std::env::temp_dir().join(format!("ducklane-robot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let levels = dir.join("levels");
+        let dir = tempfile::tempdir().unwrap();
+        let levels = dir.path().join("levels");
         let c = Config::from_str_named(
             Path::new("t.toml"),
             &format!(
@@ -364,6 +363,5 @@ mod tests {
         // The keep-alive went high and the right wheel's lines to RELEASE before the bus.
         let lv = crate::hal::gpio::read_level_file(&std::fs::read_to_string(&levels).unwrap());
         assert_eq!(lv.unwrap(), vec![(149, true), (38, true), (200, true)]);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

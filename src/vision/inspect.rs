@@ -383,13 +383,13 @@ mod tests {
         let mut pipeline = Pipeline::for_frame(&config, w, h, PixelFormat::Rgb24).unwrap();
         let frame = Frame::new(&rgb, w, h, w as usize * 3, PixelFormat::Rgb24, 0, 0).unwrap();
         let estimate = pipeline.process(&frame, 0).unwrap();
-        let dir = std::env::temp_dir().join(format!("ducklane-inspect-{}", std::process::id()));
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("stages");
         let files =
             write_stage_images(&pipeline, &estimate, &rgb, w as usize, h as usize, &dir).unwrap();
         assert!(files.contains(&dir.join("balanced.png")), "{files:?}");
         let (bw, bh, balanced) = read_png_rgb(&dir.join("balanced.png")).unwrap();
         let (_, _, roi) = read_png_rgb(&dir.join("roi.png")).unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
         let r = pipeline.roi();
         assert_eq!((bw, bh), (r.width, r.height));
         // The road, blue in the ROI, is grey after the balance.
