@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# What CI runs for the gym: make the venv (setup.sh), run the sign-convention test, then one
-# closed-loop episode of ducklane in gym-duckietown, and fail when the robot leaves its lane,
-# reaches an invalid pose or parks (eval.py's exit code).
+# What CI runs for the gym: make the venv (setup.sh), run the sign-convention test and the
+# true-camera ablation's config test, then one closed-loop episode of ducklane in
+# gym-duckietown, and fail when the robot leaves its lane, reaches an invalid pose or parks
+# (eval.py's exit code).
 #
 #   tools/gym/ci-check.sh [--binary PATH] [--config FILE] [--venv DIR] [--map NAME]
 #                         [--seconds S] [--seed K] [--out DIR]
@@ -43,8 +44,9 @@ t0=$(date +%s)
 echo "== setup ($venv)"
 "$here/setup.sh" "$venv"
 t1=$(date +%s)
-echo "== convention test"
+echo "== convention and true-camera tests"
 "$venv/bin/python" "$here/test_convention.py"
+"$venv/bin/python" "$here/test_true_camera.py"
 t2=$(date +%s)
 echo "== closed loop: $map, ${seconds} s, $(basename "$binary") with $config"
 "$binary" config check "$config"

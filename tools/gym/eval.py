@@ -6,7 +6,7 @@ Figure 2. See tools/gym/README.md.
 usage: tools/gym/eval.py [--maps loop_empty,udem1] [--runs 5] [--seconds 60] [--seed 1]
                          [--domain-rand] [--binary PATH] [--config FILE] [--json OUT]
                          [--trace DIR [--record-every N]] [--controller ducklane|purepursuit]
-                         [--jobs 1]
+                         [--jobs 1] [--true-camera]
        tools/gym/eval.py --list-maps [--json OUT]
 
 Exit code: 0 when every run lasted its full time, 1 when one ended early, 2 for a bad argument
@@ -36,7 +36,7 @@ def run_seed(seed, map_name, run):
 def make_controller(args):
     from ducklane_gym.controllers import DucklaneController, PurePursuitController
     if args.controller == "ducklane":
-        return DucklaneController(args.binary, args.config, args.record_every)
+        return DucklaneController(args.binary, args.config, args.record_every, args.true_camera)
     return PurePursuitController(speed_mps=args.pp_speed, lookahead_m=args.pp_lookahead)
 
 
@@ -125,6 +125,10 @@ def main():
     ap.add_argument("--record-every", type=int, metavar="N",
                     help="with --trace: record ducklane's cycles to ducklane.dlog per episode "
                          "(for `ducklane replay` and `export`), every Nth frame's pixels")
+    ap.add_argument("--true-camera", action="store_true",
+                    help="ablation: give ducklane each episode's randomised camera (height, "
+                         "pitch, field of view) in its --config, to measure what the camera's "
+                         "perturbation costs; not a result")
     ap.add_argument("--controller", choices=["ducklane", "purepursuit"], default="ducklane")
     ap.add_argument("--jobs", type=int, default=1, help="episodes in parallel (processes)")
     ap.add_argument("--pp-speed", type=float, default=0.3, help="purepursuit speed [m/s]")
@@ -152,6 +156,10 @@ def main():
         print("eval.py: --record-every N (N >= 1) needs --trace DIR and the ducklane controller",
               file=sys.stderr)
         return 2
+    if args.true_camera and not (args.config and args.controller == "ducklane"):
+        print("eval.py: --true-camera needs --config FILE and the ducklane controller",
+              file=sys.stderr)
+        return 2
     if args.trace:
         args.trace = os.path.abspath(args.trace)
         os.makedirs(args.trace, exist_ok=True)
@@ -159,6 +167,7 @@ def main():
     tasks = [(m, r, args) for m in maps for r in range(args.runs)]
     print(f"{args.controller}: {len(maps)} map(s) × {args.runs} run(s) × {args.seconds:g} s, "
           f"seed {args.seed}, domain rand {'on' if args.domain_rand else 'off'}"
+          + (", TRUE CAMERA (ablation)" if args.true_camera else "")
           + (f", binary {args.binary}, config {args.config or '(defaults)'}"
              if args.controller == "ducklane" else ""), flush=True)
     t0 = time.perf_counter()
@@ -204,6 +213,7 @@ def main():
             "config": args.config,
             "maps": maps, "runs_per_map": args.runs, "seconds": args.seconds,
             "seed": args.seed, "domain_rand": args.domain_rand,
+            "true_camera": args.true_camera,
             "rules": {"out_of_lane_limit_s": 0.5, "parked_limit_s": 15.0,
                       "in_lane_offset_m": [-0.152, 0.117], "wrong_way_deg": 90},
             "environment": {"python": platform.python_version(), "numpy": numpy.__version__,

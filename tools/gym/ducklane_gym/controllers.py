@@ -2,10 +2,12 @@
 
 import math
 import os
+import tempfile
 
 import numpy as np
 
 from . import lanes as lanes_mod
+from .gymenv import camera_geometry, with_true_camera
 from .pipe import DucklanePipe
 
 FRAME_NS = 1e9 / 30
@@ -20,15 +22,21 @@ GYM_W_PER_DIFF = 3.75
 class DucklaneController:
     name = "ducklane"
 
-    def __init__(self, binary, config=None, record_every=None):
+    def __init__(self, binary, config=None, record_every=None, true_camera=False):
         """`record_every`: with a trace folder, record each episode's cycles to
-        `ducklane.dlog` there, keeping every Nth frame's pixels."""
+        `ducklane.dlog` there, keeping every Nth frame's pixels. `true_camera`: an ablation,
+        not a result: each episode's config carries the camera that domain randomisation
+        drew (height, pitch, field of view), so perception projects with the true geometry."""
         if not os.path.isfile(binary) or not os.access(binary, os.X_OK):
             raise FileNotFoundError(f"ducklane binary not found or not executable: {binary}")
+        if true_camera and not config:
+            raise ValueError("the true camera needs a --config whose [camera] it rewrites")
         self.binary = binary
         self.config = config
         self.record_every = record_every
+        self.true_camera = true_camera
         self.pipe = None
+        self._config_dir = None
 
     def start(self, env, lanemap, start, episode_dir=None):
         log = report = record = None
@@ -37,7 +45,15 @@ class DucklaneController:
             report = os.path.join(episode_dir, "ducklane-report.json")
             if self.record_every:
                 record = (os.path.join(episode_dir, "ducklane.dlog"), self.record_every)
-        self.pipe = DucklanePipe(self.binary, self.config, log_path=log, report_path=report,
+        config = self.config
+        if self.true_camera:
+            with open(self.config) as f:
+                text = with_true_camera(f.read(), camera_geometry(env), self.config)
+            self._config_dir = tempfile.TemporaryDirectory(prefix="ducklane-gym-camera-")
+            config = os.path.join(episode_dir or self._config_dir.name, "true-camera.toml")
+            with open(config, "w") as f:
+                f.write(text)
+        self.pipe = DucklanePipe(self.binary, config, log_path=log, report_path=report,
                                  record=record)
 
     def act(self, env, obs, step):
@@ -52,6 +68,9 @@ class DucklaneController:
         if code != 0:
             info["log_tail"] = self.pipe.log_tail()
         self.pipe.cleanup()
+        if self._config_dir is not None:
+            self._config_dir.cleanup()
+            self._config_dir = None
         return info
 
 
