@@ -49,8 +49,11 @@ class DucklaneController:
         if self.true_camera:
             with open(self.config) as f:
                 text = with_true_camera(f.read(), camera_geometry(env), self.config)
-            self._config_dir = tempfile.TemporaryDirectory(prefix="ducklane-gym-camera-")
-            config = os.path.join(episode_dir or self._config_dir.name, "true-camera.toml")
+            folder = episode_dir
+            if folder is None:
+                self._config_dir = tempfile.TemporaryDirectory(prefix="ducklane-gym-camera-")
+                folder = self._config_dir.name
+            config = os.path.join(folder, "true-camera.toml")
             with open(config, "w") as f:
                 f.write(text)
         self.pipe = DucklanePipe(self.binary, config, log_path=log, report_path=report,
