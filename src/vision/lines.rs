@@ -42,6 +42,7 @@ use super::floor_table::FloorTable;
 use super::hough::Segment;
 use super::lane_model::{ArcFit, ArcPoint, ArcPrior, LaneArc, fit_arc, principal_line};
 use super::least_squares::XOnY;
+use super::pitch::PitchCorrection;
 use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::Projection;
@@ -129,6 +130,8 @@ pub struct LaneFitter {
     /// The image angle (as [`paper_angle`] measures it) of each marking seen by a robot on its
     /// lane centre heading straight down a straight lane: the zero of the paper's deviation.
     straight_angle_rad: [f64; 2],
+    /// The camera's pitch as the straight lanes seen so far measure it.
+    pitch: PitchCorrection,
 }
 
 impl LaneFitter {
@@ -145,6 +148,11 @@ impl LaneFitter {
             -(half_lane + cfg.yellow_width_m / 2.0),
             half_lane + cfg.white_width_m / 2.0,
         ];
+        let pitch = PitchCorrection::new(
+            camera
+                .model()
+                .map(|m| (m.mount_height_m, m.forward_offset_m)),
+        );
         let mut fitter = LaneFitter {
             camera,
             floor,
@@ -162,6 +170,7 @@ impl LaneFitter {
             yellow_points: 0,
             bend_curvatures: [1.0 / cfg.curve_radii_m[0], -1.0 / cfg.curve_radii_m[1]],
             straight_angle_rad: [0.0; 2],
+            pitch,
         };
         for (i, shift) in centre_shift_m.iter().enumerate() {
             fitter.straight_angle_rad[i] = fitter.straight_image_angle(-shift);
@@ -198,14 +207,19 @@ impl LaneFitter {
     /// Where ROI point (x, y) lies on the floor, robot frame \[m\]: from the floor table, or
     /// outside the ROI (a normal's end past its border) from the projection itself.
     pub fn roi_to_ground(&self, x: f64, y: f64) -> Option<(f64, f64)> {
-        self.floor.ground(x, y).or_else(|| {
-            let (u, v) = self.roi.frame_point(x, y);
-            self.camera.pixel_to_ground(u, v)
-        })
+        self.floor
+            .ground(x, y)
+            .or_else(|| {
+                let (u, v) = self.roi.frame_point(x, y);
+                self.camera.pixel_to_ground(u, v)
+            })
+            .and_then(|p| self.pitch.apply(p))
     }
 
-    /// The ROI point that sees floor point (x, y), if in front of the camera.
+    /// The ROI point that sees floor point (x, y), if in front of the camera: the inverse of
+    /// [`LaneFitter::roi_to_ground`], pitch correction included.
     pub fn ground_to_roi(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let (x, y) = self.pitch.unapply((x, y))?;
         let (u, v) = self.camera.ground_to_pixel(x, y)?;
         let (u0, v0) = self.roi.frame_point(0.0, 0.0);
         let d = self.roi.decimation as f64;
@@ -395,6 +409,9 @@ impl LaneFitter {
         }
         let curved = best.is_some_and(|b| b.arc.kappa != 0.0);
         self.last_arc = best.map(|b| b.arc);
+        if let Some(b) = best {
+            self.pitch.observe(&self.arc_points, yellow_points, &b.arc);
+        }
         let Some(arc) = best else {
             for fit in fits.iter_mut() {
                 fit.found = false;

@@ -37,6 +37,7 @@ pub mod least_squares;
 pub mod lines;
 pub mod nearest_white;
 pub mod pipeline;
+pub mod pitch;
 pub mod road_end;
 pub mod roi;
 pub mod spans;

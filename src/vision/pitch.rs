@@ -1,0 +1,306 @@
+//! The camera's pitch, followed online from the road: on a straight lane the two markings are
+//! parallel, and a pitch other than the configured one projects them onto the floor spreading
+//! apart with distance (the camera looks further down than configured: they converge). Each
+//! frame fitted as a straight lane with both markings, each of them straight within the view,
+//! measures the pitch change that makes them parallel; a running estimate takes a small share
+//! of it, and every floor point of the lane fit is re-projected through it.
+//!
+//! A focal length other than the configured one spreads the markings too, and the estimate
+//! absorbs it as an effective pitch: one that makes them parallel, which leaves the floor's
+//! scale as the focal length and the mount height set it. (Parallelism and the lane's width
+//! cannot tell the focal length from the height apart, and a two-parameter fit of them
+//! amplifies the height's error into the focal length's.)
+//!
+//! The re-projection turns a floor point seen at the configured pitch back into its ray from the
+//! optical centre, rotates the ray about the camera's lateral axis by the correction, and meets
+//! the floor again: exact for a pinhole at any distortion (the ray of a pixel does not depend
+//! on the pitch). Fixed-size state, no allocation.
+
+use super::lane_model::{ArcPoint, LaneArc};
+
+/// The share of one frame's measured correction that the running estimate takes.
+const GAIN: f64 = 0.05;
+/// The largest correction \[rad\] (5°): gym-duckietown's randomisation draws the pitch within
+/// ±3.8° and the field of view within ±20 %, which together call for up to about 5°.
+pub const MAX_CORRECTION_RAD: f64 = 0.087;
+/// Points of each marking within this of their place on the arc are measured \[m\].
+const INLIER_M: f64 = 0.03;
+/// Each marking needs this many inlier points spanning this much floor along the lane.
+const MIN_POINTS: usize = 16;
+const MIN_SPAN_M: f64 = 0.15;
+/// A marking whose points across the lane have a quadratic term (against the distance along
+/// it) above this \[1/m\] bends within the view, and the frame measures nothing.
+const MAX_BEND_PER_M: f64 = 0.25;
+/// The pitch step of the secant's second point \[rad\].
+const PROBE_RAD: f64 = 0.01;
+
+/// The running pitch correction and the camera geometry it needs.
+#[derive(Clone, Copy, Debug)]
+pub struct PitchCorrection {
+    /// Optical centre above the floor and ahead of the axle \[m\]; `None` (no correction) for a
+    /// projection that is not the camera model (a Duckietown calibration measured the pitch).
+    camera: Option<(f64, f64)>,
+    /// The correction \[rad\], positive = the camera looks further down than configured.
+    delta_rad: f64,
+    sin: f64,
+    cos: f64,
+    /// Frames that measured it.
+    pub measured: u64,
+}
+
+impl PitchCorrection {
+    /// No correction yet; `camera` as for the field.
+    pub fn new(camera: Option<(f64, f64)>) -> PitchCorrection {
+        PitchCorrection {
+            camera,
+            delta_rad: 0.0,
+            sin: 0.0,
+            cos: 1.0,
+            measured: 0,
+        }
+    }
+
+    /// The correction so far \[rad\].
+    pub fn delta_rad(&self) -> f64 {
+        self.delta_rad
+    }
+
+    /// Floor point `p` (seen at the configured pitch) at the corrected pitch.
+    #[inline]
+    pub fn apply(&self, p: (f64, f64)) -> Option<(f64, f64)> {
+        if self.delta_rad == 0.0 {
+            return Some(p);
+        }
+        self.rotate(p, self.sin, self.cos)
+    }
+
+    /// The floor point that [`PitchCorrection::apply`] takes to `p`.
+    #[inline]
+    pub fn unapply(&self, p: (f64, f64)) -> Option<(f64, f64)> {
+        if self.delta_rad == 0.0 {
+            return Some(p);
+        }
+        self.rotate(p, -self.sin, self.cos)
+    }
+
+    /// Floor point `p` re-projected with the camera pitched `delta_rad` further down.
+    fn repitch(&self, p: (f64, f64), delta_rad: f64) -> Option<(f64, f64)> {
+        let (sin, cos) = delta_rad.sin_cos();
+        self.rotate(p, sin, cos)
+    }
+
+    #[inline]
+    fn rotate(&self, (x, y): (f64, f64), sin: f64, cos: f64) -> Option<(f64, f64)> {
+        let Some((h, ahead)) = self.camera else {
+            return Some((x, y));
+        };
+        let f = x - ahead;
+        let (f2, z2) = (f * cos - h * sin, -f * sin - h * cos);
+        if z2 >= -1e-6 {
+            return None;
+        }
+        let s = -h / z2;
+        Some((ahead + s * f2, s * y))
+    }
+
+    /// Measure the correction from a frame whose lane `arc` was fitted straight to `points`
+    /// (the first `yellow` of them yellow, the rest white; already corrected by the running
+    /// estimate), and move the estimate a share of the way. Does nothing unless both markings
+    /// have enough inliers along enough floor.
+    pub fn observe(&mut self, points: &[ArcPoint], yellow: usize, arc: &LaneArc) {
+        if self.camera.is_none() || arc.kappa != 0.0 {
+            return;
+        }
+        let eval = arc.evaluator();
+        let inlier = |p: &ArcPoint| (eval.distance(p.x, p.y) - p.shift).abs() < INLIER_M;
+        // A marking that bends within the view (a curve ahead fitted straight) is no straight
+        // lane: its spread measures the bend, not the camera.
+        let straight = |marking: &[ArcPoint]| {
+            self.bend(marking, arc, &inlier)
+                .is_some_and(|c| c.abs() < MAX_BEND_PER_M)
+        };
+        if !straight(&points[..yellow]) || !straight(&points[yellow..]) {
+            return;
+        }
+        let spread = |d: f64| self.spread(points, yellow, arc, d, &inlier);
+        let (Some(at0), Some(at1)) = (spread(0.0), spread(PROBE_RAD)) else {
+            return;
+        };
+        let slope = (at1 - at0) / PROBE_RAD;
+        // Pitching down narrows the far lane: the spread falls with the correction.
+        if slope >= -1e-3 {
+            return;
+        }
+        let step = (-at0 / slope).clamp(-MAX_CORRECTION_RAD, MAX_CORRECTION_RAD);
+        self.delta_rad =
+            (self.delta_rad + GAIN * step).clamp(-MAX_CORRECTION_RAD, MAX_CORRECTION_RAD);
+        (self.sin, self.cos) = self.delta_rad.sin_cos();
+        self.measured += 1;
+    }
+
+    /// The quadratic coefficient of a marking's inlier points across against along the lane
+    /// \[1/m\]: half the curvature of a marking that bends within the view.
+    fn bend(
+        &self,
+        marking: &[ArcPoint],
+        arc: &LaneArc,
+        inlier: &dyn Fn(&ArcPoint) -> bool,
+    ) -> Option<f64> {
+        let (sin, cos) = arc.theta.sin_cos();
+        let (p0x, p0y) = (-arc.d * sin, -arc.d * cos);
+        let mut m = nalgebra::Matrix3::<f64>::zeros();
+        let mut r = nalgebra::Vector3::<f64>::zeros();
+        let mut n = 0usize;
+        for p in marking.iter().filter(|p| inlier(p)) {
+            let (qx, qy) = (p.x - p0x, p.y - p0y);
+            let (along, across) = (qx * cos - qy * sin, qx * sin + qy * cos);
+            let v = nalgebra::Vector3::new(1.0, along, along * along);
+            m += v * v.transpose();
+            r += v * across;
+            n += 1;
+        }
+        if n < MIN_POINTS {
+            return None;
+        }
+        m.lu().solve(&r).map(|c| c[2])
+    }
+
+    /// How much faster the yellow marking moves left than the white one per metre along the
+    /// lane (0 for parallel markings), after re-projecting the inlier points `delta_rad`
+    /// further down; `None` if a marking has too few inliers or too short a span.
+    fn spread(
+        &self,
+        points: &[ArcPoint],
+        yellow: usize,
+        arc: &LaneArc,
+        delta_rad: f64,
+        inlier: &dyn Fn(&ArcPoint) -> bool,
+    ) -> Option<f64> {
+        let (sin, cos) = arc.theta.sin_cos();
+        let (p0x, p0y) = (-arc.d * sin, -arc.d * cos);
+        let slope = |marking: &[ArcPoint]| {
+            let (mut n, mut sb, mut sa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+            for p in marking.iter().filter(|p| inlier(p)) {
+                let (x, y) = self.repitch((p.x, p.y), delta_rad)?;
+                let (qx, qy) = (x - p0x, y - p0y);
+                let (along, across) = (qx * cos - qy * sin, qx * sin + qy * cos);
+                n += 1.0;
+                sb += along;
+                sa += across;
+                sbb += along * along;
+                sab += along * across;
+                lo = lo.min(along);
+                hi = hi.max(along);
+            }
+            let det = n * sbb - sb * sb;
+            (n >= MIN_POINTS as f64 && hi - lo >= MIN_SPAN_M && det > 0.0)
+                .then(|| (n * sab - sb * sa) / det)
+        };
+        Some(slope(&points[..yellow])? - slope(&points[yellow..])?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAMERA: (f64, f64) = (0.108, 0.066);
+
+    /// Points of a straight lane's two markings (yellow 0.12 m left, white 0.12 m right of the
+    /// robot) 0.15-0.5 m ahead, as a camera pitched `error_rad` further down than configured
+    /// reports them.
+    fn seen_with_pitch_error(error_rad: f64) -> Vec<ArcPoint> {
+        let truth = PitchCorrection::new(Some(CAMERA));
+        let mut points = Vec::new();
+        for (y, shift, side) in [(0.12, 0.12, 1.0), (-0.12, -0.12, -1.0)] {
+            for i in 0..30 {
+                let x = 0.15 + 0.35 * i as f64 / 29.0;
+                // The configured camera sees the true point where the true one, pitched by the
+                // error, would see it: undo the error.
+                let (sx, sy) = truth.repitch((x, y), -error_rad).unwrap();
+                points.push(ArcPoint {
+                    x: sx,
+                    y: sy,
+                    shift,
+                    side,
+                    weight: 1.0,
+                });
+            }
+        }
+        points
+    }
+
+    #[test]
+    fn re_projection_round_trips_and_pitching_down_brings_the_floor_nearer() {
+        let c = PitchCorrection::new(Some(CAMERA));
+        let p = (0.4, 0.1);
+        let down = c.repitch(p, 0.05).unwrap();
+        assert!(down.0 < p.0 && down.1.abs() < p.1, "{down:?}");
+        let back = c.repitch(down, -0.05).unwrap();
+        assert!((back.0 - p.0).abs() < 1e-12 && (back.1 - p.1).abs() < 1e-12);
+        // The running correction's inverse.
+        let mut c = c;
+        (c.delta_rad, c.sin, c.cos) = (0.05, 0.05f64.sin(), 0.05f64.cos());
+        let there = c.apply(p).unwrap();
+        assert!((there.0 - down.0).abs() < 1e-12 && (there.1 - down.1).abs() < 1e-12);
+        let back = c.unapply(there).unwrap();
+        assert!((back.0 - p.0).abs() < 1e-12 && (back.1 - p.1).abs() < 1e-12);
+        // A calibrated projection is left alone.
+        assert_eq!(PitchCorrection::new(None).repitch(p, 0.05), Some(p));
+    }
+
+    #[test]
+    fn straight_markings_seen_with_a_pitch_error_lead_the_estimate_to_it() {
+        for error in [0.06, -0.05] {
+            let points = seen_with_pitch_error(error);
+            let mut c = PitchCorrection::new(Some(CAMERA));
+            for _ in 0..200 {
+                let corrected: Vec<ArcPoint> = points
+                    .iter()
+                    .map(|p| {
+                        let (x, y) = c.apply((p.x, p.y)).unwrap();
+                        ArcPoint { x, y, ..*p }
+                    })
+                    .collect();
+                c.observe(&corrected, 30, &LaneArc::default());
+            }
+            assert!(
+                (c.delta_rad() - error).abs() < 2e-3,
+                "error {error}: estimate {}",
+                c.delta_rad()
+            );
+            assert_eq!(c.measured, 200);
+        }
+    }
+
+    #[test]
+    fn markings_that_bend_within_the_view_measure_nothing_under_a_straight_fit() {
+        // A left bend of radius 1.4 m starting in view, fitted straight. The inner (yellow)
+        // marking turns sharper than the outer one, so the spread measures the bend.
+        let mut points = seen_with_pitch_error(0.0);
+        for p in points.iter_mut() {
+            let into_bend = (p.x - 0.15).max(0.0);
+            p.y += into_bend * into_bend / (2.0 * (1.4 - p.shift));
+        }
+        let mut c = PitchCorrection::new(Some(CAMERA));
+        c.observe(&points, 30, &LaneArc::default());
+        assert_eq!((c.measured, c.delta_rad()), (0, 0.0));
+    }
+
+    #[test]
+    fn a_bend_or_a_lone_marking_measures_nothing() {
+        let points = seen_with_pitch_error(0.05);
+        let mut c = PitchCorrection::new(Some(CAMERA));
+        c.observe(
+            &points,
+            30,
+            &LaneArc {
+                kappa: 2.5,
+                ..LaneArc::default()
+            },
+        );
+        c.observe(&points[..30], 30, &LaneArc::default());
+        assert_eq!((c.measured, c.delta_rad()), (0, 0.0));
+    }
+}
