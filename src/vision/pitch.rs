@@ -1,6 +1,6 @@
 //! The camera's pitch, followed online from the road: on a straight lane the two markings are
-//! parallel, and a pitch other than the configured one projects them onto the floor spreading
-//! apart with distance (the camera looks further down than configured: they converge). Each
+//! parallel, and a pitch other than the configured one projects them onto the floor no longer
+//! parallel (a camera that looks further down than configured: they diverge ahead). Each
 //! frame fitted as a straight lane with both markings, each of them straight within the view,
 //! measures the pitch change that makes them parallel; a running estimate takes a small share
 //! of it, and every floor point of the lane fit is re-projected through it.

@@ -44,9 +44,10 @@ t0=$(date +%s)
 echo "== setup ($venv)"
 "$here/setup.sh" "$venv"
 t1=$(date +%s)
-echo "== convention and true-camera tests"
+echo "== convention, true-camera and camera-model tests"
 "$venv/bin/python" "$here/test_convention.py"
 "$venv/bin/python" "$here/test_true_camera.py"
+"$venv/bin/python" "$here/test_camera_model.py"
 t2=$(date +%s)
 echo "== closed loop: $map, ${seconds} s, $(basename "$binary") with $config"
 "$binary" config check "$config"

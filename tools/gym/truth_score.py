@@ -8,9 +8,15 @@ estimate (neither marking found) counts as a miss: an infinite error. With --aga
 same frames go through a second binary and both tables are printed side by side, with the
 largest per-frame change of the estimates (an exact refactor changes nothing).
 
+--camera says which camera ducklane is told of: `nominal` (the config's, the default),
+`true` (each frame's own, an ablation: domain randomisation draws height, pitch and field of
+view per episode) or `effective` (the config's with the pitch that makes the frame camera's
+straight markings parallel, `camera_model.effective_pitch_deg`: where ducklane's online pitch
+correction settles, which a single frame cannot show).
+
 usage: tools/gym/truth_score.py --frames DIR [--binary target/release/ducklane]
                                 [--config config/gym.toml] [--against BIN2] [--csv OUT]
-                                [--jobs 2]
+                                [--camera nominal|true|effective] [--jobs 2]
 Standard library only: any python3 runs it.
 """
 
@@ -27,7 +33,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, HERE)
 WITHIN_DEG = 5.0
+
+from ducklane_gym.camera_model import (  # noqa: E402
+    config_camera, effective_pitch_deg, with_camera, with_true_camera)
 
 
 def estimate(binary, config, png):
@@ -45,9 +55,40 @@ def estimate(binary, config, png):
     return e["heading_rad"], e["offset_m"]
 
 
-def estimates(binary, config, rows, frames, jobs):
+def frame_camera(row, forward_m):
+    """The camera a truth frame was rendered with (`truth_frames.py`'s columns), `forward_m`
+    ahead of the axle (the gym does not randomise that)."""
+    return {"height_m": float(row["cam_height_m"]), "pitch_deg": float(row["cam_pitch_deg"]),
+            "fov_y_deg": float(row["cam_fov_y_deg"]), "forward_m": forward_m}
+
+
+def frame_configs(config, rows, camera, folder):
+    """Per row, the config to run it with: `config` itself for the nominal camera, else a file
+    in `folder` that tells ducklane the frame's true or effective camera."""
+    if camera == "nominal":
+        return [config] * len(rows)
+    with open(config) as f:
+        text = f.read()
+    nominal = config_camera(text, config)
+    paths = []
+    for row in rows:
+        true = frame_camera(row, nominal["forward_m"])
+        if camera == "true":
+            out = with_true_camera(text, true, config)
+        else:
+            out = with_camera(text, {"pitch_deg": round(effective_pitch_deg(true, nominal), 4)},
+                              config)
+        path = os.path.join(folder, row["file"] + ".toml")
+        with open(path, "w") as f:
+            f.write(out)
+        paths.append(path)
+    return paths
+
+
+def estimates(binary, configs, rows, frames, jobs):
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        return list(pool.map(lambda r: estimate(binary, config, os.path.join(frames, r["file"])), rows))
+        return list(pool.map(lambda rc: estimate(binary, rc[1], os.path.join(frames, rc[0]["file"])),
+                             zip(rows, configs)))
 
 
 def errors(row, est):
@@ -85,6 +126,8 @@ def main():
     ap.add_argument("--config", default=os.path.join(REPO, "config", "gym.toml"))
     ap.add_argument("--against", help="a second ducklane binary, scored on the same frames")
     ap.add_argument("--csv", help="write every frame's truth and estimates here")
+    ap.add_argument("--camera", choices=["nominal", "true", "effective"], default="nominal",
+                    help="the camera ducklane is told of (see above)")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
 
@@ -96,7 +139,12 @@ def main():
     for b in binaries:
         if not os.access(b, os.X_OK):
             sys.exit(f"no ducklane binary at {b} (cargo build --release, or --binary)")
-    runs = [estimates(b, args.config, rows, args.frames, args.jobs) for b in binaries]
+    with tempfile.TemporaryDirectory(prefix="truth-score-") as folder:
+        try:
+            configs = frame_configs(args.config, rows, args.camera, folder)
+        except (KeyError, OSError, ValueError) as e:
+            sys.exit(f"truth_score.py: --camera {args.camera}: {e}")
+        runs = [estimates(b, configs, rows, args.frames, args.jobs) for b in binaries]
     tables = [table(rows, ests) for ests in runs]
 
     def cell(t, key):

@@ -8,6 +8,8 @@ import os
 
 import numpy as np
 
+from .camera_model import RANDOMISED_CAMERA_KEYS, with_true_camera  # noqa: F401 (re-exported)
+
 FRAME_RATE = 30
 CAMERA_WIDTH = 640
 CAMERA_HEIGHT = 480
@@ -69,33 +71,6 @@ def make_env(map_name, seed=0, domain_rand=False, max_steps=10**7,
         )
     quiet_logs()
     return env
-
-
-# The `[camera]` keys of a ducklane config that domain randomisation perturbs, and the key of
-# `camera_geometry` each takes.
-RANDOMISED_CAMERA_KEYS = {"mount_height_m": "height_m", "pitch_deg": "pitch_deg",
-                          "vertical_fov_deg": "fov_y_deg"}
-
-
-def with_true_camera(config_text, geometry, name="config"):
-    """`config_text` (a ducklane TOML config) with its `[camera]` height, pitch and vertical
-    field of view set to `geometry` (`camera_geometry` of an episode): the config of an
-    ablation that tells perception the randomised camera. Every key must be in the file's
-    `[camera]` table, one `key = value` per line; a missing one is an error naming it."""
-    out, section, seen = [], None, set()
-    for line in config_text.splitlines(keepends=True):
-        stripped = line.strip()
-        if stripped.startswith("["):
-            section = stripped.strip("[] \t")
-        key = stripped.split("=", 1)[0].strip() if "=" in stripped else None
-        if section == "camera" and key in RANDOMISED_CAMERA_KEYS and key not in seen:
-            seen.add(key)
-            line = f"{key} = {geometry[RANDOMISED_CAMERA_KEYS[key]]!r}\n"
-        out.append(line)
-    missing = [k for k in RANDOMISED_CAMERA_KEYS if k not in seen]
-    if missing:
-        raise ValueError(f"{name}: [camera] has no {', '.join(missing)} to set to the true camera")
-    return "".join(out)
 
 
 def heading_to_gym_angle(tangent, heading_left_rad):
