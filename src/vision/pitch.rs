@@ -20,9 +20,10 @@ use super::lane_model::{ArcPoint, LaneArc};
 
 /// The share of one frame's measured correction that the running estimate takes.
 const GAIN: f64 = 0.05;
-/// The largest correction \[rad\] (5°): gym-duckietown's randomisation draws the pitch within
-/// ±3.8° and the field of view within ±20 %, which together call for up to about 5°.
-pub const MAX_CORRECTION_RAD: f64 = 0.087;
+/// The largest correction \[rad\] (5°). gym-duckietown's randomisation draws the pitch within
+/// ±3.8° and the field of view within ±20 %; most draws call for less, a steep and narrow
+/// camera for up to about 7°.
+const MAX_CORRECTION_RAD: f64 = 0.087;
 /// Points of each marking within this of their place on the arc are measured \[m\].
 const INLIER_M: f64 = 0.03;
 /// Each marking needs this many inlier points spanning this much floor along the lane.
@@ -106,7 +107,9 @@ impl PitchCorrection {
     /// Measure the correction from a frame whose lane `arc` was fitted straight to `points`
     /// (the first `yellow` of them yellow, the rest white; already corrected by the running
     /// estimate), and move the estimate a share of the way. Does nothing unless both markings
-    /// have enough inliers along enough floor.
+    /// have enough inliers along enough floor and each is straight within the view. Runs once
+    /// per frame: three passes over the inlier points (the bend test and the secant's two
+    /// spreads), no allocation.
     pub fn observe(&mut self, points: &[ArcPoint], yellow: usize, arc: &LaneArc) {
         if self.camera.is_none() || arc.kappa != 0.0 {
             return;
