@@ -409,15 +409,14 @@ impl LaneFitter {
         }
         let curved = best.is_some_and(|b| b.arc.kappa != 0.0);
         self.last_arc = best.map(|b| b.arc);
-        if let Some(b) = best {
-            self.pitch.observe(&self.arc_points, yellow_points, &b.arc);
-        }
         let Some(arc) = best else {
             for fit in fits.iter_mut() {
                 fit.found = false;
             }
             return est;
         };
+        self.pitch
+            .observe(&self.arc_points, yellow_points, &arc.arc);
         let inliers = arc.inliers;
         let mut miss = 1.0;
         for (i, fit) in fits.iter_mut().enumerate() {

@@ -17,6 +17,7 @@
 //! on the pitch). Fixed-size state, no allocation.
 
 use super::lane_model::{ArcPoint, LaneArc};
+use super::least_squares::XOnY;
 
 /// The share of one frame's measured correction that the running estimate takes.
 const GAIN: f64 = 0.05;
@@ -85,6 +86,7 @@ impl PitchCorrection {
     }
 
     /// Floor point `p` re-projected with the camera pitched `delta_rad` further down.
+    #[cfg(test)]
     fn repitch(&self, p: (f64, f64), delta_rad: f64) -> Option<(f64, f64)> {
         let (sin, cos) = delta_rad.sin_cos();
         self.rotate(p, sin, cos)
@@ -116,16 +118,17 @@ impl PitchCorrection {
         }
         let eval = arc.evaluator();
         let inlier = |p: &ArcPoint| (eval.distance(p.x, p.y) - p.shift).abs() < INLIER_M;
+        let lane = LaneFrame::new(arc);
         // A marking that bends within the view (a curve ahead fitted straight) is no straight
         // lane: its spread measures the bend, not the camera.
         let straight = |marking: &[ArcPoint]| {
-            self.bend(marking, arc, &inlier)
+            self.bend(marking, &lane, &inlier)
                 .is_some_and(|c| c.abs() < MAX_BEND_PER_M)
         };
         if !straight(&points[..yellow]) || !straight(&points[yellow..]) {
             return;
         }
-        let spread = |d: f64| self.spread(points, yellow, arc, d, &inlier);
+        let spread = |d: f64| self.spread(points, yellow, &lane, d, &inlier);
         let (Some(at0), Some(at1)) = (spread(0.0), spread(PROBE_RAD)) else {
             return;
         };
@@ -146,17 +149,14 @@ impl PitchCorrection {
     fn bend(
         &self,
         marking: &[ArcPoint],
-        arc: &LaneArc,
+        lane: &LaneFrame,
         inlier: &dyn Fn(&ArcPoint) -> bool,
     ) -> Option<f64> {
-        let (sin, cos) = arc.theta.sin_cos();
-        let (p0x, p0y) = (-arc.d * sin, -arc.d * cos);
         let mut m = nalgebra::Matrix3::<f64>::zeros();
         let mut r = nalgebra::Vector3::<f64>::zeros();
         let mut n = 0usize;
         for p in marking.iter().filter(|p| inlier(p)) {
-            let (qx, qy) = (p.x - p0x, p.y - p0y);
-            let (along, across) = (qx * cos - qy * sin, qx * sin + qy * cos);
+            let (along, across) = lane.along_across((p.x, p.y));
             let v = nalgebra::Vector3::new(1.0, along, along * along);
             m += v * v.transpose();
             r += v * across;
@@ -175,32 +175,51 @@ impl PitchCorrection {
         &self,
         points: &[ArcPoint],
         yellow: usize,
-        arc: &LaneArc,
+        lane: &LaneFrame,
         delta_rad: f64,
         inlier: &dyn Fn(&ArcPoint) -> bool,
     ) -> Option<f64> {
-        let (sin, cos) = arc.theta.sin_cos();
-        let (p0x, p0y) = (-arc.d * sin, -arc.d * cos);
+        let (sin, cos) = delta_rad.sin_cos();
         let slope = |marking: &[ArcPoint]| {
-            let (mut n, mut sb, mut sa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            let mut fit = XOnY::default(); // across on along
             let (mut lo, mut hi) = (f64::MAX, f64::MIN);
             for p in marking.iter().filter(|p| inlier(p)) {
-                let (x, y) = self.repitch((p.x, p.y), delta_rad)?;
-                let (qx, qy) = (x - p0x, y - p0y);
-                let (along, across) = (qx * cos - qy * sin, qx * sin + qy * cos);
-                n += 1.0;
-                sb += along;
-                sa += across;
-                sbb += along * along;
-                sab += along * across;
+                let (along, across) = lane.along_across(self.rotate((p.x, p.y), sin, cos)?);
+                fit.add(across, along);
                 lo = lo.min(along);
                 hi = hi.max(along);
             }
-            let det = n * sbb - sb * sb;
-            (n >= MIN_POINTS as f64 && hi - lo >= MIN_SPAN_M && det > 0.0)
-                .then(|| (n * sab - sb * sa) / det)
+            if fit.count() < MIN_POINTS || hi - lo < MIN_SPAN_M {
+                return None;
+            }
+            fit.line().map(|(_, q)| q)
         };
         Some(slope(&points[..yellow])? - slope(&points[yellow..])?)
+    }
+}
+
+/// Coordinates along and across a straight lane fit: from the arc's foot point, rotated by its
+/// heading.
+struct LaneFrame {
+    origin: (f64, f64),
+    sin: f64,
+    cos: f64,
+}
+
+impl LaneFrame {
+    fn new(arc: &LaneArc) -> LaneFrame {
+        let (sin, cos) = arc.theta.sin_cos();
+        LaneFrame {
+            origin: (-arc.d * sin, -arc.d * cos),
+            sin,
+            cos,
+        }
+    }
+
+    #[inline]
+    fn along_across(&self, (x, y): (f64, f64)) -> (f64, f64) {
+        let (qx, qy) = (x - self.origin.0, y - self.origin.1);
+        (qx * self.cos - qy * self.sin, qx * self.sin + qy * self.cos)
     }
 }
 
