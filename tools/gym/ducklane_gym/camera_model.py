@@ -29,14 +29,18 @@ NEAR_M, FAR_M, POINTS = 0.15, 0.5, 30
 
 
 def _camera_lines(config_text):
-    """(line, key) per line of `config_text`, key set for `key = value` lines of `[camera]`."""
+    """(line, key, value) per line of `config_text`; key and value (text, comment stripped)
+    set for `key = value` lines of `[camera]`, else None."""
     section = None
     for line in config_text.splitlines(keepends=True):
         stripped = line.split("#", 1)[0].strip()
         if stripped.startswith("["):
             section = stripped.strip("[] \t")
-        key = stripped.split("=", 1)[0].strip() if "=" in stripped else None
-        yield line, key if section == "camera" else None
+        if section == "camera" and "=" in stripped:
+            key, value = (part.strip() for part in stripped.split("=", 1))
+            yield line, key, value
+        else:
+            yield line, None, None
 
 
 def with_camera(config_text, values, name="config", purpose="to set"):
@@ -44,7 +48,7 @@ def with_camera(config_text, values, name="config", purpose="to set"):
     nothing else changes. Every key must be in the file's `[camera]` table, one `key = value`
     per line; a missing one is an error naming it."""
     out, seen = [], set()
-    for line, key in _camera_lines(config_text):
+    for line, key, _ in _camera_lines(config_text):
         if key in values and key not in seen:
             seen.add(key)
             line = f"{key} = {values[key]!r}\n"
@@ -65,9 +69,8 @@ def with_true_camera(config_text, geometry, name="config"):
 def config_camera(config_text, name="config"):
     """The camera geometry (keys as `gymenv.camera_geometry`) that `config_text` configures."""
     found = {}
-    for line, key in _camera_lines(config_text):
+    for _, key, value in _camera_lines(config_text):
         if key in CONFIG_CAMERA_KEYS and key not in found:
-            value = line.split("#", 1)[0].split("=", 1)[1].strip()
             try:
                 found[key] = float(value)
             except ValueError:
