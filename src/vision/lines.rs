@@ -204,6 +204,12 @@ impl LaneFitter {
         }
     }
 
+    /// The camera's pitch as the straight lanes seen so far measure it: what every floor point
+    /// of the fit passes through, and what the pipeline applies to the stop line.
+    pub fn pitch(&self) -> &PitchCorrection {
+        &self.pitch
+    }
+
     /// Where ROI point (x, y) lies on the floor, robot frame \[m\]: from the floor table, or
     /// outside the ROI (a normal's end past its border) from the projection itself.
     pub fn roi_to_ground(&self, x: f64, y: f64) -> Option<(f64, f64)> {
