@@ -16,7 +16,7 @@ use crate::config::Config;
 use crate::control::Controller;
 use crate::executor::{Executor, Observer, Perceive, WatchdogMode};
 use crate::hal::{Camera, Clock, Drive, Frame, PixelFormat};
-use crate::lane::LaneEstimate;
+use crate::lane::{Adaptation, LaneEstimate};
 use crate::sim::oracle::OracleStage;
 use crate::tuning::Retune;
 use crate::view::{Live, Tap, TapObserver};
@@ -86,6 +86,10 @@ impl Perceive for PerceptionStage {
             p.retune(change);
         }
     }
+
+    fn adaptation(&self) -> Option<Adaptation> {
+        self.pipeline().and_then(Perceive::adaptation)
+    }
 }
 
 /// The perception stage with the live view's tap after it (when a view watches).
@@ -105,6 +109,10 @@ impl Perceive for Viewed {
 
     fn retune(&mut self, change: &mut Retune) {
         self.stage.retune(change);
+    }
+
+    fn adaptation(&self) -> Option<Adaptation> {
+        self.stage.adaptation()
     }
 }
 

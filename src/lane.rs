@@ -54,6 +54,21 @@ pub struct LaneStd {
     pub curvature_per_m: f32,
 }
 
+/// What perception has learned of the camera and the road while running, from the lane itself:
+/// shown in the run's report and the live view, so that a user sees how far the robot's
+/// calibration and the mat are from the configuration.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Adaptation {
+    /// The camera's pitch correction \[rad\], positive = it looks further down than configured
+    /// (0 with a Duckietown calibration, which is not corrected).
+    pub pitch_correction_rad: f64,
+    /// Frames of straight lane that measured it.
+    pub pitch_frames: u64,
+    /// The lane's width as the markings' separation measures it, and as configured \[m\].
+    pub lane_width_m: f64,
+    pub configured_lane_width_m: f64,
+}
+
 /// The lane as seen in one frame. `Copy`, fixed-size: handed from perception to control (and to
 /// the recorder) without allocation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

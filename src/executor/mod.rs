@@ -71,7 +71,7 @@ use std::time::Duration;
 use ducklane_hal::{Camera, Clock, Drive, EmergencyStop, FaultKind, Frame, HalError, WheelDuty};
 
 use crate::config::{Config, ExecutorConfig};
-use crate::lane::LaneEstimate;
+use crate::lane::{Adaptation, LaneEstimate};
 use crate::tuning::{Retune, TuningExchange};
 
 pub use monitor::{Counters, Monitor, StageTimes};
@@ -93,6 +93,12 @@ pub trait Perceive {
     /// and swaps only. The default ignores it.
     fn retune(&mut self, change: &mut Retune) {
         let _ = change;
+    }
+
+    /// What this perception has learned of the camera and the road so far, if it learns any
+    /// (the vision pipeline does). Read once, at the end of a run.
+    fn adaptation(&self) -> Option<Adaptation> {
+        None
     }
 }
 
@@ -828,6 +834,7 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             capture: self.camera.stats(),
             monitor: self.monitor,
             realtime,
+            adaptation: self.perceive.adaptation(),
         }
     }
 }

@@ -9,6 +9,7 @@ use ducklane_hal::CaptureStats;
 use super::monitor::{Counters, Monitor, StageSummaries, ms};
 use super::realtime::RealtimeStatus;
 use super::{FaultStage, StopReason};
+use crate::lane::Adaptation;
 
 /// How a run went.
 #[derive(Clone, Debug)]
@@ -25,6 +26,8 @@ pub struct RunReport {
     pub capture: CaptureStats,
     pub monitor: Monitor,
     pub realtime: RealtimeStatus,
+    /// What perception learned of the camera and the road ([`crate::lane::Adaptation`]).
+    pub adaptation: Option<Adaptation>,
 }
 
 /// The JSON shape of [`RunReport`]: stable field names, nanoseconds as integers.
@@ -41,6 +44,7 @@ struct JsonReport<'a> {
     frames_delivered: u64,
     stages: StageSummaries,
     realtime: &'a RealtimeStatus,
+    adaptation: Option<Adaptation>,
 }
 
 #[derive(serde::Serialize)]
@@ -98,6 +102,17 @@ impl RunReport {
             if r.memory_locked { "yes" } else { "no" },
             r.cpu_core.map_or("no core".into(), |c| format!("core {c}")),
         );
+        if let Some(a) = &self.adaptation {
+            let _ = writeln!(
+                s,
+                "learned from the lane: camera pitch {:+.2}° against the configuration ({} \
+                 straight-lane frames measured it), lane width {:.1} cm (configured {:.1})",
+                a.pitch_correction_rad.to_degrees(),
+                a.pitch_frames,
+                a.lane_width_m * 100.0,
+                a.configured_lane_width_m * 100.0
+            );
+        }
         let _ = writeln!(
             s,
             "{:<10} {:>8} {:>10} {:>10} {:>10} {:>10}  [ms]",
@@ -142,6 +157,7 @@ impl RunReport {
             frames_delivered: self.capture.delivered,
             stages: self.monitor.summaries(),
             realtime: &self.realtime,
+            adaptation: self.adaptation,
         };
         serde_json::to_string_pretty(&j).expect("the report serialises")
     }

@@ -392,7 +392,9 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
     assert_eq!(v["stages"]["compute"]["count"], 2);
     assert_eq!(v["stages"]["vision"]["count"], 1);
     assert!(v["fault"].is_null());
+    assert!(v["adaptation"].is_null(), "a closure learns nothing");
     let text = report.to_text();
+    assert!(!text.contains("learned"), "{text}");
     for needle in [
         "cycle limit reached",
         "dropped (latest wins) 1",
@@ -401,6 +403,42 @@ fn the_json_report_carries_counters_and_stage_quantiles() {
     ] {
         assert!(text.contains(needle), "{needle:?} missing from:\n{text}");
     }
+}
+
+/// Perception that has learned a camera pitched 2° further down and a 23 cm lane.
+struct Learned;
+
+impl Perceive for Learned {
+    fn perceive(&mut self, frame: &Frame<'_>, _: u64) -> LaneEstimate {
+        LaneEstimate::nothing_found(frame.sequence, frame.timestamp_ns, frame.timestamp_ns)
+    }
+
+    fn adaptation(&self) -> Option<crate::lane::Adaptation> {
+        Some(crate::lane::Adaptation {
+            pitch_correction_rad: 2f64.to_radians(),
+            pitch_frames: 120,
+            lane_width_m: 0.23,
+            configured_lane_width_m: 0.21,
+        })
+    }
+}
+
+#[test]
+fn the_report_says_what_perception_learned_of_the_camera_and_the_lane() {
+    let clock = ManualClock::new(0);
+    let camera =
+        ScriptedCamera::new(images(), clock.clone()).at(1, CameraEvent::Frame { index: 0 });
+    let mut ex = executor(camera, RecordingDrive::new(8), clock, Learned, forward);
+    let report = ex.run(RunLimits::cycles(2));
+    let text = report.to_text();
+    assert!(
+        text.contains("camera pitch +2.00° against the configuration (120 straight-lane frames")
+            && text.contains("lane width 23.0 cm (configured 21.0)"),
+        "{text}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+    assert_eq!(v["adaptation"]["pitch_frames"], 120);
+    assert_eq!(v["adaptation"]["lane_width_m"], 0.23);
 }
 
 #[test]

@@ -85,6 +85,8 @@ fn overlay(shot: &Shot, camera: &Projection, scale: f64, (w, h): (usize, usize))
             .map(|i| 0.08 + 0.02 * i as f64)
             .filter_map(|x| {
                 let y = -offset - x * heading.tan() + 0.5 * kappa * x * x;
+                // Where the configured camera sees the floor point the fit placed there.
+                let (x, y) = shot.pitch.map_or(Some((x, y)), |p| p.unapply((x, y)))?;
                 camera.ground_to_pixel(x, y)
             })
             .map(to_view)
@@ -124,6 +126,12 @@ fn overlay(shot: &Shot, camera: &Projection, scale: f64, (w, h): (usize, usize))
         "height": h,
         "centre": centre,
         "markings": markings,
+        "learned": shot.adaptation.map(|a| json!({
+            "pitch_correction_deg": a.pitch_correction_rad.to_degrees(),
+            "pitch_frames": a.pitch_frames,
+            "lane_width_m": a.lane_width_m,
+            "configured_lane_width_m": a.configured_lane_width_m,
+        })),
     })
 }
 

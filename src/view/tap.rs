@@ -17,11 +17,13 @@ use std::sync::{Arc, Mutex};
 use heapless::HistoryBuf;
 
 use crate::compose::FrameShape;
+use crate::executor::Perceive;
 use crate::executor::{Counters, CycleRecord, Observer, SnapshotSlot, StageTimes};
 use crate::hal::{Frame, Projection, WheelDuty};
-use crate::lane::LaneEstimate;
+use crate::lane::{Adaptation, LaneEstimate};
 use crate::vision::hough::Segments;
 use crate::vision::lines::LineFit;
+use crate::vision::pitch::PitchCorrection;
 use crate::vision::roi::RoiGeometry;
 use crate::vision::{LineKind, Pipeline};
 
@@ -44,6 +46,10 @@ pub struct Shot {
     pub fits: [LineFit; 2],
     pub regions: [Range<usize>; 2],
     pub estimate: LaneEstimate,
+    /// The pitch correction the lane fit projected through (the overlays are drawn through it
+    /// too) and what perception had learned by then (None with the oracle or blind perception).
+    pub pitch: Option<PitchCorrection>,
+    pub adaptation: Option<Adaptation>,
 }
 
 impl Shot {
@@ -74,7 +80,9 @@ impl Shot {
                 self.fits[i] = *p.fit(kind);
                 self.regions[i] = p.region(kind);
             }
+            self.pitch = Some(*p.pitch());
         }
+        self.adaptation = pipeline.and_then(Perceive::adaptation);
         self.estimate = *estimate;
         self.number += 1;
     }

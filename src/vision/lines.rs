@@ -46,7 +46,7 @@ use super::pitch::PitchCorrection;
 use super::roi::RoiGeometry;
 use crate::config::{MAX_SEGMENTS, VisionConfig};
 use crate::hal::Projection;
-use crate::lane::{LaneEstimate, LaneStd, LinesFound};
+use crate::lane::{Adaptation, LaneEstimate, LaneStd, LinesFound};
 
 /// Floor before a stop line that is not the lane's \[m\]: where the line meets the white edge,
 /// the edge's corner into the side road begins (a tape's width, and the blur of the seam).
@@ -201,6 +201,16 @@ impl LaneFitter {
         match fit.line() {
             Some((_, q)) if fit.count() >= 2 => q.atan(),
             _ => 0.0,
+        }
+    }
+
+    /// What the fits have learned so far: the pitch correction and the lane's width.
+    pub fn adaptation(&self) -> Adaptation {
+        Adaptation {
+            pitch_correction_rad: self.pitch.delta_rad(),
+            pitch_frames: self.pitch.measured,
+            lane_width_m: self.lane_width_m,
+            configured_lane_width_m: self.nominal_lane_width_m,
         }
     }
 

@@ -22,6 +22,7 @@ use super::floor_table::FloorTable;
 use super::hough::{Hough, HoughParams, Segments};
 use super::lines::{LaneFitter, LineFit};
 use super::nearest_white::NearestWhite;
+use super::pitch::PitchCorrection;
 use super::road_end::RoadEnd;
 use super::roi::RoiGeometry;
 use super::spans::Span;
@@ -30,7 +31,7 @@ use super::{GreyView, GreyViewMut, LineKind, VisionError};
 use crate::config::Config;
 use crate::executor::Perceive;
 use crate::hal::{Frame, PixelFormat};
-use crate::lane::LaneEstimate;
+use crate::lane::{Adaptation, LaneEstimate};
 
 /// Smallest ROI side and marking region width the kernels accept \[px\].
 pub const MIN_SIDE_PX: u32 = 8;
@@ -321,6 +322,10 @@ impl Pipeline {
     pub fn roi(&self) -> &RoiGeometry {
         &self.roi
     }
+    /// The camera's pitch correction, which the lane fit and the stop line pass through.
+    pub fn pitch(&self) -> &PitchCorrection {
+        self.fitter.pitch()
+    }
     /// The floor table the lane fit and the stop line's trace project through.
     pub fn floor_table(&self) -> &FloorTable {
         &self.floor
@@ -439,6 +444,10 @@ impl Perceive for Pipeline {
             self.mismatched_frames += 1;
             LaneEstimate::nothing_found(frame.sequence, frame.timestamp_ns, now_ns)
         })
+    }
+
+    fn adaptation(&self) -> Option<Adaptation> {
+        Some(self.fitter.adaptation())
     }
 }
 

@@ -355,11 +355,23 @@ mod tests {
         (c.delta_rad, c.sin, c.cos) = (error, error.sin(), error.cos());
         let placed = c.apply_to_stop_line(line).unwrap();
         assert!((placed.distance_m as f64 - d).abs() < 1e-5, "{placed:?}");
-        assert!((placed.road_end_m.unwrap() as f64 - end).abs() < 1e-5, "{placed:?}");
+        assert!(
+            (placed.road_end_m.unwrap() as f64 - end).abs() < 1e-5,
+            "{placed:?}"
+        );
         // The configured pitch's heading is off; the corrected one is the line's.
-        assert!((line.heading_rad.unwrap() as f64 - h).abs() > 0.01, "{line:?}");
-        assert!((placed.heading_rad.unwrap() as f64 - h).abs() < 1e-4, "{placed:?}");
-        assert_eq!(PitchCorrection::new(Some(CAMERA)).apply_to_stop_line(line), Some(line));
+        assert!(
+            (line.heading_rad.unwrap() as f64 - h).abs() > 0.01,
+            "{line:?}"
+        );
+        assert!(
+            (placed.heading_rad.unwrap() as f64 - h).abs() < 1e-4,
+            "{placed:?}"
+        );
+        assert_eq!(
+            PitchCorrection::new(Some(CAMERA)).apply_to_stop_line(line),
+            Some(line)
+        );
     }
 
     #[test]

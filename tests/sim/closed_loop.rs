@@ -228,3 +228,52 @@ fn a_ring_through_three_way_tiles_goes_straight_on_and_stays_in_lane() {
     let results = series(map.to_str().unwrap(), &Config::default(), &spec(2, 20.0));
     assert_stays_in_lane("crossing", &results, 20.0);
 }
+
+#[test]
+fn real_vision_learns_how_far_the_camera_is_pitched_off_its_configuration() {
+    // The simulated camera looks 2.5° further down than the robot's configuration says (a
+    // bumped mount); the lane fit's pitch correction should find that from the straight
+    // lanes' markings, and the run's report should say so. Up as well as down.
+    use ducklane::sim::episode::{sim_params, start_poses};
+    use ducklane::sim::world::SimWorld;
+    let world_config = Config::default();
+    let track = Arc::new(Track::new(load_map("loop").unwrap()));
+    let (start, _) = start_poses(&track, 1, world_config.sim.seed, false)[0];
+    for error_deg in [2.5, -2.0] {
+        let world = SimWorld::new(
+            sim_params(&world_config, &spec(1, 20.0), 0),
+            Arc::clone(&track),
+            start,
+        );
+        let mut robot = world_config.clone();
+        robot.camera.pitch_deg -= error_deg;
+        let outcome = ducklane::sim::run_episode(
+            &world,
+            Perception::Vision,
+            &robot,
+            20.0,
+            None,
+            Default::default(),
+            &mut || {},
+        )
+        .unwrap();
+        let m = &outcome.metrics;
+        assert_eq!(
+            (m.ended, m.out_of_lane_s),
+            (None, 0.0),
+            "{error_deg}°: {m:?}"
+        );
+        let a = outcome.report.adaptation.expect("the pipeline learns");
+        assert!(a.pitch_frames >= 100, "{error_deg}°: {a:?}");
+        let learned = a.pitch_correction_rad.to_degrees();
+        assert!((learned - error_deg).abs() < 0.4, "{error_deg}°: {a:?}");
+        assert!(
+            outcome
+                .report
+                .to_text()
+                .contains("learned from the lane: camera pitch"),
+            "{}",
+            outcome.report.to_text()
+        );
+    }
+}

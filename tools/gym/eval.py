@@ -60,7 +60,22 @@ def run_one(map_name, run, args):
     start = starts[run]
     res = run_episode(env, lm, start, make_controller(args), args.seconds,
                       run_seed(args.seed, map_name, run), map_name, trace_dir=args.trace)
-    return res.as_dict()
+    out = res.as_dict()
+    if args.nominal_camera and out.get("camera"):
+        out["model_pitch_correction_deg"] = model_pitch_correction_deg(out["camera"],
+                                                                       args.nominal_camera)
+    return out
+
+
+def model_pitch_correction_deg(camera, nominal):
+    """Where ducklane's pitch correction should settle for an episode's `camera` seen through
+    the `nominal` one its config describes (camera_model.effective_pitch_deg) [deg]; None
+    beyond the model's ±10° search."""
+    from ducklane_gym.camera_model import effective_pitch_deg
+    try:
+        return round(effective_pitch_deg(camera, nominal) - nominal["pitch_deg"], 3)
+    except ValueError:
+        return None
 
 
 def _worker(task):
@@ -75,7 +90,8 @@ def progress_line(r, total_done, total):
             f"{r['survival_s']:.1f} s, {r['tiles']} tiles, {r['distance_m']:.2f} m, "
             f"out {r['out_of_lane_s']:.2f} s, |off| {r['mean_abs_offset_m'] * 100:.1f} cm, "
             f"ended {ended}; wall {r['wall_s']:.1f} s = {r['wall_s_per_60s']:.1f} s per 60 s "
-            f"(gym {r['gym_ms_per_step']:.1f} ms/step, controller {r['controller_ms_per_step']:.1f} ms/step)")
+            f"(gym {r['gym_ms_per_step']:.1f} ms/step, controller {r['controller_ms_per_step']:.1f} ms/step)"
+            + report.learned_note(r))
 
 
 def list_maps(args):
@@ -160,6 +176,17 @@ def main():
         print("eval.py: --true-camera needs --config FILE and the ducklane controller",
               file=sys.stderr)
         return 2
+    # The camera the config describes, for what the camera model says ducklane's pitch
+    # correction should learn (not with --true-camera, whose config is each episode's camera).
+    args.nominal_camera = None
+    if args.config and args.controller == "ducklane" and not args.true_camera:
+        from ducklane_gym.camera_model import config_camera
+        with open(args.config) as f:
+            try:
+                args.nominal_camera = config_camera(f.read(), args.config)
+            except ValueError as e:
+                print(f"eval.py: {e}; the learned pitch is not compared with the camera model",
+                      file=sys.stderr)
     if args.trace:
         args.trace = os.path.abspath(args.trace)
         os.makedirs(args.trace, exist_ok=True)

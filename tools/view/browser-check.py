@@ -159,6 +159,14 @@ def main():
         assert b[0] > a[0] and b[2] != a[2], f"the numbers did not change: {a} -> {b}"
         checks.append(f"numbers change: cycle {a[0]} -> {b[0]}, offset {a[1]} -> {b[1]} cm")
 
+        # 2b. What perception learned of the camera and the lane is shown.
+        learned = wd.js("return [document.getElementById('learned-pitch').textContent,"
+                        " document.getElementById('learned-lane').textContent]")
+        assert re.fullmatch(r"[+-]\d+\.\d\d° \(\d+ frames\)", learned[0]) and \
+            re.fullmatch(r"\d+\.\d cm \(configured \d+\.\d\)", learned[1]), \
+            f"the learned camera and lane are not shown: {learned}"
+        checks.append(f"learned: camera pitch {learned[0]}, lane width {learned[1]}")
+
         # 3. An overlay switch changes the picture (within one script: the same frame), on a
         #    frame where that overlay has something to show (in a bend the yellow mask can be
         #    empty; switching it then changes nothing, rightly).

@@ -78,13 +78,15 @@ class DucklaneController:
 
 
 def _report_summary(rep):
-    """The counters of ducklane's JSON report (the stage histograms are left out: in lockstep on
-    the frames' virtual clock they measure nothing)."""
+    """The counters of ducklane's JSON report and what its perception learned of the camera and
+    the road (the stage histograms are left out: in lockstep on the frames' virtual clock they
+    measure nothing)."""
     if not isinstance(rep, dict):
         return {}
     out = {k: v for k, v in rep.items() if isinstance(v, (int, float, str, bool)) or v is None}
-    if isinstance(rep.get("counters"), dict):
-        out["counters"] = rep["counters"]
+    for key in ("counters", "adaptation"):
+        if isinstance(rep.get(key), dict):
+            out[key] = rep[key]
     return out
 
 

@@ -21,6 +21,21 @@ def summarise(runs):
     }
 
 
+def learned_note(r):
+    """What ducklane's perception learned in run `r` (its report's `adaptation`): the pitch
+    correction, beside where the camera model says it should settle when eval.py knows it, and
+    the lane's width. Empty for runs without it."""
+    a = ((r.get("controller_info") or {}).get("report") or {}).get("adaptation")
+    if not a:
+        return ""
+    note = (f"; learned: pitch {math.degrees(a['pitch_correction_rad']):+.2f}° "
+            f"({a['pitch_frames']} frames)")
+    if "model_pitch_correction_deg" in r:
+        model = r["model_pitch_correction_deg"]
+        note += f", camera model {model:+.2f}°" if model is not None else ", camera model >±10°"
+    return note + f", lane {a['lane_width_m'] * 100:.1f} cm"
+
+
 def map_table(map_name, controller, runs, seconds, domain_rand, seed):
     out = []
     out.append(f"map {map_name} · controller {controller} · {len(runs)} run(s) × {seconds:g} s · "
