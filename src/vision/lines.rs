@@ -215,7 +215,7 @@ impl LaneFitter {
     }
 
     /// The camera's pitch as the straight lanes seen so far measure it: what every floor point
-    /// of the fit passes through, and what the pipeline applies to the stop line.
+    /// of the fit passes through.
     pub fn pitch(&self) -> &PitchCorrection {
         &self.pitch
     }

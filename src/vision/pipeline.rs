@@ -259,8 +259,6 @@ impl Pipeline {
         {
             line.road_end_m = road_end.find(frame, &self.colour, heading);
         }
-        // Both were measured through the configured pitch; the lane fit they meet is corrected.
-        let stop_line = stop_line.and_then(|l| self.fitter.pitch().apply_to_stop_line(l));
         timer.done(Stage::Mask);
         for kind in LineKind::BOTH {
             let i = kind.index();
@@ -322,7 +320,7 @@ impl Pipeline {
     pub fn roi(&self) -> &RoiGeometry {
         &self.roi
     }
-    /// The camera's pitch correction, which the lane fit and the stop line pass through.
+    /// The camera's pitch correction, which the lane fit passes through.
     pub fn pitch(&self) -> &PitchCorrection {
         self.fitter.pitch()
     }

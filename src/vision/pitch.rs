@@ -3,8 +3,7 @@
 //! parallel (a camera that looks further down than configured: they diverge ahead). Each
 //! frame fitted as a straight lane with both markings, each of them straight within the view,
 //! measures the pitch change that makes them parallel; a running estimate takes a small share
-//! of it, and every floor point of the lane fit is re-projected through it, as are the stop
-//! line's distance, heading and road end, which the lane fit is cut at and the crossing steers by.
+//! of it, and every floor point of the lane fit is re-projected through it.
 //!
 //! A focal length other than the configured one spreads the markings too, and the estimate
 //! absorbs it as an effective pitch: one that makes them parallel, which leaves the floor's
@@ -19,7 +18,6 @@
 
 use super::lane_model::{ArcPoint, LaneArc};
 use super::least_squares::XOnY;
-use crate::lane::StopLine;
 
 /// The share of one frame's measured correction that the running estimate takes.
 const GAIN: f64 = 0.05;
@@ -85,30 +83,6 @@ impl PitchCorrection {
             return Some(p);
         }
         self.rotate(p, -self.sin, self.cos)
-    }
-
-    /// A stop line measured through the configured pitch (its distance and road end on the
-    /// robot's axis, its heading from its near edge: floor distance rising `tan(heading)` per
-    /// metre leftward), at the corrected pitch: the points on the axis re-projected, the heading
-    /// from the edge's point 5 cm left of the axis. `None` when the corrected camera sees no
-    /// floor at the line. Budget: three re-projections.
-    pub fn apply_to_stop_line(&self, line: StopLine) -> Option<StopLine> {
-        if self.delta_rad == 0.0 {
-            return Some(line);
-        }
-        let ahead = |d: f32| self.apply((d as f64, 0.0)).map(|(x, _)| x);
-        let distance = ahead(line.distance_m)?;
-        let heading_rad = line.heading_rad.and_then(|h| {
-            const LEFT_M: f64 = 0.05;
-            let edge = (line.distance_m as f64 + LEFT_M * (h as f64).tan(), LEFT_M);
-            let (x, y) = self.apply(edge)?;
-            Some(((x - distance) / y).atan() as f32)
-        });
-        Some(StopLine {
-            distance_m: distance as f32,
-            heading_rad,
-            road_end_m: line.road_end_m.and_then(|d| ahead(d).map(|x| x as f32)),
-        })
     }
 
     /// Floor point `p` re-projected with the camera pitched `delta_rad` further down.
@@ -334,44 +308,6 @@ mod tests {
         let mut c = PitchCorrection::new(Some(CAMERA));
         c.observe(&points, 30, &LaneArc::default());
         assert_eq!((c.measured, c.delta_rad()), (0, 0.0));
-    }
-
-    #[test]
-    fn a_stop_line_seen_with_the_pitch_error_is_placed_where_it_is() {
-        // A line 0.4 m ahead at 0.2 rad, its road end 1.0 m ahead; the camera is pitched
-        // 0.05 rad further down than configured and the correction knows it.
-        let error = 0.05;
-        let truth = PitchCorrection::new(Some(CAMERA));
-        let seen = |p: (f64, f64)| truth.repitch(p, -error).unwrap();
-        let (d, h, end) = (0.4, 0.2f64, 1.0);
-        let edge = seen((d + 0.1 * h.tan(), 0.1));
-        let near = seen((d, 0.0));
-        let line = StopLine {
-            distance_m: near.0 as f32,
-            heading_rad: Some(((edge.0 - near.0) / edge.1).atan() as f32),
-            road_end_m: Some(seen((end, 0.0)).0 as f32),
-        };
-        let mut c = truth;
-        (c.delta_rad, c.sin, c.cos) = (error, error.sin(), error.cos());
-        let placed = c.apply_to_stop_line(line).unwrap();
-        assert!((placed.distance_m as f64 - d).abs() < 1e-5, "{placed:?}");
-        assert!(
-            (placed.road_end_m.unwrap() as f64 - end).abs() < 1e-5,
-            "{placed:?}"
-        );
-        // The configured pitch's heading is off; the corrected one is the line's.
-        assert!(
-            (line.heading_rad.unwrap() as f64 - h).abs() > 0.01,
-            "{line:?}"
-        );
-        assert!(
-            (placed.heading_rad.unwrap() as f64 - h).abs() < 1e-4,
-            "{placed:?}"
-        );
-        assert_eq!(
-            PitchCorrection::new(Some(CAMERA)).apply_to_stop_line(line),
-            Some(line)
-        );
     }
 
     #[test]
