@@ -59,9 +59,9 @@ pub struct LaneStd {
 /// calibration and the mat are from the configuration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Adaptation {
-    /// The camera's pitch correction \[rad\], positive = it looks further down than configured
-    /// (0 with a Duckietown calibration, which is not corrected).
-    pub pitch_correction_rad: f64,
+    /// The camera's pitch correction \[rad\], positive = it looks further down than configured;
+    /// `None` with a Duckietown calibration (a homography, which is not corrected).
+    pub pitch_correction_rad: Option<f64>,
     /// Frames of straight lane that measured it.
     pub pitch_frames: u64,
     /// The lane's width as the markings' separation measures it, and as configured \[m\].

@@ -415,7 +415,7 @@ impl Perceive for Learned {
 
     fn adaptation(&self) -> Option<crate::lane::Adaptation> {
         Some(crate::lane::Adaptation {
-            pitch_correction_rad: 2f64.to_radians(),
+            pitch_correction_rad: Some(2f64.to_radians()),
             pitch_frames: 120,
             lane_width_m: 0.23,
             configured_lane_width_m: 0.21,

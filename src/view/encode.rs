@@ -127,7 +127,7 @@ fn overlay(shot: &Shot, camera: &Projection, scale: f64, (w, h): (usize, usize))
         "centre": centre,
         "markings": markings,
         "learned": shot.adaptation.map(|a| json!({
-            "pitch_correction_deg": a.pitch_correction_rad.to_degrees(),
+            "pitch_correction_deg": a.pitch_correction_rad.map(f64::to_degrees),
             "pitch_frames": a.pitch_frames,
             "lane_width_m": a.lane_width_m,
             "configured_lane_width_m": a.configured_lane_width_m,

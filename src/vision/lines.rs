@@ -207,7 +207,7 @@ impl LaneFitter {
     /// What the fits have learned so far: the pitch correction and the lane's width.
     pub fn adaptation(&self) -> Adaptation {
         Adaptation {
-            pitch_correction_rad: self.pitch.delta_rad(),
+            pitch_correction_rad: self.pitch.follows().then(|| self.pitch.delta_rad()),
             pitch_frames: self.pitch.measured,
             lane_width_m: self.lane_width_m,
             configured_lane_width_m: self.nominal_lane_width_m,

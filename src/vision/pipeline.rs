@@ -469,6 +469,31 @@ mod tests {
     /// segments equal the blur and Canny of its own masks computed over every pixel and Hough
     /// run on those edges.
     #[test]
+    fn the_pitch_is_followed_for_a_camera_model_and_not_for_a_calibration() {
+        let model = Pipeline::new(&Config::default())
+            .unwrap()
+            .adaptation()
+            .unwrap();
+        assert_eq!(
+            (model.pitch_correction_rad, model.pitch_frames),
+            (Some(0.0), 0)
+        );
+        assert_eq!(model.lane_width_m, model.configured_lane_width_m);
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calibration");
+        let calibrated = Config::from_str_named(
+            std::path::Path::new("c.toml"),
+            &format!(
+                "[calibration]\ndirectory = \"{}\"\nrobot = \"anas\"\n",
+                dir.display()
+            ),
+        )
+        .unwrap();
+        let a = Pipeline::new(&calibrated).unwrap().adaptation().unwrap();
+        assert_eq!(a.pitch_correction_rad, None);
+    }
+
+    #[test]
     fn handovers_skip_work_not_pixels() {
         let config = Config::default();
         let cam = config.camera.model();

@@ -62,6 +62,11 @@ impl PitchCorrection {
         }
     }
 
+    /// Whether the pitch is followed at all (not for a Duckietown calibration).
+    pub fn follows(&self) -> bool {
+        self.camera.is_some()
+    }
+
     /// The correction so far \[rad\].
     pub fn delta_rad(&self) -> f64 {
         self.delta_rad

@@ -265,7 +265,7 @@ fn real_vision_learns_how_far_the_camera_is_pitched_off_its_configuration() {
         );
         let a = outcome.report.adaptation.expect("the pipeline learns");
         assert!(a.pitch_frames >= 100, "{error_deg}°: {a:?}");
-        let learned = a.pitch_correction_rad.to_degrees();
+        let learned = a.pitch_correction_rad.expect("a camera model").to_degrees();
         assert!((learned - error_deg).abs() < 0.4, "{error_deg}°: {a:?}");
         assert!(
             outcome

@@ -28,8 +28,11 @@ def learned_note(r):
     a = ((r.get("controller_info") or {}).get("report") or {}).get("adaptation")
     if not a:
         return ""
-    note = (f"; learned: pitch {math.degrees(a['pitch_correction_rad']):+.2f}° "
-            f"({a['pitch_frames']} frames)")
+    if a.get("pitch_correction_rad") is None:
+        note = "; learned: pitch not followed"
+    else:
+        note = (f"; learned: pitch {math.degrees(a['pitch_correction_rad']):+.2f}° "
+                f"({a['pitch_frames']} frames)")
     if "model_pitch_correction_deg" in r:
         model = r["model_pitch_correction_deg"]
         note += f", camera model {model:+.2f}°" if model is not None else ", camera model >±10°"
