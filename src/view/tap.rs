@@ -17,8 +17,7 @@ use std::sync::{Arc, Mutex};
 use heapless::HistoryBuf;
 
 use crate::compose::FrameShape;
-use crate::executor::Perceive;
-use crate::executor::{Counters, CycleRecord, Observer, SnapshotSlot, StageTimes};
+use crate::executor::{Counters, CycleRecord, Observer, Perceive, SnapshotSlot, StageTimes};
 use crate::hal::{Frame, Projection, WheelDuty};
 use crate::lane::{Adaptation, LaneEstimate};
 use crate::vision::hough::Segments;

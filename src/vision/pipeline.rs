@@ -463,11 +463,6 @@ mod tests {
     use crate::vision::blur::Blur5;
     use crate::vision::canny::Canny;
 
-    /// The spans handed from the mask stage to the blur and on to Canny, and Canny's edge
-    /// points handed to Hough, only skip work: on rendered frames (straight, curves, yawed, so
-    /// that the markings cross the regions' edges), the pipeline's blurred masks, edges and
-    /// segments equal the blur and Canny of its own masks computed over every pixel and Hough
-    /// run on those edges.
     #[test]
     fn the_pitch_is_followed_for_a_camera_model_and_not_for_a_calibration() {
         let model = Pipeline::new(&Config::default())
@@ -493,6 +488,11 @@ mod tests {
         assert_eq!(a.pitch_correction_rad, None);
     }
 
+    /// The spans handed from the mask stage to the blur and on to Canny, and Canny's edge
+    /// points handed to Hough, only skip work: on rendered frames (straight, curves, yawed, so
+    /// that the markings cross the regions' edges), the pipeline's blurred masks, edges and
+    /// segments equal the blur and Canny of its own masks computed over every pixel and Hough
+    /// run on those edges.
     #[test]
     fn handovers_skip_work_not_pixels() {
         let config = Config::default();
