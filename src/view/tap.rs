@@ -79,8 +79,8 @@ impl Shot {
                 self.fits[i] = *p.fit(kind);
                 self.regions[i] = p.region(kind);
             }
-            self.pitch = Some(*p.pitch());
         }
+        self.pitch = pipeline.map(|p| *p.pitch());
         self.adaptation = pipeline.and_then(Perceive::adaptation);
         self.estimate = *estimate;
         self.number += 1;

@@ -26,6 +26,7 @@ REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
 from ducklane_gym import report  # noqa: E402
+from ducklane_gym.camera_model import config_camera, effective_pitch_deg  # noqa: E402
 
 
 def run_seed(seed, map_name, run):
@@ -71,7 +72,6 @@ def model_pitch_correction_deg(camera, nominal):
     """Where ducklane's pitch correction should settle for an episode's `camera` seen through
     the `nominal` one its config describes (camera_model.effective_pitch_deg) [deg]; None
     beyond the model's ±10° search."""
-    from ducklane_gym.camera_model import effective_pitch_deg
     try:
         return round(effective_pitch_deg(camera, nominal) - nominal["pitch_deg"], 3)
     except ValueError:
@@ -180,7 +180,6 @@ def main():
     # correction should learn (not with --true-camera, whose config is each episode's camera).
     args.nominal_camera = None
     if args.config and args.controller == "ducklane" and not args.true_camera:
-        from ducklane_gym.camera_model import config_camera
         with open(args.config) as f:
             try:
                 args.nominal_camera = config_camera(f.read(), args.config)
