@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Build the hardware-in-the-loop VM: a Debian kernel and a small initramfs with the test drivers
-# (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector and GPIO chip), busybox, kmod, i2c-tools, v4l2-ctl, the static x86_64
-# `ducklane` binary and the scenario scripts. Idempotent and non-interactive; downloads and
+# (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector and GPIO chip),
+# busybox, kmod, i2c-tools, v4l2-ctl, an x86_64 `ducklane` binary and the scenario scripts. Idempotent and non-interactive; downloads and
 # extracted kernels are cached under $HIL_CACHE (default tools/hil/cache/, gitignored).
 #
 # usage: tools/hil/build.sh [DUCKLANE_BINARY]
-#   DUCKLANE_BINARY  a statically linked x86_64 ducklane (CI passes the one it built). Without it,
-#                    the binary is built here with
+#   DUCKLANE_BINARY  an x86_64 ducklane; CI passes the test suite's (checked profile: overflow
+#                    checks on), and its shared libraries are copied in beside it. Without it,
+#                    the static release binary is built here with
 #                    RUSTFLAGS="-C target-feature=+crt-static" cargo build --release \
 #                        --target x86_64-unknown-linux-gnu --bin ducklane
 # environment:
@@ -156,8 +157,8 @@ fi
 [ -x "$bin" ] || die "ducklane binary $bin does not exist or is not executable"
 desc=$(file -L "$bin")
 case "$desc" in
-  *x86-64*statically\ linked* | *x86-64*static-pie\ linked*) ;;
-  *) die "$bin must be a statically linked x86-64 ELF (the initramfs has no Rust runtime libraries); file says: $desc" ;;
+  *x86-64*) ;;
+  *) die "$bin must be an x86-64 ELF; file says: $desc" ;;
 esac
 
 # ---- initramfs ----------------------------------------------------------------------------------
@@ -181,8 +182,10 @@ copy_elf "$(command -v kmod)" /bin/kmod
 for tool in modprobe rmmod insmod lsmod depmod modinfo; do ln -s /bin/kmod "$root/sbin/$tool"; done
 for tool in i2cget i2cset i2cdump i2cdetect; do copy_elf "/usr/sbin/$tool" "/usr/sbin/$tool"; done
 copy_elf "$(command -v v4l2-ctl)" /usr/bin/v4l2-ctl
-# Debug info is of no use in the guest and would double the initramfs.
-objcopy --strip-debug "$bin" "$root/usr/bin/ducklane"
+# Debug info is of no use in the guest and would double the initramfs. A dynamically linked
+# binary brings its libraries (copy_elf), a static one has none to bring.
+copy_elf "$bin" /usr/bin/ducklane
+objcopy --strip-debug "$root/usr/bin/ducklane"
 # busybox-static for everything else; the real tools above take precedence over its applets.
 cp /bin/busybox "$root/bin/busybox"
 "$root/bin/busybox" --list-full | while read -r applet; do

@@ -3,7 +3,8 @@
 # enabled scenario (tools/hil/run.sh). Fails if any scenario fails or qemu cannot start; never
 # skips.
 #
-# usage: tools/hil/ci.sh [DUCKLANE_BINARY]   (a static x86_64 ducklane; built if not given)
+# usage: tools/hil/ci.sh [DUCKLANE_BINARY]   (an x86_64 ducklane; the static release is built if
+#                                             not given)
 # environment: HIL_SCENARIOS="smoke curves ..." to run another set; HIL_CACHE (see build.sh):
 #   under CI (CI=true) it defaults to /var/cache/ducklane-hil, because CI works in a fresh clone
 #   and a cache inside it would be empty every time.
