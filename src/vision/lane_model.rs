@@ -115,7 +115,7 @@ impl ArcPoint {
     /// The expected distance from the lane centre for a lane `width_delta` wider than the
     /// prior's.
     #[inline]
-    fn expected(&self, width_delta: f64) -> f64 {
+    pub(super) fn expected(&self, width_delta: f64) -> f64 {
         self.shift + 0.5 * self.side * width_delta
     }
 }

@@ -432,7 +432,7 @@ impl LaneFitter {
             return est;
         };
         self.pitch
-            .observe(&self.arc_points, yellow_points, &arc.arc);
+            .observe(&self.arc_points, yellow_points, &arc.arc, arc.width_delta_m);
         let inliers = arc.inliers;
         let mut miss = 1.0;
         for (i, fit) in fits.iter_mut().enumerate() {

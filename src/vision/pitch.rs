@@ -21,12 +21,16 @@ use super::least_squares::XOnY;
 
 /// The share of one frame's measured correction that the running estimate takes.
 const GAIN: f64 = 0.05;
-/// The largest correction \[rad\] (5°). gym-duckietown's randomisation draws the pitch within
+/// The largest correction \[rad\] (8°). gym-duckietown's randomisation draws the pitch within
 /// ±3.8° and the field of view within ±20 %; most draws call for less, a steep and narrow
-/// camera for up to about 7°.
-const MAX_CORRECTION_RAD: f64 = 0.087;
-/// Points of each marking within this of their place on the arc are measured \[m\].
+/// camera for up to about 7.6°.
+const MAX_CORRECTION_RAD: f64 = 0.14;
+/// Points of each marking within this of the marking's own line are measured \[m\].
 const INLIER_M: f64 = 0.03;
+/// A marking's line is first fitted to its points within this of their place on the arc \[m\]:
+/// under a 7° pitch error the markings diverge by ~0.3 m per metre ahead, and their points
+/// 0.15-0.5 m ahead stray up to ~5 cm from a parallel lane's places.
+const NEAR_PLACE_M: f64 = 0.08;
 /// Each marking needs this many inlier points spanning this much floor along the lane.
 const MIN_POINTS: usize = 16;
 const MIN_SPAN_M: f64 = 0.15;
@@ -113,27 +117,42 @@ impl PitchCorrection {
 
     /// Measure the correction from a frame whose lane `arc` was fitted straight to `points`
     /// (the first `yellow` of them yellow, the rest white; already corrected by the running
-    /// estimate), and move the estimate a share of the way. Does nothing unless both markings
-    /// have enough inliers along enough floor and each is straight within the view. Runs once
-    /// per frame: three passes over the inlier points (the bend test and the secant's two
-    /// spreads), no allocation.
-    pub fn observe(&mut self, points: &[ArcPoint], yellow: usize, arc: &LaneArc) {
+    /// estimate) with the lane `width_delta_m` wider than the points' shifts say, and move the
+    /// estimate a share of the way. Each marking is measured along its own straight line, found
+    /// near its place on the arc, so markings that diverge under a large pitch error are
+    /// measured too. Does nothing unless both markings have enough points on their lines along
+    /// enough floor and each is straight within the view. Runs once per frame: six passes over
+    /// the points (each marking's line twice, the bend test and the secant's two spreads), no
+    /// allocation.
+    pub fn observe(
+        &mut self,
+        points: &[ArcPoint],
+        yellow: usize,
+        arc: &LaneArc,
+        width_delta_m: f64,
+    ) {
         if self.camera.is_none() || arc.kappa != 0.0 {
             return;
         }
-        let eval = arc.evaluator();
-        let inlier = |p: &ArcPoint| (eval.distance(p.x, p.y) - p.shift).abs() < INLIER_M;
         let lane = LaneFrame::new(arc);
+        let (yellow_points, white_points) = points.split_at(yellow);
+        let (Some(yellow_line), Some(white_line)) = (
+            MarkingLine::find(yellow_points, &lane, width_delta_m),
+            MarkingLine::find(white_points, &lane, width_delta_m),
+        ) else {
+            return;
+        };
+        let markings = [(yellow_points, yellow_line), (white_points, white_line)];
         // A marking that bends within the view (a curve ahead fitted straight) is no straight
         // lane: its spread measures the bend, not the camera.
-        let straight = |marking: &[ArcPoint]| {
-            self.bend(marking, &lane, &inlier)
+        let straight = |(marking, line): &(&[ArcPoint], MarkingLine)| {
+            line.bend(marking, &lane)
                 .is_some_and(|c| c.abs() < MAX_BEND_PER_M)
         };
-        if !straight(&points[..yellow]) || !straight(&points[yellow..]) {
+        if !markings.iter().all(straight) {
             return;
         }
-        let spread = |d: f64| self.spread(points, yellow, &lane, d, &inlier);
+        let spread = |d: f64| self.spread(&markings, &lane, d);
         let (Some(at0), Some(at1)) = (spread(0.0), spread(PROBE_RAD)) else {
             return;
         };
@@ -149,46 +168,20 @@ impl PitchCorrection {
         self.measured += 1;
     }
 
-    /// The quadratic coefficient of a marking's inlier points across against along the lane
-    /// \[1/m\]: half the curvature of a marking that bends within the view.
-    fn bend(
-        &self,
-        marking: &[ArcPoint],
-        lane: &LaneFrame,
-        inlier: &dyn Fn(&ArcPoint) -> bool,
-    ) -> Option<f64> {
-        let mut m = nalgebra::Matrix3::<f64>::zeros();
-        let mut r = nalgebra::Vector3::<f64>::zeros();
-        let mut n = 0usize;
-        for p in marking.iter().filter(|p| inlier(p)) {
-            let (along, across) = lane.along_across((p.x, p.y));
-            let v = nalgebra::Vector3::new(1.0, along, along * along);
-            m += v * v.transpose();
-            r += v * across;
-            n += 1;
-        }
-        if n < MIN_POINTS {
-            return None;
-        }
-        m.lu().solve(&r).map(|c| c[2])
-    }
-
     /// How much faster the yellow marking moves left than the white one per metre along the
-    /// lane (0 for parallel markings), after re-projecting the inlier points `delta_rad`
-    /// further down; `None` if a marking has too few inliers or too short a span.
+    /// lane (0 for parallel markings), after re-projecting each marking's points on its line
+    /// `delta_rad` further down; `None` if a marking has too few of them or too short a span.
     fn spread(
         &self,
-        points: &[ArcPoint],
-        yellow: usize,
+        markings: &[(&[ArcPoint], MarkingLine); 2],
         lane: &LaneFrame,
         delta_rad: f64,
-        inlier: &dyn Fn(&ArcPoint) -> bool,
     ) -> Option<f64> {
         let (sin, cos) = delta_rad.sin_cos();
-        let slope = |marking: &[ArcPoint]| {
+        let slope = |(marking, line): &(&[ArcPoint], MarkingLine)| {
             let mut fit = XOnY::default(); // across on along
             let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-            for p in marking.iter().filter(|p| inlier(p)) {
+            for p in marking.iter().filter(|p| line.holds(lane, p)) {
                 let (along, across) = lane.along_across(self.rotate((p.x, p.y), sin, cos)?);
                 fit.add(across, along);
                 lo = lo.min(along);
@@ -199,7 +192,67 @@ impl PitchCorrection {
             }
             fit.line().map(|(_, q)| q)
         };
-        Some(slope(&points[..yellow])? - slope(&points[yellow..])?)
+        Some(slope(&markings[0])? - slope(&markings[1])?)
+    }
+}
+
+/// One marking's straight line in the lane's coordinates, `across = p + q·along`: fitted to
+/// the points near the marking's place on the arc, then again to the points near that line.
+#[derive(Clone, Copy, Debug)]
+struct MarkingLine {
+    p: f64,
+    q: f64,
+}
+
+impl MarkingLine {
+    /// The line of `marking` (points of one marking) in `lane`, whose width is `width_delta_m`
+    /// more than the points' shifts say; `None` if too few points are near it.
+    fn find(marking: &[ArcPoint], lane: &LaneFrame, width_delta_m: f64) -> Option<MarkingLine> {
+        let place = marking.first()?.expected(width_delta_m);
+        let near_place = MarkingLine { p: place, q: 0.0 };
+        let first = near_place.refit(marking, lane, NEAR_PLACE_M)?;
+        first.refit(marking, lane, INLIER_M)
+    }
+
+    /// The line fitted to the points of `marking` within `band` of this one.
+    fn refit(&self, marking: &[ArcPoint], lane: &LaneFrame, band: f64) -> Option<MarkingLine> {
+        let mut fit = XOnY::default(); // across on along
+        for p in marking {
+            let (along, across) = lane.along_across((p.x, p.y));
+            if (across - self.p - self.q * along).abs() < band {
+                fit.add(across, along);
+            }
+        }
+        if fit.count() < MIN_POINTS {
+            return None;
+        }
+        fit.line().map(|(p, q)| MarkingLine { p, q })
+    }
+
+    /// Whether point `p` lies on the line (within [`INLIER_M`]).
+    #[inline]
+    fn holds(&self, lane: &LaneFrame, p: &ArcPoint) -> bool {
+        let (along, across) = lane.along_across((p.x, p.y));
+        (across - self.p - self.q * along).abs() < INLIER_M
+    }
+
+    /// The quadratic coefficient of the points of `marking` on the line, across against along
+    /// the lane \[1/m\]: half the curvature of a marking that bends within the view.
+    fn bend(&self, marking: &[ArcPoint], lane: &LaneFrame) -> Option<f64> {
+        let mut m = nalgebra::Matrix3::<f64>::zeros();
+        let mut r = nalgebra::Vector3::<f64>::zeros();
+        let mut n = 0usize;
+        for p in marking.iter().filter(|p| self.holds(lane, p)) {
+            let (along, across) = lane.along_across((p.x, p.y));
+            let v = nalgebra::Vector3::new(1.0, along, along * along);
+            m += v * v.transpose();
+            r += v * across;
+            n += 1;
+        }
+        if n < MIN_POINTS {
+            return None;
+        }
+        m.lu().solve(&r).map(|c| c[2])
     }
 }
 
@@ -258,6 +311,23 @@ mod tests {
         points
     }
 
+    /// Runs `frames` frames of `points` through a correction that starts at zero, each frame
+    /// re-projected through the estimate so far, as the lane fitter does.
+    fn follow(points: &[ArcPoint], width_delta_m: f64, frames: usize) -> PitchCorrection {
+        let mut c = PitchCorrection::new(Some(CAMERA));
+        for _ in 0..frames {
+            let corrected: Vec<ArcPoint> = points
+                .iter()
+                .map(|p| {
+                    let (x, y) = c.apply((p.x, p.y)).unwrap();
+                    ArcPoint { x, y, ..*p }
+                })
+                .collect();
+            c.observe(&corrected, 30, &LaneArc::default(), width_delta_m);
+        }
+        c
+    }
+
     #[test]
     fn re_projection_round_trips_and_pitching_down_brings_the_floor_nearer() {
         let c = PitchCorrection::new(Some(CAMERA));
@@ -280,18 +350,7 @@ mod tests {
     #[test]
     fn straight_markings_seen_with_a_pitch_error_lead_the_estimate_to_it() {
         for error in [0.06, -0.05] {
-            let points = seen_with_pitch_error(error);
-            let mut c = PitchCorrection::new(Some(CAMERA));
-            for _ in 0..200 {
-                let corrected: Vec<ArcPoint> = points
-                    .iter()
-                    .map(|p| {
-                        let (x, y) = c.apply((p.x, p.y)).unwrap();
-                        ArcPoint { x, y, ..*p }
-                    })
-                    .collect();
-                c.observe(&corrected, 30, &LaneArc::default());
-            }
+            let c = follow(&seen_with_pitch_error(error), 0.0, 200);
             assert!(
                 (c.delta_rad() - error).abs() < 2e-3,
                 "error {error}: estimate {}",
@@ -299,6 +358,26 @@ mod tests {
             );
             assert_eq!(c.measured, 200);
         }
+    }
+
+    #[test]
+    fn markings_that_diverge_far_from_a_lane_adapted_to_them_are_measured_on_their_own_lines() {
+        // 4.9° down: the markings diverge by ~0.2 m per metre ahead, and the lane they were
+        // sorted against is 3 cm narrower than the fit measures it. Near their places on the
+        // arc, within 3 cm, too few points remain to measure: on its own line, each marking
+        // has all of them.
+        let error = 0.085;
+        let mut points = seen_with_pitch_error(error);
+        for p in points.iter_mut() {
+            p.shift -= 0.015 * p.side;
+        }
+        let c = follow(&points, 0.03, 300);
+        assert!(
+            (c.delta_rad() - error).abs() < 2e-3,
+            "estimate {} after {} frames",
+            c.delta_rad(),
+            c.measured
+        );
     }
 
     #[test]
@@ -311,7 +390,7 @@ mod tests {
             p.y += into_bend * into_bend / (2.0 * (1.4 - p.shift));
         }
         let mut c = PitchCorrection::new(Some(CAMERA));
-        c.observe(&points, 30, &LaneArc::default());
+        c.observe(&points, 30, &LaneArc::default(), 0.0);
         assert_eq!((c.measured, c.delta_rad()), (0, 0.0));
     }
 
@@ -326,8 +405,9 @@ mod tests {
                 kappa: 2.5,
                 ..LaneArc::default()
             },
+            0.0,
         );
-        c.observe(&points[..30], 30, &LaneArc::default());
+        c.observe(&points[..30], 30, &LaneArc::default(), 0.0);
         assert_eq!((c.measured, c.delta_rad()), (0, 0.0));
     }
 }

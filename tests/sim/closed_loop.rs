@@ -231,15 +231,16 @@ fn a_ring_through_three_way_tiles_goes_straight_on_and_stays_in_lane() {
 
 #[test]
 fn real_vision_learns_how_far_the_camera_is_pitched_off_its_configuration() {
-    // The simulated camera looks 2.5° further down than the robot's configuration says (a
-    // bumped mount); the lane fit's pitch correction should find that from the straight
-    // lanes' markings, and the run's report should say so. Up as well as down.
+    // The simulated camera looks 6.5° further down than the robot's configuration says (a
+    // bumped mount, as far off as gym-duckietown's steepest and narrowest cameras are); the lane
+    // fit's pitch correction should find that from the straight lanes' markings, and the run's
+    // report should say so. A small error upwards as well.
     use ducklane::sim::episode::{sim_params, start_poses};
     use ducklane::sim::world::SimWorld;
     let world_config = Config::default();
     let track = Arc::new(Track::new(load_map("loop").unwrap()));
     let (start, _) = start_poses(&track, 1, world_config.sim.seed, false)[0];
-    for error_deg in [2.5, -2.0] {
+    for error_deg in [6.5, -2.0] {
         let world = SimWorld::new(
             sim_params(&world_config, &spec(1, 20.0), 0),
             Arc::clone(&track),
