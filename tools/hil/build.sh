@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Build the hardware-in-the-loop VM: a Debian kernel and a small initramfs with the test drivers
 # (i2c-dev, i2c-stub, v4l2loopback, and tools/hil/kmod's I2C fault injector and GPIO chip),
-# busybox, kmod, i2c-tools, v4l2-ctl, an x86_64 `ducklane` binary and the scenario scripts. Idempotent and non-interactive; downloads and
-# extracted kernels are cached under $HIL_CACHE (default tools/hil/cache/, gitignored).
+# busybox, kmod, i2c-tools, v4l2-ctl, an x86_64 `ducklane` binary and the scenario scripts.
+# Idempotent and non-interactive; downloads and extracted kernels are cached under $HIL_CACHE
+# (default tools/hil/cache/, gitignored).
 #
 # usage: tools/hil/build.sh [DUCKLANE_BINARY]
 #   DUCKLANE_BINARY  an x86_64 ducklane; CI passes the test suite's (checked profile: overflow
