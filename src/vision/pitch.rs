@@ -214,12 +214,19 @@ impl MarkingLine {
         first.refit(marking, lane, INLIER_M)
     }
 
+    /// Point `p`'s place along and across `lane`, and how far across it lies off the line.
+    #[inline]
+    fn place_of(&self, lane: &LaneFrame, p: &ArcPoint) -> (f64, f64, f64) {
+        let (along, across) = lane.along_across((p.x, p.y));
+        (along, across, across - self.p - self.q * along)
+    }
+
     /// The line fitted to the points of `marking` within `band` of this one.
     fn refit(&self, marking: &[ArcPoint], lane: &LaneFrame, band: f64) -> Option<MarkingLine> {
         let mut fit = XOnY::default(); // across on along
         for p in marking {
-            let (along, across) = lane.along_across((p.x, p.y));
-            if (across - self.p - self.q * along).abs() < band {
+            let (along, across, off) = self.place_of(lane, p);
+            if off.abs() < band {
                 fit.add(across, along);
             }
         }
@@ -232,8 +239,7 @@ impl MarkingLine {
     /// Whether point `p` lies on the line (within [`INLIER_M`]).
     #[inline]
     fn holds(&self, lane: &LaneFrame, p: &ArcPoint) -> bool {
-        let (along, across) = lane.along_across((p.x, p.y));
-        (across - self.p - self.q * along).abs() < INLIER_M
+        self.place_of(lane, p).2.abs() < INLIER_M
     }
 
     /// The quadratic coefficient of the points of `marking` on the line, across against along
@@ -242,8 +248,11 @@ impl MarkingLine {
         let mut m = nalgebra::Matrix3::<f64>::zeros();
         let mut r = nalgebra::Vector3::<f64>::zeros();
         let mut n = 0usize;
-        for p in marking.iter().filter(|p| self.holds(lane, p)) {
-            let (along, across) = lane.along_across((p.x, p.y));
+        for p in marking {
+            let (along, across, off) = self.place_of(lane, p);
+            if off.abs() >= INLIER_M {
+                continue;
+            }
             let v = nalgebra::Vector3::new(1.0, along, along * along);
             m += v * v.transpose();
             r += v * across;
