@@ -69,6 +69,28 @@ pub struct Adaptation {
     pub configured_lane_width_m: f64,
 }
 
+impl std::fmt::Display for Adaptation {
+    /// One line: the pitch correction and how many frames measured it, and the lane's width.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.pitch_correction_rad {
+            None => write!(f, "camera pitch not followed (a Duckietown calibration)")?,
+            Some(p) => write!(
+                f,
+                "camera pitch {:+.2}° against the configuration ({} straight-lane frames \
+                 measured it)",
+                p.to_degrees(),
+                self.pitch_frames
+            )?,
+        }
+        write!(
+            f,
+            ", lane width {:.1} cm (configured {:.1})",
+            self.lane_width_m * 100.0,
+            self.configured_lane_width_m * 100.0
+        )
+    }
+}
+
 /// The lane as seen in one frame. `Copy`, fixed-size: handed from perception to control (and to
 /// the recorder) without allocation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

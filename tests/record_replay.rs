@@ -58,6 +58,16 @@ fn a_recorded_sim_run_replays_bit_exact_and_differs_under_another_config() {
     );
     assert_eq!(c["comparison"]["differing"].as_u64().unwrap(), 0);
     assert_eq!(c["config"], "the log header");
+    // What perception learned over the log is reported: the replayed lane width, followed
+    // from the configured one.
+    let a = &c["adaptation"];
+    let (width, configured) = (
+        a["lane_width_m"].as_f64().unwrap(),
+        a["configured_lane_width_m"].as_f64().unwrap(),
+    );
+    assert!((width - configured).abs() <= 0.05, "{a}");
+    assert!(a["pitch_correction_rad"].is_f64(), "a camera model: {a}");
+    assert!(out.contains("learned from the lane: camera pitch"), "{out}");
 
     // Another controller (the file's paper mode, not the recorded fused mode): the commands
     // must differ.

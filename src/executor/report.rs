@@ -103,23 +103,7 @@ impl RunReport {
             r.cpu_core.map_or("no core".into(), |c| format!("core {c}")),
         );
         if let Some(a) = &self.adaptation {
-            let pitch = a.pitch_correction_rad.map_or(
-                "not followed (a Duckietown calibration)".to_string(),
-                |p| {
-                    format!(
-                        "{:+.2}° against the configuration ({} straight-lane frames measured it)",
-                        p.to_degrees(),
-                        a.pitch_frames
-                    )
-                },
-            );
-            let _ = writeln!(
-                s,
-                "learned from the lane: camera pitch {pitch}, lane width {:.1} cm (configured \
-                 {:.1})",
-                a.lane_width_m * 100.0,
-                a.configured_lane_width_m * 100.0
-            );
+            let _ = writeln!(s, "learned from the lane: {a}");
         }
         let _ = writeln!(
             s,

@@ -208,6 +208,10 @@ pub struct ReplayReport {
     /// Byte offset where the log was cut short, if it was.
     pub truncated_at: Option<u64>,
     pub comparison: Comparison,
+    /// What perception learned of the camera and the road over the log, at the replay's
+    /// configuration: how a change to the pitch or lane-width estimates is judged on recorded
+    /// frames without driving.
+    pub adaptation: Option<crate::lane::Adaptation>,
 }
 
 /// `ducklane replay FILE [--config F] [--json OUT]`: returns the exit code (0 when replayed,
@@ -285,6 +289,7 @@ pub fn run(
         settings_applied,
         truncated_at: truncated.map(|t| t.offset),
         comparison: world.with_sink(|s| s.comparison.clone()),
+        adaptation: run.adaptation,
     };
     let cmp = &report.comparison;
     println!(
@@ -296,6 +301,9 @@ pub fn run(
             "  cycle {cycle}: recorded ({:.6}, {:.6}), replayed ({:.6}, {:.6})",
             rec[0], rec[1], got[0], got[1]
         );
+    }
+    if let Some(a) = &report.adaptation {
+        println!("  learned from the lane: {a}");
     }
     if report.frames_without_pixels > 0 {
         println!(
