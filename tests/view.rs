@@ -214,17 +214,10 @@ fn the_stop_works_without_a_token_and_with_every_connection_taken() {
     let (view, run) = start(&config, 8.0);
     let addr = view.addr();
     wait_for(addr, "driving", |s| s["duty"]["left"].as_f64() > Some(0.05));
-    // Idle connections take both slots: then a request is refused… The last poll's
-    // connection may still hold its slot for a moment (its thread has not yet ended, on a
-    // loaded machine), and an idle connection accepted while it does is refused and closed, so
-    // idle connections are added until a request is refused.
-    let mut idle = Vec::new();
-    let refused = (0..8).any(|_| {
-        idle.push(TcpStream::connect(addr).unwrap());
-        std::thread::sleep(Duration::from_millis(300));
-        request(addr, "GET", "/api/state", None, "").0 == 503
-    });
-    assert!(refused, "{} idle connections", idle.len());
+    // Two idle connections take both slots: a third request is refused…
+    let idle: Vec<_> = (0..2).map(|_| TcpStream::connect(addr).unwrap()).collect();
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(request(addr, "GET", "/api/state", None, "").0, 503);
     // …but not the stop.
     let (status, body) = request(addr, "POST", "/api/stop", None, "");
     assert_eq!(status, 200, "{body}");

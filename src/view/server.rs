@@ -76,8 +76,11 @@ fn accept(stream: TcpStream, shared: &Arc<Shared>) {
         .stack_size(256 * 1024)
         .spawn(move || {
             start_thread("view connection");
-            connection(stream, &shared);
+            connection(&stream, &shared);
+            // The slot is free before the socket closes: a client that has read its whole
+            // response (to the close) and connects again finds it free.
             shared.clients.fetch_sub(1, Ordering::AcqRel);
+            drop(stream);
         });
     if spawned.is_err() {
         tracing::warn!("view: could not start a connection thread");
@@ -96,11 +99,11 @@ fn overflow(stream: TcpStream, shared: &Shared) {
     let _ = response.write_to(&mut BufWriter::new(&stream), false);
 }
 
-fn connection(stream: TcpStream, shared: &Shared) {
+fn connection(stream: &TcpStream, shared: &Shared) {
     let _ = stream.set_read_timeout(Some(READ_TIMEOUT));
     let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
-    let mut reader = BufReader::new(&stream);
-    let mut writer = BufWriter::with_capacity(64 * 1024, &stream);
+    let mut reader = BufReader::new(stream);
+    let mut writer = BufWriter::with_capacity(64 * 1024, stream);
     loop {
         let request = match read_request(&mut reader) {
             Ok(Some(r)) => r,
