@@ -76,6 +76,19 @@ impl<T, E: Into<anyhow::Error>> OrExit<T> for Result<T, E> {
     }
 }
 
+/// Let a closed stdout end the process as it ends `cat`: SIGPIPE back to its default action,
+/// so `ducklane inspect frame.png | head` stops quietly instead of panicking on the first
+/// write after the reader left. Only for commands that move nothing and serve nothing:
+/// `run` and `hw` keep Rust's ignored SIGPIPE, under which a closed pipe is an error they
+/// meet after stopping the wheels, and the live view's sockets must not end a run.
+pub fn end_quietly_on_closed_stdout() {
+    // SAFETY: sets a process-wide disposition that runs no handler code; sound from any
+    // thread.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

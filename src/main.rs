@@ -165,6 +165,19 @@ fn main() -> ExitCode {
         eprintln!("ducklane: {e}");
         return ExitCode::from(exit::USAGE as u8);
     }
+    // Commands that neither drive nor serve the live view end quietly when their reader
+    // closes the pipe (`| head`).
+    let serves_or_drives = match &cli.command {
+        Command::Run(_) | Command::Hw(_) | Command::HilFeed(_) | Command::HilCaptureBench(_) => {
+            true
+        }
+        Command::Sim(args) => args.view.view.is_some(),
+        Command::Replay { view, .. } => view.view.is_some(),
+        _ => false,
+    };
+    if !serves_or_drives {
+        exit::end_quietly_on_closed_stdout();
+    }
     // The subcommand's name as typed (a subcommand is required, so there is one).
     let name = matches.subcommand_name().unwrap_or_default();
     let outcome = match cli.command {
@@ -189,8 +202,7 @@ fn main() -> ExitCode {
                     } else {
                         ducklane::calibration::show::text(&report)
                     };
-                    // A reader that closes the pipe early (`| head`) is not an error.
-                    let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
+                    print!("{text}");
                     exit::OK
                 })
         }

@@ -48,3 +48,21 @@ fn usage_errors_exit_2() {
     assert_eq!(code, 2);
     assert!(err.contains("unrecognized subcommand"), "{err}");
 }
+
+/// `ducklane config default | head -1`: a reader that leaves early ends the command as it ends
+/// `cat`, by SIGPIPE, with nothing on stderr (it used to panic: "failed printing to stdout").
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let (reader, writer) = std::io::pipe().unwrap();
+    // Closed before the command starts, so its first write meets no reader.
+    drop(reader);
+    let out = crate::common::ducklane()
+        .args(["config", "default"])
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}", out.status);
+    assert_eq!(String::from_utf8_lossy(&out.stderr), "");
+}
