@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from ducklane_gym import convention  # noqa: E402
 from ducklane_gym.gymenv import make_env, reset_at  # noqa: E402
-from ducklane_gym.lanes import LaneMap, lane_pose_on  # noqa: E402
+from ducklane_gym.lanes import LaneMap, arc_length, lane_pose_on  # noqa: E402
 
 _env = None
 
@@ -106,6 +106,21 @@ def test_left_of_centre_heading_left():
     yellow, _white = marking_masks(obs)
     w = obs.shape[1]
     assert yellow[:, : w // 2].sum() > 10 * max(1, yellow[:, w // 2:].sum())
+
+
+def test_a_turning_lane_is_longer_than_its_chord_and_shorter_than_its_control_polygon():
+    # truth_frames.py's bend_ahead_m: all of a lane from its start, none of it at its end.
+    _env, lanes = env_and_lanes()
+    turning = [lane for lane in lanes.lanes if lane.turn != "straight"]
+    assert turning
+    for lane in turning:
+        whole = arc_length(lane.cps)
+        p = lane.cps[:, [0, 2]]
+        chord = float(np.hypot(*(p[3] - p[0])))
+        polygon = sum(float(np.hypot(*(p[k + 1] - p[k]))) for k in range(3))
+        assert chord < whole < polygon, (chord, whole, polygon)
+        assert arc_length(lane.cps, 1.0) == 0.0
+        assert arc_length(lane.cps, 0.25) < arc_length(lane.cps, 0.1) < whole
 
 
 if __name__ == "__main__":

@@ -7,7 +7,9 @@ frame:
   kind), lane_turn (straight/left/right: the lane the pose is measured against), offset_m,
   heading_rad (ducklane convention, src/lane.rs), gym_dist, gym_angle_rad (the gym's own
   get_lane_pos2, its signs), domain_rand, seed, cam_height_m, cam_pitch_deg, cam_fov_y_deg
-  (this frame's camera: domain randomisation perturbs it), x, z, angle_rad (the gym pose).
+  (this frame's camera: domain randomisation perturbs it), x, z, angle_rad (the gym pose),
+  bend_ahead_m (on a turning lane, its length from the pose to the tile's end: how much of
+  the bend is still ahead; empty on a straight lane).
 
 Poses are drawn from --seed: map uniformly from --maps, then the tile class in turn (straight,
 curve, intersection where the map has intersections), a tile of that class and one of its lanes
@@ -35,11 +37,11 @@ import numpy as np  # noqa: E402
 
 from ducklane_gym import convention  # noqa: E402
 from ducklane_gym.gymenv import camera_geometry, gym_module, make_env, reset_at  # noqa: E402
-from ducklane_gym.lanes import LaneMap, lane_pose_on  # noqa: E402
+from ducklane_gym.lanes import LaneMap, arc_length, lane_pose_on  # noqa: E402
 
 COLUMNS = ["file", "map", "tile_i", "tile_j", "tile_kind", "gym_tile", "lane_turn", "offset_m",
            "heading_rad", "gym_dist", "gym_angle_rad", "domain_rand", "seed", "cam_height_m",
-           "cam_pitch_deg", "cam_fov_y_deg", "x", "z", "angle_rad"]
+           "cam_pitch_deg", "cam_fov_y_deg", "x", "z", "angle_rad", "bend_ahead_m"]
 
 
 def main():
@@ -103,7 +105,8 @@ def main():
             w.writerow([name, map_name, tile[0], tile[1], cls, lm.tile_kind[tile], lane.turn,
                         f"{offset_m:.5f}", f"{heading_rad:.6f}", gd, ga, int(dr), seed,
                         f"{cam['height_m']:.4f}", f"{cam['pitch_deg']:.3f}", f"{cam['fov_y_deg']:.3f}",
-                        f"{env.cur_pos[0]:.4f}", f"{env.cur_pos[2]:.4f}", f"{env.cur_angle:.6f}"])
+                        f"{env.cur_pos[0]:.4f}", f"{env.cur_pos[2]:.4f}", f"{env.cur_angle:.6f}",
+                        "" if lane.turn == "straight" else f"{arc_length(lane.cps, t):.4f}"])
             counts[(cls, dr)] = counts.get((cls, dr), 0) + 1
             if (n + 1) % 50 == 0:
                 print(f"{n + 1}/{args.count} frames", flush=True)

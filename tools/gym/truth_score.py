@@ -12,7 +12,8 @@ largest per-frame change of the estimates (an exact refactor changes nothing).
 `true` (each frame's own, an ablation: domain randomisation draws height, pitch and field of
 view per episode) or `effective` (the config's with the pitch that makes the frame camera's
 straight markings parallel, `camera_model.effective_pitch_deg`: where ducklane's online pitch
-correction settles, which a single frame cannot show).
+correction settles, which a single frame cannot show). Frames that carry bend_ahead_m also get
+the curve tiles' median heading error by how much of the bend is still ahead.
 
 usage: tools/gym/truth_score.py --frames DIR [--binary target/release/ducklane]
                                 [--config config/gym.toml] [--against BIN2] [--csv OUT]
@@ -115,6 +116,23 @@ def table(rows, ests):
     return out
 
 
+# Bins of the bend still ahead on curve tiles [m] (truth.csv's bend_ahead_m).
+BEND_AHEAD_BINS = [(0.0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, math.inf)]
+
+
+def bend_table(rows, ests):
+    """Curve-tile frames (randomised or not) per (lane turn, bin of the bend still ahead):
+    frames and median heading error. Empty for frames rendered without bend_ahead_m."""
+    groups = {}
+    for row, est in zip(rows, ests):
+        ahead = row.get("bend_ahead_m") or ""
+        if row["tile_kind"] != "curve" or not ahead:
+            continue
+        b = next(i for i, (lo, hi) in enumerate(BEND_AHEAD_BINS) if float(ahead) < hi)
+        groups.setdefault((row["lane_turn"], b), []).append(errors(row, est)[0])
+    return {key: (len(h), statistics.median(h)) for key, h in groups.items()}
+
+
 def kind_order(key):
     return (["straight", "curve", "intersection"].index(key[0]), key[1])
 
@@ -156,6 +174,14 @@ def main():
     for key in sorted(tables[0], key=kind_order):
         name = key[0] + (", randomised" if key[1] else "")
         print(f"{name:<26} {tables[0][key][0]:>6}  " + "  |  ".join(cell(t, key) for t in tables))
+    bends = [bend_table(rows, ests) for ests in runs]
+    if bends[0]:
+        print("\ncurve tiles by the bend still ahead: frames, median heading error°")
+        for key in sorted(bends[0]):
+            lo, hi = BEND_AHEAD_BINS[key[1]]
+            name = f"{key[0]} bend, {lo:.1f}-{hi:.1f} m" if hi < math.inf else f"{key[0]} bend, over {lo:.1f} m"
+            print(f"{name:<26} {bends[0][key][0]:>6}  "
+                  + "  |  ".join(f"{b[key][1]:6.2f}" for b in bends))
     if args.against:
         found = [(a is None) != (b is None) for a, b in zip(*runs)]
         both = [(a, b) for a, b in zip(*runs) if a is not None and b is not None]

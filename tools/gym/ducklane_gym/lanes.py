@@ -39,6 +39,13 @@ def bezier_tangent(cps, t):
     return d / np.linalg.norm(d)
 
 
+def arc_length(cps, t0=0.0, t1=1.0, pieces=256):
+    """Length of the curve `cps` on the floor between parameters t0 and t1 [m], as a polyline
+    of `pieces` chords."""
+    pts = bezier_points(cps, np.linspace(t0, t1, pieces + 1))
+    return float(np.sum(np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 2]))))
+
+
 def closest_t(cps, pos):
     """Parameter of the point of the curve closest to `pos` (to ~1e-6; the gym's own
     `bezier_closest` bisects on the end points' distances and can be off on curves)."""
