@@ -125,7 +125,7 @@ def bend_table(rows, ests):
     frames and median heading error. Empty for frames rendered without bend_ahead_m."""
     groups = {}
     for row, est in zip(rows, ests):
-        ahead = row.get("bend_ahead_m") or ""
+        ahead = row.get("bend_ahead_m")
         if row["tile_kind"] != "curve" or not ahead:
             continue
         b = next(i for i, (lo, hi) in enumerate(BEND_AHEAD_BINS) if float(ahead) < hi)
