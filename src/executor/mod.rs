@@ -637,6 +637,7 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             counters.bad_frame_times += u64::from(!ok);
             ok
         });
+        let pickup_age_ns = frame.as_ref().map(|f| t1.saturating_sub(f.timestamp_ns));
         let estimate = frame.as_ref().map(|f| {
             self.last_frame_ns = Some(f.timestamp_ns);
             self.perceive.perceive(f, t1)
@@ -675,7 +676,7 @@ impl<Cam: Camera, Drv: Drive, Clk: Clock, Per: Perceive, Dec: Decide, Obs: Obser
             jitter_ns: t0.saturating_sub(release_ns),
         };
         let m = &mut self.monitor;
-        m.record(&times, input.frame_age_ns, estimate.is_some());
+        m.record(&times, input.frame_age_ns, pickup_age_ns);
         let c = &mut m.counters;
         match estimate {
             Some(e) => {

@@ -68,6 +68,9 @@ pub struct StageHistograms {
     pub compute: Histogram,
     /// Capture time to control time of the frame the controller used.
     pub frame_age: Histogram,
+    /// Capture time to the moment the loop took a new frame: how stale the newest frame was,
+    /// which latest-frame-wins bounds by one frame interval whatever vision costs.
+    pub pickup_age: Histogram,
     pub jitter: Histogram,
 }
 
@@ -79,12 +82,19 @@ pub struct Monitor {
 }
 
 impl Monitor {
-    /// Record one cycle's times. Budget: well under a microsecond, no allocation.
-    pub fn record(&mut self, t: &StageTimes, frame_age_ns: Option<u64>, new_frame: bool) {
+    /// Record one cycle's times; `pickup_age_ns` is the new frame's age when the loop took it,
+    /// `None` when no new frame came. Budget: well under a microsecond, no allocation.
+    pub fn record(
+        &mut self,
+        t: &StageTimes,
+        frame_age_ns: Option<u64>,
+        pickup_age_ns: Option<u64>,
+    ) {
         let s = &mut self.stages;
         s.capture.record(t.capture_ns);
-        if new_frame {
+        if let Some(age) = pickup_age_ns {
             s.vision.record(t.vision_ns);
+            s.pickup_age.record(age);
         }
         s.control.record(t.control_ns);
         s.actuation.record(t.actuation_ns);
@@ -105,6 +115,7 @@ impl Monitor {
             actuation: s.actuation.summary(),
             compute: s.compute.summary(),
             frame_age: s.frame_age.summary(),
+            pickup_age: s.pickup_age.summary(),
             jitter: s.jitter.summary(),
         }
     }
@@ -144,12 +155,13 @@ pub struct StageSummaries {
     pub actuation: Quantiles,
     pub compute: Quantiles,
     pub frame_age: Quantiles,
+    pub pickup_age: Quantiles,
     pub jitter: Quantiles,
 }
 
 impl StageSummaries {
     /// (name, summary) in report order.
-    pub fn rows(&self) -> [(&'static str, &Quantiles); 7] {
+    pub fn rows(&self) -> [(&'static str, &Quantiles); 8] {
         [
             ("capture", &self.capture),
             ("vision", &self.vision),
@@ -157,6 +169,7 @@ impl StageSummaries {
             ("actuation", &self.actuation),
             ("compute", &self.compute),
             ("frame_age", &self.frame_age),
+            ("pickup_age", &self.pickup_age),
             ("jitter", &self.jitter),
         ]
     }
@@ -171,7 +184,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn vision_is_only_recorded_for_new_frames_and_age_only_once_known() {
+    fn vision_and_pickup_age_are_only_recorded_for_new_frames_and_age_only_once_known() {
         let mut m = Monitor::default();
         let t = StageTimes {
             capture_ns: 10,
@@ -181,13 +194,15 @@ mod tests {
             compute_ns: 560,
             jitter_ns: 1,
         };
-        m.record(&t, None, false);
-        m.record(&t, Some(7_000), true);
+        m.record(&t, None, None);
+        m.record(&t, Some(7_000), Some(3_000));
+        m.record(&t, Some(9_000), None);
         let s = m.summaries();
-        assert_eq!(s.capture.count, 2);
+        assert_eq!(s.capture.count, 3);
         assert_eq!(s.vision.count, 1);
-        assert_eq!(s.frame_age.count, 1);
-        assert_eq!(s.frame_age.max_ns, 7_000);
+        assert_eq!((s.pickup_age.count, s.pickup_age.max_ns), (1, 3_000));
+        assert_eq!(s.frame_age.count, 2);
+        assert_eq!(s.frame_age.max_ns, 9_000);
         assert!(m.one_line().starts_with("cycles=0 misses=0"));
     }
 }

@@ -183,7 +183,18 @@ fn over_budget_but_on_time_is_counted_as_budget_overrun_not_as_a_miss() {
     let c = report.monitor.counters;
     assert_eq!((c.budget_overruns, c.deadline_misses), (4, 0));
     assert_eq!(c.cycles_without_line, 4, "the estimates found no line");
-    assert_eq!(report.monitor.stages.vision.min_ns(), 25_000_000);
+    let s = report.monitor.stages;
+    assert_eq!(s.vision.min_ns(), 25_000_000);
+    assert_eq!(
+        (s.pickup_age.count(), s.pickup_age.max_ns()),
+        (4, 0),
+        "each frame was taken as it came"
+    );
+    assert_eq!(
+        s.frame_age.min_ns(),
+        25_000_000,
+        "the age at control includes vision"
+    );
 }
 
 #[test]
