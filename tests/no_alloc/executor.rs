@@ -6,8 +6,8 @@
 //! 1. on the loop thread only, from cycle `WARMUP` to `WARMUP + CYCLES`, while the watchdog and
 //!    the reporter threads run beside it (the reporter formats log lines, so it allocates on its
 //!    own thread, which is allowed);
-//! 2. on every thread, around a whole `run()` (start, loop, final stop, report) with the watchdog
-//!    and the reporter off, the configuration of a simulation.
+//! 2. on every thread but the test harness's, around a whole `run()` (start, loop, final stop,
+//!    report) with the watchdog and the reporter off, the configuration of a simulation.
 
 use std::time::Duration;
 

@@ -2,7 +2,7 @@
 //! (`tests/common/counting_alloc.rs`): the executor ([`executor`]), the recorder's loop side
 //! ([`record`]), the simulated world and controller ([`sim`]), the vision pipeline ([`vision`]),
 //! and why `fast_image_resize` stays out of the loop ([`fast_image_resize`]). Some count on every
-//! thread, so the tests of this binary run one at a time ([`one_at_a_time`]).
+//! thread but the harness's, so the tests of this binary run one at a time ([`one_at_a_time`]).
 
 #[path = "../common/mod.rs"]
 mod common;
@@ -21,7 +21,8 @@ use common::counting_alloc::CountingAlloc;
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
 
-/// Held for the whole of each test: a count on every thread must not see another test's heap.
+/// Held for the whole of each test: a count on every thread must not see another test's heap
+/// (the harness's own main thread is not counted: `count_everywhere`).
 fn one_at_a_time() -> MutexGuard<'static, ()> {
     static SERIAL: Mutex<()> = Mutex::new(());
     SERIAL

@@ -1,8 +1,9 @@
 //! The counting global allocator of the zero-allocation tests. A test crate installs it with
 //! `#[global_allocator] static GLOBAL: CountingAlloc = CountingAlloc;` and counts either on its
 //! own thread ([`count_here`], [`set_counting_here`]: the loop's thread, while helper threads may
-//! allocate in their own right) or on every thread ([`count_everywhere`]). Allocations, zeroed
-//! allocations and reallocations count as allocations; frees are counted apart.
+//! allocate in their own right) or on every thread but the harness's ([`count_everywhere`]).
+//! Allocations, zeroed allocations and reallocations count as allocations; frees are counted
+//! apart.
 #![allow(dead_code)] // each test crate compiles this module; not all of them call everything
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -28,10 +29,27 @@ thread_local! {
     // thread is being torn down.
     static HERE: Cell<bool> = const { Cell::new(false) };
     static HERE_COUNTS: Cell<Counts> = const { Cell::new(Counts { allocs: 0, frees: 0 }) };
+    // Whether this is the process's main thread: 0 not yet known, 1 yes, 2 no.
+    static MAIN_THREAD: Cell<u8> = const { Cell::new(0) };
+}
+
+/// Whether the calling thread is the process's main thread. libtest runs every test on a
+/// thread of its own and keeps the main thread for itself; what it allocates there (a
+/// "has been running for over 60 seconds" warning for a test waiting its turn, another test's
+/// result) is not the code under test's, and on a slow machine it lands inside a count.
+fn on_main_thread() -> bool {
+    MAIN_THREAD.with(|m| {
+        if m.get() == 0 {
+            // SAFETY: getpid and gettid take no arguments, touch no memory and cannot fail.
+            let main = unsafe { libc::getpid() == libc::gettid() };
+            m.set(if main { 1 } else { 2 });
+        }
+        m.get() == 1
+    })
 }
 
 fn note(alloc: bool) {
-    if EVERYWHERE.load(Ordering::Relaxed) {
+    if EVERYWHERE.load(Ordering::Relaxed) && !on_main_thread() {
         let counter = if alloc {
             &EVERYWHERE_ALLOCS
         } else {
@@ -94,7 +112,8 @@ pub fn count_here<R>(f: impl FnOnce() -> R) -> (R, Counts) {
     (r, counted_here())
 }
 
-/// Run `f`, counting the heap operations of every thread.
+/// Run `f`, counting the heap operations of every thread but the process's main thread (the
+/// test harness's, see [`on_main_thread`]).
 pub fn count_everywhere<R>(f: impl FnOnce() -> R) -> (R, Counts) {
     let before = (
         EVERYWHERE_ALLOCS.load(Ordering::SeqCst),
