@@ -68,8 +68,9 @@ pub struct StageHistograms {
     pub compute: Histogram,
     /// Capture time to control time of the frame the controller used.
     pub frame_age: Histogram,
-    /// Capture time to the moment the loop took a new frame: how stale the newest frame was,
-    /// which latest-frame-wins bounds by one frame interval whatever vision costs.
+    /// Capture time to the moment the loop took a new frame: how stale the newest frame was.
+    /// Latest frame wins keeps it within about one camera frame interval, whatever vision
+    /// costs (the HIL `latest-frame` scenario bounds it).
     pub pickup_age: Histogram,
     pub jitter: Histogram,
 }
