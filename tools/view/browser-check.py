@@ -167,6 +167,14 @@ def main():
             f"the learned camera and lane are not shown: {learned}"
         checks.append(f"learned: camera pitch {learned[0]}, lane width {learned[1]}")
 
+        # 2c. The health table lists every stage of the report, in the report's order.
+        stages = wd.js("return [...document.querySelectorAll('#health-stages td:first-child')]"
+                       ".map((td) => td.textContent)")
+        want = ["capture", "vision", "control", "actuation", "compute", "frame_age", "pickup_age",
+                "jitter"]
+        assert stages == want, f"the health table's stages are {stages}, not {want}"
+        checks.append(f"health stages: {', '.join(stages)}")
+
         # 3. An overlay switch changes the picture (within one script: the same frame), on a
         #    frame where that overlay has something to show (in a bend the yellow mask can be
         #    empty; switching it then changes nothing, rightly).
