@@ -29,8 +29,8 @@ thread_local! {
     // thread is being torn down.
     static HERE: Cell<bool> = const { Cell::new(false) };
     static HERE_COUNTS: Cell<Counts> = const { Cell::new(Counts { allocs: 0, frees: 0 }) };
-    // Whether this is the process's main thread: 0 not yet known, 1 yes, 2 no.
-    static MAIN_THREAD: Cell<u8> = const { Cell::new(0) };
+    // Whether this is the process's main thread, once asked.
+    static MAIN_THREAD: Cell<Option<bool>> = const { Cell::new(None) };
 }
 
 /// Whether the calling thread is the process's main thread. libtest runs every test on a
@@ -39,12 +39,12 @@ thread_local! {
 /// result) is not the code under test's, and on a slow machine it lands inside a count.
 fn on_main_thread() -> bool {
     MAIN_THREAD.with(|m| {
-        if m.get() == 0 {
+        let main = m.get().unwrap_or_else(|| {
             // SAFETY: getpid and gettid take no arguments, touch no memory and cannot fail.
-            let main = unsafe { libc::getpid() == libc::gettid() };
-            m.set(if main { 1 } else { 2 });
-        }
-        m.get() == 1
+            unsafe { libc::getpid() == libc::gettid() }
+        });
+        m.set(Some(main));
+        main
     })
 }
 
